@@ -1,0 +1,88 @@
+"""Admittance: integrate the robot impedance model into desired position and velocity (eq. 12).
+
+.. math:: m \\ddot x + c(t) \\dot x + k(t) x = f
+
+with ``x`` [m] measured from where the current movement started, ``f`` [N] the human force
+(zero-order hold over the control period) and classical fourth-order Runge-Kutta at the control
+period ``dt_s`` (the paper: 1 ms).  ``m = 0`` gives the first-order form ``c(t) x' + k(t) x = f``
+(then ``c(t)`` must stay > 0).
+
+Everything is plain Python floats: a numpy-array RK4 of this 2-state ODE costs ~10x more per tick
+(DESIGN.md section 4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+DampingStiffness = Callable[[float], tuple[float, float]]
+"""``t_s -> (damping [N s/m], stiffness [N/m])``, e.g. :meth:`ImpedanceLaw.damping_stiffness`."""
+
+
+class Admittance:
+    """RK4 admittance ``m x'' + c(t) x' + k(t) x = f`` stepped at a fixed period.
+
+    Attributes:
+        mass_kg: Virtual mass ``m`` [kg], >= 0.
+        dt_s: Control period [s].
+        x_m: Position relative to the movement origin [m].
+        v_mps: Velocity [m/s].
+        a_mps2: Acceleration at the end of the last step [m/s^2].
+        origin_m: Absolute position of the movement origin [m]; ``origin_m + x_m`` is the
+            absolute desired position.
+    """
+
+    def __init__(self, *, mass_kg: float, dt_s: float, origin_m: float = 0.0) -> None:
+        if mass_kg < 0:
+            raise ValueError(f"mass_kg must be >= 0, got {mass_kg}")
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s}")
+        self.mass_kg = float(mass_kg)
+        self.dt_s = float(dt_s)
+        self.origin_m = float(origin_m)
+        self.x_m = 0.0
+        self.v_mps = 0.0
+        self.a_mps2 = 0.0
+
+    @property
+    def position_m(self) -> float:
+        """Absolute desired position ``origin_m + x_m`` [m]."""
+        return self.origin_m + self.x_m
+
+    def rebase(self, origin_m: float) -> None:
+        """Measure ``x`` from a new origin [m] keeping the absolute position and the velocity."""
+        self.x_m += self.origin_m - origin_m
+        self.origin_m = float(origin_m)
+
+    def step(self, force_n: float, law: DampingStiffness, t_s: float) -> None:
+        """Advance one period under ``force_n`` [N] with the law evaluated from ``t_s`` [s].
+
+        ``law`` is evaluated at ``t_s``, ``t_s + dt/2`` and ``t_s + dt`` (the RK4 stages).
+        """
+        h = self.dt_s
+        c0, k0 = law(t_s)
+        c1, k1 = law(t_s + 0.5 * h)
+        c2, k2 = law(t_s + h)
+        x, v, m, f = self.x_m, self.v_mps, self.mass_kg, force_n
+        if m > 0.0:
+            # y = (x, v):  x' = v,  v' = (f - c v - k x) / m
+            a1 = (f - c0 * v - k0 * x) / m
+            xb, vb = x + 0.5 * h * v, v + 0.5 * h * a1
+            a2 = (f - c1 * vb - k1 * xb) / m
+            xc, vc = x + 0.5 * h * vb, v + 0.5 * h * a2
+            a3 = (f - c1 * vc - k1 * xc) / m
+            xd, vd = x + h * vc, v + h * a3
+            a4 = (f - c2 * vd - k2 * xd) / m
+            self.x_m = x + h / 6.0 * (v + 2.0 * vb + 2.0 * vc + vd)
+            self.v_mps = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+            self.a_mps2 = (f - c2 * self.v_mps - k2 * self.x_m) / m
+        else:
+            # First-order form: x' = (f - k x) / c
+            d1 = (f - k0 * x) / c0
+            d2 = (f - k1 * (x + 0.5 * h * d1)) / c1
+            d3 = (f - k1 * (x + 0.5 * h * d2)) / c1
+            d4 = (f - k2 * (x + h * d3)) / c2
+            self.x_m = x + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+            v_new = (f - k2 * self.x_m) / c2
+            self.a_mps2 = (v_new - v) / h
+            self.v_mps = v_new

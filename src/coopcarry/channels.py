@@ -1,0 +1,69 @@
+"""Column layout of the per-tick record and its mapping to .rrd entity paths (public contract).
+
+The loop writes one row per control tick into a preallocated ``(nstep, NCHAN)`` float64 array;
+:mod:`coopcarry.recording` sends it to Rerun column-wise in chunks and :mod:`coopcarry.rrd`
+reads it back.  Scalars are SI: m, m/s, m/s^2, N, N m, kg, N s/m, N/m.  ``NaN`` marks a signal
+that does not apply to the run (e.g. the robot's impedance while the robot leads).
+"""
+
+from __future__ import annotations
+
+# Column indices of the per-tick record.
+T = 0  # simulation time [s] (the time base)
+OBJ_X = 1  # object (carriage) position along world x [m]
+OBJ_V = 2  # object velocity [m/s]
+OBJ_A = 3  # object acceleration [m/s^2]
+REF_X = 4  # leader's intended minimum-jerk position [m]
+REF_V = 5  # leader's intended minimum-jerk velocity [m/s]
+CMD_X = 6  # motor position set-point [m]
+CMD_V = 7  # motor velocity set-point [m/s]
+MOTOR_F = 8  # motor force on the rail [N]
+FT0 = 9  # 6 columns: F/T sensor as measured (noise, bias), site frame: fx fy fz [N] tx ty tz [N m]
+F_HUMAN = 15  # human force along +x as the controller uses it [N]
+F_HUMAN_TRUE = 16  # true force of the hand on the handle along +x [N]
+IMP_M = 17  # robot virtual mass [kg]
+IMP_C = 18  # robot damping [N s/m]
+IMP_K = 19  # robot stiffness [N/m]
+CTRL_STATE = 20  # controller state: 0 rest, 1 move; robot leading: 2
+HAND_X = 21  # hand position [m]
+HAND_V = 22  # hand velocity [m/s]
+MUSCLE_F = 23  # net muscle force on the hand [N]
+HUMAN_EQ_X = 24  # leader's equilibrium position [m]
+TRUTH_M = 25  # follower arm ground truth: mass [kg]
+TRUTH_C = 26  # damping [N s/m]
+TRUTH_K = 27  # stiffness [N/m]
+TRUTH_X0 = 28  # position the stiffness acts about [m]
+ENC_X = 29  # object position as the encoder measures it (quantised) [m]
+NCHAN = 30
+
+#: Entity path -> first column and number of columns (one scalar series per column).
+SIGNALS: dict[str, tuple[int, int]] = {
+    "signals/object/position": (OBJ_X, 1),
+    "signals/object/velocity": (OBJ_V, 1),
+    "signals/object/acceleration": (OBJ_A, 1),
+    "signals/reference/position": (REF_X, 1),
+    "signals/reference/velocity": (REF_V, 1),
+    "signals/robot/command_position": (CMD_X, 1),
+    "signals/robot/command_velocity": (CMD_V, 1),
+    "signals/robot/motor_force": (MOTOR_F, 1),
+    "signals/robot/encoder_position": (ENC_X, 1),
+    "signals/force/sensor": (FT0, 6),
+    "signals/force/human": (F_HUMAN, 1),
+    "signals/force/human_true": (F_HUMAN_TRUE, 1),
+    "signals/impedance/mass": (IMP_M, 1),
+    "signals/impedance/damping": (IMP_C, 1),
+    "signals/impedance/stiffness": (IMP_K, 1),
+    "signals/controller/state": (CTRL_STATE, 1),
+    "signals/human/position": (HAND_X, 1),
+    "signals/human/velocity": (HAND_V, 1),
+    "signals/human/muscle_force": (MUSCLE_F, 1),
+    "signals/human/equilibrium_position": (HUMAN_EQ_X, 1),
+    "signals/human/truth/mass": (TRUTH_M, 1),
+    "signals/human/truth/damping": (TRUTH_C, 1),
+    "signals/human/truth/stiffness": (TRUTH_K, 1),
+    "signals/human/truth/origin": (TRUTH_X0, 1),
+}
+
+TIMELINE = "sim_time"
+EVENTS = "events"
+WORLD = "world"

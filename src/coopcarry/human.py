@@ -1,0 +1,153 @@
+"""Simulated human arm: muscle-like force laws for the leader and follower roles (pure Python).
+
+The MuJoCo shell applies the returned force to the ``hand`` body through the ``muscle`` actuator;
+the hand's own mass supplies the inertial term.  Sign: forces along world +x (towards the human).
+
+Leader (Experiment 2), an equilibrium-point arm (Flash 1987)::
+
+    u      = k_h (x_eq - x) + c_h (v_eq - v) + f_ff + noise (spring-damper, feedforward, noise)
+    f      = clip(activation(u), -f_max, f_max)             (tau_a f' = u - f)
+
+The leader's spring-damper stands for intrinsic muscle impedance, which acts without a reaction
+delay (a 0.1-0.2 s delay inside this loop would be a delayed reflex and makes it unstable); the
+subject's ``reaction_delay_s`` is used by the follower, which has to feel a movement first.
+
+with ``x_eq`` the human's planned minimum-jerk movement.  ``f_ff`` is an internal model of the
+load the human expects to move: none, a constant mass + damping, or the robot's own law
+(a perfectly adapted partner), so the paper's hypothesis can be tested rather than assumed.
+
+Follower (Experiment 1), a passive arm with known, time-varying impedance::
+
+    f = -(c(t) v + k(t) (x - x_start)) + noise
+
+with the schedule clock started ``reaction_delay_s`` after the felt onset (hand speed above a
+threshold).  Together with the hand mass ``m`` the arm's force on the handle is
+``-(m a + c(t) v + k(t)(x - x_start))``: eq. 9 with ``f`` the force acting on the arm.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .filters import first_order_alpha
+from .impedance import ExponentialLaw, ImpedanceLaw
+from .subjects import Subject
+
+
+class LeaderArm:
+    """Equilibrium-point arm following precomputed equilibrium samples.
+
+    Args:
+        subject: Subject parameters.
+        x_eq_m: Equilibrium position per control tick [m], shape ``(nstep,)``.
+        v_eq_mps: Equilibrium velocity per tick [m/s], shape ``(nstep,)``.
+        f_ff_n: Feedforward force per tick [N], shape ``(nstep,)``.
+        noise_n: Motor noise per tick [N], shape ``(nstep,)`` (already scaled).
+        dt_s: Control period [s].
+    """
+
+    def __init__(
+        self,
+        *,
+        subject: Subject,
+        x_eq_m: np.ndarray,
+        v_eq_mps: np.ndarray,
+        f_ff_n: np.ndarray,
+        noise_n: np.ndarray,
+        dt_s: float,
+    ) -> None:
+        self.k = subject.stiffness_npm
+        self.c = subject.damping_nspm
+        self.f_max = subject.max_force_n
+        self.alpha = first_order_alpha(time_constant_s=subject.activation_tau_s, dt_s=dt_s)
+        self.x_eq = x_eq_m.tolist()  # lists: per-tick indexing of floats is faster than numpy
+        self.v_eq = v_eq_mps.tolist()
+        self.f_ff = f_ff_n.tolist()
+        self.noise = noise_n.tolist()
+        self.force_n = 0.0
+        self.command_n = 0.0
+
+    def step(self, i: int, x_m: float, v_mps: float) -> float:
+        """Force on the hand [N] for tick ``i`` given hand position [m] and velocity [m/s]."""
+        u = self.k * (self.x_eq[i] - x_m) + self.c * (self.v_eq[i] - v_mps) + self.f_ff[i]
+        self.command_n = u
+        f = self.force_n + self.alpha * (u + self.noise[i] - self.force_n)
+        f_max = self.f_max
+        self.force_n = f_max if f > f_max else (-f_max if f < -f_max else f)
+        return self.force_n
+
+
+class FollowerArm:
+    """Passive arm with a time-varying impedance restarted at each felt movement onset.
+
+    Args:
+        subject: Subject parameters (``follower_*``, ``reaction_delay_s``).
+        noise_n: Motor noise per tick [N], shape ``(nstep,)``.
+        dt_s: Control period [s].
+        onset_velocity_mps: Hand speed above which a movement is felt [m/s].
+        end_hold_s: Time below that speed after which the arm is back at rest [s].
+        start_m: Initial hand position [m].
+    """
+
+    REST, DELAY, MOVE = 0, 1, 2
+
+    def __init__(
+        self,
+        *,
+        subject: Subject,
+        noise_n: np.ndarray,
+        dt_s: float,
+        onset_velocity_mps: float,
+        end_hold_s: float,
+        start_m: float,
+    ) -> None:
+        self.schedule: ImpedanceLaw = ExponentialLaw(
+            c0_nspm=subject.follower_c0_nspm,
+            c_inf_nspm=subject.follower_c_inf_nspm,
+            k0_npm=subject.follower_k0_npm,
+            k_inf_npm=subject.follower_k_inf_npm,
+            tau_s=subject.follower_tau_s,
+        )
+        self.mass_kg = subject.hand_mass_kg
+        self.noise = noise_n.tolist()
+        self.dt_s = dt_s
+        self.delay_s = subject.reaction_delay_s
+        self.v_on = onset_velocity_mps
+        self.end_ticks = max(1, round(end_hold_s / dt_s))
+        self.f_max = subject.max_force_n
+        self.state = self.REST
+        self.x_start_m = start_m
+        self.t_felt_s = 0.0
+        self._quiet = 0
+        c0, k0 = self.schedule.damping_stiffness(0.0)
+        self.damping_nspm = c0
+        self.stiffness_npm = k0
+        self.clock_s = 0.0
+        self.force_n = 0.0
+
+    def step(self, i: int, t_s: float, x_m: float, v_mps: float) -> float:
+        """Muscle force on the hand [N] at tick ``i``, time ``t_s`` and hand state (x, v)."""
+        speed = abs(v_mps)
+        if self.state == self.REST:
+            if speed > self.v_on:
+                self.state = self.DELAY
+                self.t_felt_s = t_s
+        if self.state == self.DELAY and t_s - self.t_felt_s >= self.delay_s - 1e-12:
+            self.state = self.MOVE
+            self.t_felt_s = t_s
+        if self.state == self.MOVE:
+            self.clock_s = t_s - self.t_felt_s
+            self._quiet = self._quiet + 1 if speed < self.v_on else 0
+            if self._quiet >= self.end_ticks:
+                self.state = self.REST
+                self.x_start_m = x_m
+                self._quiet = 0
+                self.clock_s = 0.0
+        else:
+            self.clock_s = 0.0
+        c, k = self.schedule.damping_stiffness(self.clock_s)
+        self.damping_nspm, self.stiffness_npm = c, k
+        f = -(c * v_mps + k * (x_m - self.x_start_m)) + self.noise[i]
+        f_max = self.f_max
+        self.force_n = f_max if f > f_max else (-f_max if f < -f_max else f)
+        return self.force_n

@@ -1,0 +1,177 @@
+"""The MuJoCo scene: load ``models/carry.xml``, apply scenario values, resolve ids once.
+
+Only this module, :mod:`coopcarry.simulation` and :mod:`coopcarry.recording` touch MuJoCo or
+Rerun.  Names resolved here are the public MJCF contract (DESIGN.md section 7).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ._resources import models_dir
+from .errors import SceneError
+
+#: MJCF names the testbed relies on, by element kind.
+REQUIRED_NAMES: dict[str, tuple[str, ...]] = {
+    "joint": ("rail", "arm", "grip"),
+    "body": ("carriage", "handle", "hand", "palm", "object"),
+    "actuator": ("motor", "muscle"),
+    "site": ("ft_site", "grip_site"),
+    "sensor": ("ft_force", "ft_torque"),
+}
+
+_OBJ = {
+    "joint": mujoco.mjtObj.mjOBJ_JOINT,
+    "body": mujoco.mjtObj.mjOBJ_BODY,
+    "actuator": mujoco.mjtObj.mjOBJ_ACTUATOR,
+    "site": mujoco.mjtObj.mjOBJ_SITE,
+    "sensor": mujoco.mjtObj.mjOBJ_SENSOR,
+}
+
+
+@dataclass
+class Scene:
+    """A compiled scene with the addresses the loop needs.
+
+    Attributes:
+        model / data: MuJoCo model and data.
+        rail_qpos / rail_qvel: Address of the carriage position [m] / velocity [m/s].
+        arm_qpos / arm_qvel: Address of the hand position [m] / velocity [m/s].
+        grip_qpos: Address of the palm deflection relative to the hand [m].
+        motor_ctrl: First of the motor's two ctrl slots (``[x_des, v_des]``).
+        muscle_ctrl: ctrl slot of the human's net muscle force [N].
+        motor_actuator: Actuator id of the motor (for ``actuator_force``).
+        ft_force_adr / ft_torque_adr: sensordata address of the 3 force / 3 torque axes.
+        handle_mass_kg: Mass of the sensor's child subtree (the handle) [kg].
+        hand_mass_kg: Mass of the hand plus palm [kg] (the arm's effective mass).
+        rail_range_m: Travel limits of the carriage [m].
+        motor_force_limit_n: Motor force limit [N].
+        site_rotation: Rotation of ``ft_site`` in the world, shape ``(3, 3)`` (site -> world).
+    """
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    rail_qpos: int
+    rail_qvel: int
+    arm_qpos: int
+    arm_qvel: int
+    grip_qpos: int
+    motor_ctrl: int
+    muscle_ctrl: int
+    motor_actuator: int
+    ft_force_adr: int
+    ft_torque_adr: int
+    handle_mass_kg: float
+    hand_mass_kg: float
+    rail_range_m: tuple[float, float]
+    motor_force_limit_n: float
+    site_rotation: np.ndarray
+
+    @property
+    def timestep_s(self) -> float:
+        """Physics time step [s]."""
+        return float(self.model.opt.timestep)
+
+
+def resolve_model_path(name: str, *, relative_to: Path | None = None) -> Path:
+    """Find an MJCF file: absolute, next to the scenario file, or among the bundled models."""
+    p = Path(name)
+    if p.is_absolute():
+        return p
+    if relative_to is not None and (relative_to / p).is_file():
+        return relative_to / p
+    return models_dir() / p
+
+
+def load_scene(
+    path: Path,
+    *,
+    object_mass_kg: float,
+    hand_mass_kg: float,
+    grip_stiffness_npm: float,
+    grip_damping_nspm: float,
+) -> Scene:
+    """Compile the scene with the scenario's masses and grip, then resolve every address.
+
+    Args:
+        path: MJCF file.
+        object_mass_kg: Mass of the carried object body ``object`` [kg].
+        hand_mass_kg: Effective mass of the hand (geom ``hand_geom``) [kg].
+        grip_stiffness_npm: Palm compliance stiffness (joint ``grip``) [N/m].
+        grip_damping_nspm: Palm compliance damping (joint ``grip``) [N s/m].
+
+    Raises:
+        SceneError: The file does not compile or lacks a required name.
+    """
+    try:
+        spec = mujoco.MjSpec.from_file(str(path))
+    except Exception as exc:  # mujoco raises ValueError with the parser's message
+        raise SceneError(f"{path}: cannot load MJCF: {exc}") from None
+    for geom, mass in (("object_geom", object_mass_kg), ("hand_geom", hand_mass_kg)):
+        g = spec.geom(geom)
+        if g is None:
+            raise SceneError(f"{path}: geom {geom!r} missing (needed to set its mass)")
+        g.mass = float(mass)
+    grip = spec.joint("grip")
+    if grip is None:
+        raise SceneError(f"{path}: joint 'grip' missing")
+    grip.stiffness = np.array([grip_stiffness_npm, 0.0, 0.0])
+    grip.damping = np.array([grip_damping_nspm, 0.0, 0.0])
+    try:
+        model = spec.compile()
+    except Exception as exc:
+        raise SceneError(f"{path}: does not compile: {exc}") from None
+    data = mujoco.MjData(model)
+
+    ids: dict[tuple[str, str], int] = {}
+    for kind, names in REQUIRED_NAMES.items():
+        for name in names:
+            i = mujoco.mj_name2id(model, _OBJ[kind], name)
+            if i < 0:
+                raise SceneError(f"{path}: {kind} {name!r} missing (required: {', '.join(names)})")
+            ids[kind, name] = i
+
+    def qpos(j: str) -> int:
+        return int(model.jnt_qposadr[ids["joint", j]])
+
+    def qvel(j: str) -> int:
+        return int(model.jnt_dofadr[ids["joint", j]])
+
+    motor = ids["actuator", "motor"]
+    if model.actuator_trnid[motor, 0] != ids["joint", "rail"]:
+        raise SceneError(f"{path}: actuator 'motor' must act on joint 'rail'")
+    if model.sensor_objid[ids["sensor", "ft_force"]] != ids["site", "ft_site"]:
+        raise SceneError(f"{path}: sensor 'ft_force' must be at site 'ft_site'")
+    handle = ids["body", "handle"]
+    hand, palm = ids["body", "hand"], ids["body", "palm"]
+    mujoco.mj_resetData(model, data)
+    mujoco.mj_forward(model, data)
+    rng = model.jnt_range[ids["joint", "rail"]]
+    return Scene(
+        model=model,
+        data=data,
+        rail_qpos=qpos("rail"),
+        rail_qvel=qvel("rail"),
+        arm_qpos=qpos("arm"),
+        arm_qvel=qvel("arm"),
+        grip_qpos=qpos("grip"),
+        motor_ctrl=int(model.actuator_ctrladr[motor]),
+        muscle_ctrl=int(model.actuator_ctrladr[ids["actuator", "muscle"]]),
+        motor_actuator=motor,
+        ft_force_adr=int(model.sensor_adr[ids["sensor", "ft_force"]]),
+        ft_torque_adr=int(model.sensor_adr[ids["sensor", "ft_torque"]]),
+        handle_mass_kg=float(model.body_subtreemass[handle]),
+        hand_mass_kg=float(model.body_mass[hand] + model.body_mass[palm]),
+        rail_range_m=(float(rng[0]), float(rng[1])),
+        motor_force_limit_n=float(np.max(np.abs(model.actuator_forcerange[motor]))),
+        site_rotation=data.site_xmat[ids["site", "ft_site"]].reshape(3, 3).copy(),
+    )
+
+
+def warning_count(data: mujoco.MjData) -> int:
+    """Total number of MuJoCo warnings raised so far in ``data``."""
+    return int(sum(w.number for w in data.warning))
