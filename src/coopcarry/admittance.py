@@ -51,8 +51,9 @@ class Admittance:
 
     def rebase(self, origin_m: float) -> None:
         """Measure ``x`` from a new origin [m] keeping the absolute position and the velocity."""
-        self.x_m += self.origin_m - origin_m
+        position = self.origin_m + self.x_m
         self.origin_m = float(origin_m)
+        self.x_m = position - self.origin_m  # exactly 0 when rebased to the current position
 
     def step(self, force_n: float, law: DampingStiffness, t_s: float) -> None:
         """Advance one period under ``force_n`` [N] with the law evaluated from ``t_s`` [s].

@@ -99,8 +99,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     r.add_argument("--out", required=True, help="run folder to write")
     r.add_argument("--seed", type=int, help="replace the scenario's seed")
-    r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario key (dotted path, TOML value; bare word = string)")  # fmt: skip
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key (dotted path, TOML value; bare word = string)",
+    )
     r.set_defaults(func=_cmd_run)
     v = sub.add_parser("validate", help="check scenario files against the schema")
     v.add_argument("files", nargs="+")

@@ -21,7 +21,8 @@ Follower (Experiment 1), a passive arm with known, time-varying impedance::
     f = -(c(t) v + k(t) (x - x_start)) + noise
 
 with the schedule clock started ``reaction_delay_s`` after the felt onset (hand speed above a
-threshold).  Together with the hand mass ``m`` the arm's force on the handle is
+threshold) and the schedule's final (low) values at rest.  Together with the hand mass ``m``
+the arm's force on the handle is
 ``-(m a + c(t) v + k(t)(x - x_start))``: eq. 9 with ``f`` the force acting on the arm.
 """
 
@@ -80,12 +81,20 @@ class LeaderArm:
 class FollowerArm:
     """Passive arm with a time-varying impedance restarted at each felt movement onset.
 
+    States: ``REST`` (impedance at the schedule's final values, the stiffness origin relaxing
+    towards the hand with time constant ``rest_origin_tau_s`` so a new movement starts without a
+    force step), ``DELAY`` (movement felt: the origin is set to the hand position; impedance still
+    at rest values for ``reaction_delay_s``), ``MOVE`` (schedule clock running from 0).  The
+    movement ends when the hand speed stays below half the onset speed for ``end_hold_s``
+    (hysteresis, so the end of one movement is not felt as the start of the next).
+
     Args:
-        subject: Subject parameters (``follower_*``, ``reaction_delay_s``).
+        subject: Subject parameters (``follower_*``, ``reaction_delay_s``, ``hand_mass_kg``).
         noise_n: Motor noise per tick [N], shape ``(nstep,)``.
         dt_s: Control period [s].
         onset_velocity_mps: Hand speed above which a movement is felt [m/s].
-        end_hold_s: Time below that speed after which the arm is back at rest [s].
+        end_hold_s: Time below half that speed after which the arm is back at rest [s].
+        rest_origin_tau_s: Time constant of the stiffness origin following the hand at rest [s].
         start_m: Initial hand position [m].
     """
 
@@ -99,6 +108,7 @@ class FollowerArm:
         dt_s: float,
         onset_velocity_mps: float,
         end_hold_s: float,
+        rest_origin_tau_s: float,
         start_m: float,
     ) -> None:
         self.schedule: ImpedanceLaw = ExponentialLaw(
@@ -114,38 +124,50 @@ class FollowerArm:
         self.delay_s = subject.reaction_delay_s
         self.v_on = onset_velocity_mps
         self.end_ticks = max(1, round(end_hold_s / dt_s))
+        self.origin_alpha = first_order_alpha(time_constant_s=rest_origin_tau_s, dt_s=dt_s)
         self.f_max = subject.max_force_n
+        self.rest_c = subject.follower_c_inf_nspm
+        self.rest_k = subject.follower_k_inf_npm
         self.state = self.REST
         self.x_start_m = start_m
-        self.t_felt_s = 0.0
+        self.t_mark_s = 0.0
         self._quiet = 0
-        c0, k0 = self.schedule.damping_stiffness(0.0)
-        self.damping_nspm = c0
-        self.stiffness_npm = k0
+        self.damping_nspm = self.rest_c
+        self.stiffness_npm = self.rest_k
         self.clock_s = 0.0
         self.force_n = 0.0
+        #: ``(time_s, kind, position_m)``: movement felt, schedule clock started, back at rest.
+        self.events: list[tuple[float, str, float]] = []
 
     def step(self, i: int, t_s: float, x_m: float, v_mps: float) -> float:
         """Muscle force on the hand [N] at tick ``i``, time ``t_s`` and hand state (x, v)."""
         speed = abs(v_mps)
-        if self.state == self.REST:
+        state = self.state
+        if state == self.REST:
             if speed > self.v_on:
-                self.state = self.DELAY
-                self.t_felt_s = t_s
-        if self.state == self.DELAY and t_s - self.t_felt_s >= self.delay_s - 1e-12:
-            self.state = self.MOVE
-            self.t_felt_s = t_s
-        if self.state == self.MOVE:
-            self.clock_s = t_s - self.t_felt_s
-            self._quiet = self._quiet + 1 if speed < self.v_on else 0
-            if self._quiet >= self.end_ticks:
-                self.state = self.REST
+                state = self.DELAY
+                self.t_mark_s = t_s
                 self.x_start_m = x_m
+                self.events.append((t_s, "human felt onset", x_m))
+            else:
+                self.x_start_m += self.origin_alpha * (x_m - self.x_start_m)
+        if state == self.DELAY and t_s - self.t_mark_s >= self.delay_s - 1e-12:
+            state = self.MOVE
+            self.t_mark_s = t_s
+            self.events.append((t_s, "human schedule clock started", x_m))
+        if state == self.MOVE:
+            self._quiet = self._quiet + 1 if speed < 0.5 * self.v_on else 0
+            if self._quiet >= self.end_ticks:
+                state = self.REST
                 self._quiet = 0
-                self.clock_s = 0.0
+                self.events.append((t_s, "human back at rest", x_m))
+        self.state = state
+        if state == self.MOVE:
+            self.clock_s = t_s - self.t_mark_s
+            c, k = self.schedule.damping_stiffness(self.clock_s)
         else:
             self.clock_s = 0.0
-        c, k = self.schedule.damping_stiffness(self.clock_s)
+            c, k = self.rest_c, self.rest_k
         self.damping_nspm, self.stiffness_npm = c, k
         f = -(c * v_mps + k * (x_m - self.x_start_m)) + self.noise[i]
         f_max = self.f_max

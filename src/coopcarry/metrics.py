@@ -6,12 +6,12 @@ Definitions (public contract, DESIGN.md section 7):
   the reference being the leader's intended minimum-jerk plan; ``summary.position_rmse_m`` the
   same for position.
 * Per movement ``k`` (window: from the planned start to the next planned start, or the end of
-  the record): measured onset and offset where the object's speed crosses 5 % of the planned
-  peak speed, extrapolated to the start/end of a minimum-jerk profile (a minimum-jerk movement
-  is at 5 % of its peak speed at ``tau = 0.0597`` and ``1 - 0.0597``); amplitude (displacement
-  between onset and offset), duration, RMS velocity error normalised by the planned peak speed
-  against (a) the intended movement and (b) the minimum-jerk profile fitted to the measured
-  amplitude, onset and duration (the paper's comparison of shapes), peak-velocity ratio, the
+  the record): measured onset and offset where the object's speed crosses 5 % of its own peak
+  speed in the movement's direction, extrapolated to the start/end of a minimum-jerk profile
+  (a minimum-jerk movement is at 5 % of its peak speed at ``tau = 0.0597`` and
+  ``1 - 0.0597``); amplitude (displacement between onset and offset), duration, RMS velocity
+  error normalised by the planned peak speed against (a) the intended movement and (b) the
+  minimum-jerk profile fitted to the measured amplitude, onset and duration (the paper's comparison of shapes), peak-velocity ratio, the
   human's work on the object and the peak human force.
 """
 
@@ -25,7 +25,7 @@ import numpy as np
 from .trajectory import MovementPlan, minimum_jerk
 
 SPEED_FRACTION = 0.05
-"""Onset/offset threshold as a fraction of the planned peak speed."""
+"""Onset/offset threshold as a fraction of the movement's measured peak speed."""
 
 #: ``tau`` at which a minimum-jerk speed profile is at SPEED_FRACTION of its peak:
 #: root of 16 tau^2 (1 - tau)^2 = SPEED_FRACTION on (0, 0.5).
@@ -82,12 +82,12 @@ def movement_metrics(
         entry["velocity_rms_error_intended"] = rms(v_win - ref_v_mps[win]) / peak_ref
         sign = 1.0 if mv.amplitude_m >= 0 else -1.0
         idx = np.flatnonzero(search)
-        moving = sign * object_v_mps[idx] > SPEED_FRACTION * peak_ref
         signed_peak = float(np.max(sign * v_win))
+        moving = sign * object_v_mps[idx] > SPEED_FRACTION * max(signed_peak, 0.0)
         entry["peak_velocity_ratio"] = signed_peak / peak_ref
         entry["human_work_j"] = float(np.sum(human_force_n[win] * v_win) * dt)
         entry["peak_human_force_n"] = float(np.max(np.abs(human_force_n[win])))
-        if moving.any():
+        if signed_peak > 0.0 and moving.any():
             i_on, i_off = (
                 int(idx[np.argmax(moving)]),
                 int(idx[len(moving) - 1 - np.argmax(moving[::-1])]),
@@ -99,8 +99,9 @@ def movement_metrics(
             i0 = int(np.clip(np.searchsorted(time_s, onset), 0, time_s.size - 1))
             i1 = int(np.clip(np.searchsorted(time_s, onset + duration), 0, time_s.size - 1))
             amplitude = float(object_x_m[i1] - object_x_m[i0])
-            entry.update(onset_s=onset, offset_s=onset + duration, duration_s=duration,
-                         amplitude_m=amplitude)  # fmt: skip
+            entry.update(
+                onset_s=onset, offset_s=onset + duration, duration_s=duration, amplitude_m=amplitude
+            )
             if duration > 0 and amplitude != 0.0:
                 fit = (time_s >= onset) & (time_s <= onset + duration)
                 _, v_fit, _ = minimum_jerk(

@@ -49,19 +49,50 @@ class Recorder:
         # Geometry mirrors models/carry.xml (visual only; poses come from the simulation).
         log = self.rec.log
         log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        log("world/rail", rr.Boxes3D(centers=[[0, 0, 0.38]], half_sizes=[[0.45, 0.03, 0.01]],
-            colors=[[100, 100, 115]], fill_mode="solid"), static=True)  # fmt: skip
-        log("world/carriage/body", rr.Boxes3D(half_sizes=[[0.06, 0.05, 0.02]],
-            colors=[[50, 75, 150]], fill_mode="solid"), static=True)  # fmt: skip
-        log("world/carriage/object", rr.Boxes3D(centers=[[0, 0.12, 0.04]],
-            half_sizes=[[0.08, 0.06, 0.04]], colors=[[205, 155, 75]], fill_mode="solid"),
-            static=True)  # fmt: skip
-        log("world/carriage/handle", rr.Capsules3D(lengths=[0.18], radii=[0.015],
-            translations=[[0, 0, 0.03]], colors=[[50, 50, 50]]), static=True)  # fmt: skip
-        log("world/carriage/ft_site", rr.Points3D([[0, 0, 0.02]], radii=[0.012],
-            colors=[[255, 0, 0]]), static=True)  # fmt: skip
-        log("world/hand/sphere", rr.Ellipsoids3D(half_sizes=[[0.035, 0.035, 0.035]],
-            colors=[[230, 180, 150]], fill_mode="solid"), static=True)  # fmt: skip
+        log(
+            "world/rail",
+            rr.Boxes3D(
+                centers=[[0, 0, 0.38]],
+                half_sizes=[[0.45, 0.03, 0.01]],
+                colors=[[100, 100, 115]],
+                fill_mode="solid",
+            ),
+            static=True,
+        )
+        log(
+            "world/carriage/body",
+            rr.Boxes3D(half_sizes=[[0.06, 0.05, 0.02]], colors=[[50, 75, 150]], fill_mode="solid"),
+            static=True,
+        )
+        log(
+            "world/carriage/object",
+            rr.Boxes3D(
+                centers=[[0, 0.12, 0.04]],
+                half_sizes=[[0.08, 0.06, 0.04]],
+                colors=[[205, 155, 75]],
+                fill_mode="solid",
+            ),
+            static=True,
+        )
+        log(
+            "world/carriage/handle",
+            rr.Capsules3D(
+                lengths=[0.18], radii=[0.015], translations=[[0, 0, 0.03]], colors=[[50, 50, 50]]
+            ),
+            static=True,
+        )
+        log(
+            "world/carriage/ft_site",
+            rr.Points3D([[0, 0, 0.02]], radii=[0.012], colors=[[255, 0, 0]]),
+            static=True,
+        )
+        log(
+            "world/hand/sphere",
+            rr.Ellipsoids3D(
+                half_sizes=[[0.035, 0.035, 0.035]], colors=[[230, 180, 150]], fill_mode="solid"
+            ),
+            static=True,
+        )
 
     def send(self, buf: np.ndarray, end: int) -> None:
         """Send rows ``[sent, end)`` of the per-tick record ``buf``."""
@@ -82,10 +113,14 @@ class Recorder:
             zeros = np.zeros(rows.size)
             carriage = np.column_stack([sub[:, ch.OBJ_X], zeros, np.full(rows.size, 0.4)])
             hand = np.column_stack([sub[:, ch.HAND_X], zeros, np.full(rows.size, 0.57)])
-            self.rec.send_columns("world/carriage", indexes=[t_world],
-                                  columns=rr.Transform3D.columns(translation=carriage))  # fmt: skip
-            self.rec.send_columns("world/hand", indexes=[t_world],
-                                  columns=rr.Transform3D.columns(translation=hand))  # fmt: skip
+            self.rec.send_columns(
+                "world/carriage",
+                indexes=[t_world],
+                columns=rr.Transform3D.columns(translation=carriage),
+            )
+            self.rec.send_columns(
+                "world/hand", indexes=[t_world], columns=rr.Transform3D.columns(translation=hand)
+            )
         self.sent = end
 
     def events(self, events: list[tuple[float, str, str]]) -> None:

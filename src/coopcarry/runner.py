@@ -86,12 +86,22 @@ def execute(loaded: LoadedScenario, out_dir: Path) -> RunOutcome:
         recording_id=f"{digest}:{sc['seed']}",
         world_every=round(1.0 / (sc["log"]["world_rate_hz"] * sim.dt_s)),
     )
-    recorder.property("scenario", name=sc["name"], seed=sc["seed"], sha256=digest,
-                      toml=to_toml(sc), source=str(loaded.path))  # fmt: skip
+    recorder.property(
+        "scenario",
+        name=sc["name"],
+        seed=sc["seed"],
+        sha256=digest,
+        toml=to_toml(sc),
+        source=str(loaded.path),
+    )
     recorder.property("versions", **vers)
     recorder.property("subject", **sim.subject.as_dict())
-    recorder.property("run", control_period_s=sim.dt_s, leader=sc["plan"]["leader"],
-                      law=sc["robot"]["impedance"]["law"])  # fmt: skip
+    recorder.property(
+        "run",
+        control_period_s=sim.dt_s,
+        leader=sc["plan"]["leader"],
+        law=sc["robot"]["impedance"]["law"],
+    )
     t0 = time.perf_counter()
     try:
         result = sim.run(recorder)

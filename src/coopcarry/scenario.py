@@ -69,8 +69,14 @@ def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = 
     return check
 
 
-def _f(default: Any, lo: float | None = None, hi: float | None = None, *, open_lo: bool = False,
-       doc: str = "") -> Field:  # fmt: skip
+def _f(
+    default: Any,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    open_lo: bool = False,
+    doc: str = "",
+) -> Field:
     return Field("float", default, check=_range(lo, hi, lo_open=open_lo), doc=doc)
 
 
@@ -160,6 +166,7 @@ SCHEMA: dict[str, Any] = {
         "follower": {
             "onset_velocity_mps": _f(0.005, 0.0, open_lo=True),
             "end_hold_s": _f(0.2, 0.0),
+            "rest_origin_tau_s": _f(0.2, 0.0),
         },
         "feedforward": {
             "model": Field("str", "none", choices=("none", "constant", "robot_law")),
@@ -182,8 +189,13 @@ SCHEMA: dict[str, Any] = {
 
 
 def _type_name(kind: str) -> str:
-    return {"float": "a number", "int": "an integer", "str": "a string", "bool": "true or false",
-            "floats": "a list of numbers"}[kind]  # fmt: skip
+    return {
+        "float": "a number",
+        "int": "an integer",
+        "str": "a string",
+        "bool": "true or false",
+        "floats": "a list of numbers",
+    }[kind]
 
 
 def _coerce(src: str, key: str, spec: Field, value: Any) -> Any:

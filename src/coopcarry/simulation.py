@@ -144,8 +144,15 @@ class Simulation:
                 f_ff[window] += c * v_ref[window] + k * (x_ref[window] - mv.start_m)
         else:
             f_ff = np.zeros(n)
-        return {"t": t, "x_ref": x_ref, "v_ref": v_ref, "a_ref": a_ref, "ft_noise": ft_noise,
-                "motor_noise": motor_noise, "f_ff": f_ff}  # fmt: skip
+        return {
+            "t": t,
+            "x_ref": x_ref,
+            "v_ref": v_ref,
+            "a_ref": a_ref,
+            "ft_noise": ft_noise,
+            "motor_noise": motor_noise,
+            "f_ff": f_ff,
+        }
 
     def run(self, recorder: Any = None) -> RunResult:
         """Run the scenario; with a ``recorder`` stream chunks to it while simulating.
@@ -203,6 +210,7 @@ class Simulation:
                 dt_s=dt,
                 onset_velocity_mps=fol["onset_velocity_mps"],
                 end_hold_s=fol["end_hold_s"],
+                rest_origin_tau_s=fol["rest_origin_tau_s"],
                 start_m=x0,
             )
 
@@ -243,7 +251,7 @@ class Simulation:
             for i in range(n):
                 t = t_list[i]
                 # ---- sense (sensor data of the pre-step state: one-tick delay) -------------
-                fx_w = r00 * sd[fa] + r01 * sd[fa + 1] + r02 * sd[fa + 2]
+                fx_w = r00 * float(sd[fa]) + r01 * float(sd[fa + 1]) + r02 * float(sd[fa + 2])
                 ft_raw[i, :3] = sd[fa : fa + 3]
                 ft_raw[i, 3:] = sd[ta : ta + 3]
                 f_lp += alpha * (fx_w + bias + noise_xw[i] - f_lp)
@@ -276,6 +284,9 @@ class Simulation:
                     f_m = arm.step(i, t, x_hand, v_hand)  # type: ignore[call-arg]
                     eq = nan
                     tc, tk, tx0 = arm.damping_nspm, arm.stiffness_npm, arm.x_start_m  # type: ignore[union-attr]
+                # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that.
+                if not abs(x_cmd) + abs(v_cmd) + abs(f_m) < 1e9:  # also catches NaN
+                    raise FloatingPointError("non-finite or huge motor set-point or muscle force")
                 ctrlv[mu] = f_m
                 # ---- physics ----------------------------------------------------------------
                 step(m, d, nsub)
@@ -283,11 +294,37 @@ class Simulation:
                 a_obj = float(qacc[rv])
                 enc = round(x_obj / res) * res if res > 0 else x_obj
                 buf[i] = (
-                    t, x_obj, v_obj, a_obj, x_ref[i], v_ref[i], x_cmd, v_cmd,
-                    float(act_force[ma]), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-                    f_h, -fx_w + m_handle * a_obj, imp_m, imp_c, imp_k, state,
-                    x_hand, v_hand, f_m, eq, truth_m, tc, tk, tx0, enc,
-                )  # fmt: skip
+                    t,
+                    x_obj,
+                    v_obj,
+                    a_obj,
+                    x_ref[i],
+                    v_ref[i],
+                    x_cmd,
+                    v_cmd,
+                    float(act_force[ma]),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    f_h,
+                    -fx_w + m_handle * a_obj,
+                    imp_m,
+                    imp_c,
+                    imp_k,
+                    state,
+                    x_hand,
+                    v_hand,
+                    f_m,
+                    eq,
+                    truth_m,
+                    tc,
+                    tk,
+                    tx0,
+                    enc,
+                )
                 if (i + 1) % chunk == 0 or i == n - 1:
                     fault = self._check(buf, i_done, i + 1, d, warn0)
                     if fault is not None:
@@ -297,14 +334,17 @@ class Simulation:
                         self._finish_ft(buf, ft_raw, noise6, bias, r0, i_done)
                         recorder.send(buf, i_done)
         except (ArithmeticError, ValueError) as exc:
-            fault = RunFault(f"{type(exc).__name__}: {exc}", t_list[min(i_done, n - 1)])
+            # Rows before tick i are complete; tick i itself is not recorded.
+            fault = RunFault(f"{type(exc).__name__}: {exc} (unstable?)", t_list[i])
+            buf[i:] = np.nan
 
         nrows = n if fault is None else self._fault_row(buf, i_done, n)
         self._finish_ft(buf, ft_raw, noise6, bias, r0, nrows)
         record = buf[:nrows]
         if recorder is not None:
             recorder.send(buf, nrows)
-        events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m") for t_e, kind, x_e in ctrl.events]
+        raw = ctrl.events + (arm.events if isinstance(arm, FollowerArm) else [])
+        events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m") for t_e, kind, x_e in raw]
         events += self._limit_events(record)
         if fault is not None:
             events.append((fault.sim_time_s, "ERROR", str(fault)))
@@ -312,8 +352,14 @@ class Simulation:
 
     # ------------------------------------------------------------------------------------------
     @staticmethod
-    def _finish_ft(buf: np.ndarray, ft_raw: np.ndarray, noise6: np.ndarray, bias: float,
-                   r0: np.ndarray, end: int) -> None:  # fmt: skip
+    def _finish_ft(
+        buf: np.ndarray,
+        ft_raw: np.ndarray,
+        noise6: np.ndarray,
+        bias: float,
+        r0: np.ndarray,
+        end: int,
+    ) -> None:
         """Fill the measured 6-axis F/T columns (raw + noise + bias) up to row ``end``."""
         meas = ft_raw[:end] + noise6[:end]
         # The bias is declared along the motion axis (world x); express it in the site frame.

@@ -1,0 +1,93 @@
+"""The 1 kHz loop: determinism, ground truth of the follower arm, faults."""
+
+import json
+
+import numpy as np
+import pytest
+
+from coopcarry import channels as ch
+from coopcarry.runner import execute
+from coopcarry.scenario import load
+from coopcarry.simulation import Simulation
+
+from ..conftest import SCENARIOS
+
+
+def _run(name, overrides=(), seed=None):
+    sc = load(SCENARIOS / f"{name}.toml", overrides=list(overrides), seed=seed).scenario
+    return Simulation(sc).run()
+
+
+def test_same_seed_is_bit_identical_and_another_seed_differs(tmp_path):
+    a = execute(load(SCENARIOS / "exp2_proposed.toml"), tmp_path / "a")
+    b = execute(load(SCENARIOS / "exp2_proposed.toml"), tmp_path / "b")
+    c = execute(load(SCENARIOS / "exp2_proposed.toml", seed=2), tmp_path / "c")
+    ja, jb, jc = ((tmp_path / x / "metrics.json").read_text() for x in "abc")
+    assert ja == jb
+    assert a.metrics["summary"] == b.metrics["summary"]
+    assert c.metrics["summary"]["velocity_rmse_mps"] != a.metrics["summary"]["velocity_rmse_mps"]
+    assert json.loads(jc)["scenario"]["seed"] == 2
+
+
+def test_records_are_bit_identical():
+    r1, r2 = _run("exp2_arbitrary"), _run("exp2_arbitrary")
+    assert np.array_equal(r1.record, r2.record, equal_nan=True)
+
+
+def test_noise_free_runs_do_not_depend_on_the_seed():
+    quiet = ["sensor.force_noise_n=0.0", "human.arm.motor_noise_n=0.0"]
+    r1, r2 = _run("exp2_constant", quiet, seed=1), _run("exp2_constant", quiet, seed=99)
+    assert np.array_equal(r1.record, r2.record, equal_nan=True)
+
+
+def test_follower_ground_truth_equals_what_the_arm_applies():
+    r = _run("exp1_follower", ["human.arm.motor_noise_n=0.0"])
+    rec = r.record
+    assert r.fault is None
+    s = r.subject
+    m, c, k, x0 = (rec[:, j] for j in (ch.TRUTH_M, ch.TRUTH_C, ch.TRUTH_K, ch.TRUTH_X0))
+    xh, vh = rec[:, ch.HAND_X], rec[:, ch.HAND_V]
+    # 1. The logged parameters follow the subject's schedule while moving, rest values otherwise.
+    assert np.all(m == pytest.approx(s.hand_mass_kg + 0.05))  # hand + palm bodies
+    assert c.max() == pytest.approx(s.follower_c0_nspm) and c.min() == pytest.approx(
+        s.follower_c_inf_nspm
+    )
+    assert k.max() == pytest.approx(s.follower_k0_npm)
+    # 2. The muscle force handed to MuJoCo is exactly -(c v + k (x - x0)) with the logged values.
+    assert np.max(np.abs(rec[:, ch.MUSCLE_F] + c * vh + k * (xh - x0))) < 1e-12
+    # 3. Physics: the force acting on the arm (measured through the grip, independent of the
+    #    arm code) obeys eq. 9, m a + c v + k x = f, up to the palm's small compliance.
+    a_h = np.gradient(vh, r.dt_s)
+    f_on_arm = -rec[:, ch.F_HUMAN_TRUE]
+    resid = f_on_arm - (m * a_h + c * vh + k * (xh - x0))
+    assert np.sqrt(np.mean(resid**2)) < 0.01 * np.max(np.abs(f_on_arm))
+    assert np.max(np.abs(f_on_arm)) > 5.0
+
+
+def test_leader_tracks_its_plan_and_the_robot_follows():
+    r = _run("exp2_proposed")
+    rec = r.record
+    err = rec[:, ch.OBJ_X] - rec[:, ch.REF_X]
+    assert np.max(np.abs(err)) < 0.03  # the object goes where the human means it to go
+    assert abs(rec[-1, ch.OBJ_X]) < 2e-3  # and ends back at the start
+    # The motor tracks its admittance set-points closely (stiff servo).
+    assert np.max(np.abs(rec[:, ch.CMD_X] - rec[:, ch.OBJ_X])) < 1e-3
+    kinds = [e[2].split(" at ")[0] for e in r.events if e[1] == "INFO"]
+    assert kinds == ["onset", "rest"] * 4
+
+
+def test_fault_leaves_a_log_and_no_metrics(tmp_path):
+    # A virtual mass far below the compensated handle mass makes the admittance unstable.
+    loaded = load(
+        SCENARIOS / "exp2_proposed.toml", overrides=["robot.impedance.virtual_mass_kg=0.05"]
+    )
+    out = execute(loaded, tmp_path / "run")
+    assert out.fault is not None and "non-finite or huge" in out.fault
+    assert out.metrics is None
+    assert (tmp_path / "run" / "run.rrd").is_file()
+    assert not (tmp_path / "run" / "metrics.json").exists()
+    from coopcarry.rrd import read_signals
+
+    sig = read_signals(tmp_path / "run" / "run.rrd")
+    t, _ = sig["signals/object/velocity"]
+    assert 0.05 < t[-1] < 1.0 and np.all(np.diff(t) > 0)

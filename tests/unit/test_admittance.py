@@ -1,0 +1,102 @@
+"""RK4 admittance against analytic solutions and a high-accuracy solve_ivp reference."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from coopcarry.admittance import Admittance
+from coopcarry.impedance import ConstantLaw, ExponentialLaw
+
+
+def _damped_step_response(t, m, c, k, f):
+    """Analytic x(t), v(t) of m x'' + c x' + k x = f from rest (underdamped)."""
+    wn = math.sqrt(k / m)
+    zeta = c / (2 * math.sqrt(k * m))
+    wd = wn * math.sqrt(1 - zeta**2)
+    xs = f / k
+    e = np.exp(-zeta * wn * t)
+    x = xs * (1 - e * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t)))
+    v = xs * e * (wn**2 / wd) * np.sin(wd * t)
+    return x, v
+
+
+def _simulate(adm, law, f, n):
+    for i in range(n):
+        adm.step(f, law.damping_stiffness, i * adm.dt_s)
+    return adm.x_m, adm.v_mps
+
+
+def test_rk4_error_falls_as_dt4_on_damped_oscillator():
+    m, c, k, f, t_end = 2.0, 6.0, 800.0, 5.0, 0.5
+    law = ConstantLaw(damping_nspm=c, stiffness_npm=k)
+    x_true, v_true = _damped_step_response(np.array(t_end), m, c, k, f)
+    errors = []
+    dts = [4e-3, 2e-3, 1e-3]
+    for dt in dts:
+        adm = Admittance(mass_kg=m, dt_s=dt)
+        x, v = _simulate(adm, law, f, round(t_end / dt))
+        errors.append(math.hypot(x - x_true, (v - v_true) / 20.0))
+    orders = [math.log2(errors[i] / errors[i + 1]) for i in range(len(errors) - 1)]
+    assert all(3.7 < p < 4.3 for p in orders), (errors, orders)
+
+
+def test_first_order_form_matches_exponential():
+    c, k, f, dt = 16.0, 40.0, 3.0, 1e-3
+    adm = Admittance(mass_kg=0.0, dt_s=dt)
+    law = ConstantLaw(damping_nspm=c, stiffness_npm=k)
+    n = 300
+    x, v = _simulate(adm, law, f, n)
+    t = n * dt
+    assert x == pytest.approx(f / k * (1 - math.exp(-k * t / c)), rel=1e-10)
+    assert v == pytest.approx(f / c * math.exp(-k * t / c), rel=1e-8)
+
+
+@pytest.mark.parametrize("mass_kg", [1.0, 0.0])
+def test_time_varying_law_against_solve_ivp(mass_kg):
+    law = ExponentialLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
+    dt, n = 1e-3, 800
+
+    def force(t):  # smooth human-like force pulse [N]
+        return 8.0 * math.sin(math.pi * min(t, 0.6) / 0.6) ** 2
+
+    # Zero-order hold of the force over each control period, as in the loop.
+    adm = Admittance(mass_kg=mass_kg, dt_s=dt)
+    xs = []
+    for i in range(n):
+        adm.step(force(i * dt), law.damping_stiffness, i * dt)
+        xs.append(adm.x_m)
+
+    def rhs(t, y):
+        f = force(math.floor(t / dt + 1e-9) * dt)
+        c, k = law.damping_stiffness(t)
+        if mass_kg > 0:
+            return [y[1], (f - c * y[1] - k * y[0]) / mass_kg]
+        return [(f - k * y[0]) / c]
+
+    y0 = [0.0, 0.0] if mass_kg > 0 else [0.0]
+    x_ref = [0.0]
+    y = y0
+    for i in range(n):  # integrate period by period so the ZOH steps are exact
+        sol = solve_ivp(rhs, (i * dt, (i + 1) * dt), y, method="DOP853", rtol=1e-12, atol=1e-14)
+        y = sol.y[:, -1]
+        x_ref.append(y[0])
+    err = np.max(np.abs(np.array(xs) - np.array(x_ref[1:])))
+    assert err < 1e-10, err
+    assert max(np.abs(x_ref)) > 0.02  # the test moves something
+
+
+def test_rebase_keeps_absolute_position():
+    adm = Admittance(mass_kg=1.0, dt_s=1e-3, origin_m=0.1)
+    adm.step(2.0, ConstantLaw(16.0, 0.0).damping_stiffness, 0.0)
+    before = adm.position_m, adm.v_mps
+    adm.rebase(adm.position_m)
+    assert adm.x_m == 0.0 and (adm.position_m, adm.v_mps) == before
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError):
+        Admittance(mass_kg=-1.0, dt_s=1e-3)
+    with pytest.raises(ValueError):
+        Admittance(mass_kg=1.0, dt_s=0.0)
