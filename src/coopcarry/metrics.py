@@ -11,8 +11,9 @@ Definitions (public contract, DESIGN.md section 7):
   (a minimum-jerk movement is at 5 % of its peak speed at ``tau = 0.0597`` and
   ``1 - 0.0597``); amplitude (displacement between onset and offset), duration, RMS velocity
   error normalised by the planned peak speed against (a) the intended movement and (b) the
-  minimum-jerk profile fitted to the measured amplitude, onset and duration (the paper's comparison of shapes), peak-velocity ratio, the
-  human's work on the object and the peak human force.
+  minimum-jerk profile fitted to the measured amplitude, onset and duration (the paper's
+  comparison of shapes), peak-velocity ratio, the human's work on the object and the peak
+  human force.
 """
 
 from __future__ import annotations
