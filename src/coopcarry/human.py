@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .filters import first_order_alpha
+from .filters import first_order_alpha, lowpass_alpha
 from .impedance import ExponentialLaw, ImpedanceLaw
 from .subjects import Subject
 
@@ -96,6 +96,9 @@ class FollowerArm:
         end_hold_s: Time below half that speed after which the arm is back at rest [s].
         rest_origin_tau_s: Time constant of the stiffness origin following the hand at rest [s].
         start_m: Initial hand position [m].
+        felt_lowpass_hz: Cut-off of the critically damped second-order low-pass through which the
+            follower feels the hand speed (0 = off).  With a perturbation on the leader's
+            trajectory this keeps small fast vibrations from being felt as movements.
     """
 
     REST, DELAY, MOVE = 0, 1, 2
@@ -110,6 +113,7 @@ class FollowerArm:
         end_hold_s: float,
         rest_origin_tau_s: float,
         start_m: float,
+        felt_lowpass_hz: float = 0.0,
     ) -> None:
         self.schedule: ImpedanceLaw = ExponentialLaw(
             c0_nspm=subject.follower_c0_nspm,
@@ -125,6 +129,8 @@ class FollowerArm:
         self.v_on = onset_velocity_mps
         self.end_ticks = max(1, round(end_hold_s / dt_s))
         self.origin_alpha = first_order_alpha(time_constant_s=rest_origin_tau_s, dt_s=dt_s)
+        self.felt_alpha = lowpass_alpha(cutoff_hz=felt_lowpass_hz, dt_s=dt_s)
+        self._v1 = self._v2 = 0.0
         self.f_max = subject.max_force_n
         self.rest_c = subject.follower_c_inf_nspm
         self.rest_k = subject.follower_k_inf_npm
@@ -141,7 +147,10 @@ class FollowerArm:
 
     def step(self, i: int, t_s: float, x_m: float, v_mps: float) -> float:
         """Muscle force on the hand [N] at tick ``i``, time ``t_s`` and hand state (x, v)."""
-        speed = abs(v_mps)
+        fa = self.felt_alpha  # two cascaded first-order stages = critically damped 2nd order
+        self._v1 += fa * (v_mps - self._v1)
+        self._v2 += fa * (self._v1 - self._v2)
+        speed = abs(self._v2)
         state = self.state
         if state == self.REST:
             if speed > self.v_on:

@@ -131,6 +131,12 @@ SCHEMA: dict[str, Any] = {
             },
             min_len=1,
         ),
+        "perturbation": {
+            "kind": Field("str", "none", choices=("none", "multisine", "prbs")),
+            "rms_m": _f(0.001, 0.0, 0.01),
+            "band_hz": Field("floats", [2.0, 15.0], check=_range(0.0, 200.0, lo_open=True)),
+            "n_components": Field("int", 8, check=_range(1, 200)),
+        },
     },
     "robot": {
         "control_period_s": _f(0.001, 0.0, 0.1, open_lo=True),
@@ -167,6 +173,7 @@ SCHEMA: dict[str, Any] = {
             "onset_velocity_mps": _f(0.005, 0.0, open_lo=True),
             "end_hold_s": _f(0.2, 0.0),
             "rest_origin_tau_s": _f(0.2, 0.0),
+            "felt_lowpass_hz": _f(0.0, 0.0, 500.0),
         },
         "feedforward": {
             "model": Field("str", "none", choices=("none", "constant", "robot_law")),
@@ -282,6 +289,13 @@ def _check_cross_fields(src: str, sc: Scenario) -> None:
             "duration_s",
             f"must cover the plan, which ends at {end:g} s (got {sc['duration_s']:g})",
         )
+    pert = plan["perturbation"]
+    if pert["kind"] != "none":
+        if plan["leader"] != "robot":
+            raise ScenarioError(src, "plan.perturbation.kind", "needs plan.leader = 'robot'")
+        band = pert["band_hz"]
+        if len(band) != 2 or not band[0] < band[1]:
+            raise ScenarioError(src, "plan.perturbation.band_hz", "must be [low, high], low < high")
     imp = sc["robot"]["impedance"]
     for law in ("proposed", "arbitrary"):
         p = imp[law]

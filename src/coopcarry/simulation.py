@@ -33,6 +33,7 @@ from .controller import FollowerController, OnsetRule
 from .errors import RunFault
 from .human import FollowerArm, LeaderArm
 from .impedance import ConstantLaw, ImpedanceLaw, make_law
+from .perturbation import perturbation
 from .scenario import Scenario
 from .scene import Scene, load_scene, resolve_model_path, warning_count
 from .subjects import Subject, make_subject
@@ -93,7 +94,7 @@ class Simulation:
         seeds = np.random.SeedSequence(sc["seed"]).spawn(4)
         # One generator per random source, always spawned in this order so that, e.g., changing
         # the subject does not change the sensor noise.
-        self.rng_subject, self.rng_sensor, self.rng_motor, self.rng_spare = (
+        self.rng_subject, self.rng_sensor, self.rng_motor, self.rng_perturbation = (
             np.random.default_rng(s) for s in seeds
         )
         hum = sc["human"]
@@ -128,6 +129,16 @@ class Simulation:
         sc, n, dt = self.sc, self.nstep, self.dt_s
         t = np.arange(n) * dt
         x_ref, v_ref, a_ref = self.plan.evaluate(t)
+        pert = sc["plan"]["perturbation"]
+        x_pert, v_pert = perturbation(
+            t,
+            kind=pert["kind"],
+            rms_m=pert["rms_m"],
+            band_hz=(pert["band_hz"][0], pert["band_hz"][1]),
+            n_components=pert["n_components"],
+            window_s=(max(0.0, self.plan.movements[0].start_time_s - 0.5), float(t[-1])),
+            rng=self.rng_perturbation,
+        )
         sen = sc["sensor"]
         ft_noise = self.rng_sensor.standard_normal((n, 6)) * sen["force_noise_n"]
         motor_noise = self.rng_motor.standard_normal(n) * self.subject.motor_noise_n
@@ -152,6 +163,8 @@ class Simulation:
             "ft_noise": ft_noise,
             "motor_noise": motor_noise,
             "f_ff": f_ff,
+            "x_pert": x_pert,
+            "v_pert": v_pert,
         }
 
     def run(self, recorder: Any = None) -> RunResult:
@@ -211,6 +224,7 @@ class Simulation:
                 onset_velocity_mps=fol["onset_velocity_mps"],
                 end_hold_s=fol["end_hold_s"],
                 rest_origin_tau_s=fol["rest_origin_tau_s"],
+                felt_lowpass_hz=fol["felt_lowpass_hz"],
                 start_m=x0,
             )
 
@@ -235,6 +249,9 @@ class Simulation:
         t_list = pre["t"].tolist()
         x_ref, v_ref = pre["x_ref"].tolist(), pre["v_ref"].tolist()
         a_ref = pre["a_ref"].tolist()
+        # The robot-leader's set-points: intended plan plus the identification perturbation.
+        x_lead = (pre["x_ref"] + pre["x_pert"]).tolist()
+        v_lead = (pre["v_ref"] + pre["v_pert"]).tolist()
         nsub = self.substeps
         step = mujoco.mj_step
         m_virtual = adm.mass_kg
@@ -245,15 +262,15 @@ class Simulation:
         fault: RunFault | None = None
         warn0 = warning_count(d)
         i_done = 0
-        ft_raw = np.zeros((n, 6))
+        sd_raw = np.zeros((n, m.nsensordata))
+        ft_cols = [*range(fa, fa + 3), *range(ta, ta + 3)]
 
         try:
             for i in range(n):
                 t = t_list[i]
                 # ---- sense (sensor data of the pre-step state: one-tick delay) -------------
                 fx_w = r00 * float(sd[fa]) + r01 * float(sd[fa + 1]) + r02 * float(sd[fa + 2])
-                ft_raw[i, :3] = sd[fa : fa + 3]
-                ft_raw[i, 3:] = sd[ta : ta + 3]
+                sd_raw[i] = sd  # one copy of all sensor data; F/T columns are filled per chunk
                 f_lp += alpha * (fx_w + bias + noise_xw[i] - f_lp)
                 x_obj = float(qpos[rq])
                 v_obj = float(qvel[rv])
@@ -267,7 +284,7 @@ class Simulation:
                     state = ctrl.state
                 else:
                     f_h = -f_lp + m_comp * a_cmd
-                    x_cmd, v_cmd = x_ref[i], v_ref[i]
+                    x_cmd, v_cmd = x_lead[i], v_lead[i]
                     a_cmd = a_ref[i]
                     imp_m = imp_c = imp_k = nan
                     state = 2
@@ -329,9 +346,9 @@ class Simulation:
                     fault = self._check(buf, i_done, i + 1, d, warn0)
                     if fault is not None:
                         break
+                    self._finish_ft(buf, sd_raw, ft_cols, noise6, bias, r0, slice(i_done, i + 1))
                     i_done = i + 1
                     if recorder is not None:
-                        self._finish_ft(buf, ft_raw, noise6, bias, r0, i_done)
                         recorder.send(buf, i_done)
         except (ArithmeticError, ValueError) as exc:
             # Rows before tick i are complete; tick i itself is not recorded.
@@ -339,7 +356,7 @@ class Simulation:
             buf[i:] = np.nan
 
         nrows = n if fault is None else self._fault_row(buf, i_done, n)
-        self._finish_ft(buf, ft_raw, noise6, bias, r0, nrows)
+        self._finish_ft(buf, sd_raw, ft_cols, noise6, bias, r0, slice(i_done, nrows))
         record = buf[:nrows]
         if recorder is not None:
             recorder.send(buf, nrows)
@@ -354,17 +371,18 @@ class Simulation:
     @staticmethod
     def _finish_ft(
         buf: np.ndarray,
-        ft_raw: np.ndarray,
+        sd_raw: np.ndarray,
+        ft_cols: list[int],
         noise6: np.ndarray,
         bias: float,
         r0: np.ndarray,
-        end: int,
+        rows: slice,
     ) -> None:
-        """Fill the measured 6-axis F/T columns (raw + noise + bias) up to row ``end``."""
-        meas = ft_raw[:end] + noise6[:end]
+        """Fill the measured 6-axis F/T columns (raw + noise + bias) of ``rows``."""
+        meas = sd_raw[rows][:, ft_cols] + noise6[rows]
         # The bias is declared along the motion axis (world x); express it in the site frame.
         meas[:, :3] += bias * r0
-        buf[:end, ch.FT0 : ch.FT0 + 6] = meas
+        buf[rows, ch.FT0 : ch.FT0 + 6] = meas
 
     def _check(
         self, buf: np.ndarray, start: int, end: int, d: mujoco.MjData, warn0: int
