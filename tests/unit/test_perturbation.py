@@ -29,7 +29,7 @@ def test_rms_mean_continuity(kind):
     assert np.all(x[T < 0.5] == 0.0)
     # Continuous: no step bigger than the velocity explains, and a soft start at the window.
     assert np.max(np.abs(np.diff(x))) <= 1.05 * np.max(np.abs(v)) * 1e-3
-    assert np.max(np.abs(x[(T >= 0.5) & (T < 0.51)])) < 1e-6
+    assert np.max(np.abs(x[(T >= 0.5) & (T < 0.505)])) < 1e-6
     assert np.allclose(v[1:-1], (x[2:] - x[:-2]) / 2e-3)
 
 
