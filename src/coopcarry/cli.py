@@ -111,6 +111,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("files", nargs="+")
     v.set_defaults(func=_cmd_validate)
     sub.add_parser("list", help="list the bundled scenarios").set_defaults(func=_cmd_list)
+    from . import identify_cli
+
+    identify_cli.add_parser(sub)
     return p
 
 
