@@ -8,6 +8,8 @@ that does not apply to the run (e.g. the robot's impedance while the robot leads
 
 from __future__ import annotations
 
+import numpy as np
+
 # Column indices of the per-tick record.
 T = 0  # simulation time [s] (the time base)
 OBJ_X = 1  # object (carriage) position along world x [m]
@@ -65,5 +67,21 @@ SIGNALS: dict[str, tuple[int, int]] = {
 }
 
 TIMELINE = "sim_time"
+DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
+"""Where ``coopcarry run --connect`` streams without a URL: the local viewer, loopback only."""
 EVENTS = "events"
 WORLD = "world"
+
+
+def time_ns(time_s: np.ndarray) -> np.ndarray:
+    """Simulation time [s] as integer nanoseconds, exactly as ``sim_time`` is stored in .rrd.
+
+    Metrics are computed on ``time_ns(t) * 1e-9`` both when a run ends and when ``coopcarry
+    inspect`` recomputes them from a log, so the two agree to the last bit.
+    """
+    return np.round(np.asarray(time_s, dtype=float) * 1e9).astype(np.int64)
+
+
+def seconds(t_ns: np.ndarray) -> np.ndarray:
+    """Integer nanoseconds to seconds (float64)."""
+    return np.asarray(t_ns, dtype=np.int64) * 1e-9

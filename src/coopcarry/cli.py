@@ -1,4 +1,4 @@
-"""Command line: ``coopcarry run | validate | list``.
+"""Command line: ``coopcarry run | validate | list | inspect | check | identify``.
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, the key and the rule; no
 traceback); 1 a run that failed (a clear message; the run folder keeps a verifiable ``run.rrd``
@@ -8,12 +8,15 @@ of everything up to the fault).  ``validate`` and ``list`` import neither mujoco
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from ._resources import DEFAULT_SCENARIO, bundled_scenarios
-from .errors import CoopCarryError, RunFault, ScenarioError
+from .channels import DEFAULT_VIEWER_URL
+from .errors import CoopCarryError, InputFileError, RunFault, ScenarioError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -46,8 +49,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     loaded = load(_resolve_scenario(args.scenario), overrides=args.set, seed=args.seed)
     from .runner import execute
 
-    outcome = execute(loaded, Path(args.out))
+    outcome = execute(loaded, Path(args.out), connect_url=args.connect)
     rrd = outcome.out_dir / "run.rrd"
+    if args.connect is not None and not outcome.streamed:
+        print(
+            f"coopcarry: no viewer listening at {args.connect}: wrote the file only",
+            file=sys.stderr,
+        )
+    elif outcome.streamed and not outcome.stream_complete:
+        print(
+            "coopcarry: the live viewer did not take everything; run.rrd is whole", file=sys.stderr
+        )
     if outcome.fault is not None:
         print(f"coopcarry: run failed: {outcome.fault}", file=sys.stderr)
         print(f"coopcarry: the log up to the fault is in {rrd} (no metrics.json)", file=sys.stderr)
@@ -89,6 +101,78 @@ def _cmd_list(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _load_metrics(target: Path) -> dict[str, Any]:
+    """Metrics of a run folder (its metrics.json, else its run.rrd) or recomputed from an .rrd."""
+    from .inspection import metrics_from_log
+    from .rrd import read_run
+
+    if target.is_dir():
+        mfile = target / "metrics.json"
+        if mfile.is_file():
+            try:
+                return dict(json.loads(mfile.read_text()))
+            except json.JSONDecodeError as exc:
+                raise InputFileError(str(mfile), f"not valid JSON: {exc}") from None
+        if not (target / "run.rrd").is_file():
+            raise InputFileError(str(target), "not a run folder (no metrics.json or run.rrd)")
+        target = target / "run.rrd"
+    log = read_run(target)
+    if log.recorded_metrics is None:
+        faults = [e[2] for e in log.events if e[1] == "ERROR"]
+        raise RunFault(f"the run in {target} did not complete: {faults[0] if faults else '?'}", 0.0)
+    return metrics_from_log(log)
+
+
+def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .inspection import metrics_from_log, report, write_csv
+    from .rrd import read_run
+
+    log = read_run(Path(args.rrd))
+    metrics = metrics_from_log(log)
+    if args.csv:
+        n = write_csv(log, Path(args.csv))
+        print(f"wrote {n} rows to {args.csv}", file=sys.stderr)
+    if args.json:
+        print(json.dumps(metrics, indent=2))
+    else:
+        print(report(log, metrics))
+    return EXIT_OK
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    from . import gate
+
+    metrics = _load_metrics(Path(args.run))
+    name = metrics["scenario"]["name"]
+    baseline_path = Path(args.baseline) if args.baseline else gate.default_baseline(name)
+    if args.write_baseline:
+        gate.write_baseline(metrics, baseline_path)
+        print(f"wrote baseline {baseline_path} from {args.run}")
+        return EXIT_OK
+    if not baseline_path.is_file():
+        raise InputFileError(
+            str(baseline_path),
+            f"no baseline for scenario {name!r} (pass --baseline FILE or write one with "
+            "--write-baseline)",
+        )
+    baseline = gate.read_baseline(baseline_path)
+    checks = gate.compare(metrics, baseline)
+    if baseline.get("versions") != metrics.get("versions"):
+        print(
+            f"note: versions differ from the baseline's {baseline.get('versions')}", file=sys.stderr
+        )
+    for c in checks:
+        print(("  ok    " if c.ok else "  FAIL  ") + c.message)
+    if args.junit:
+        gate.junit_xml(checks, suite=f"coopcarry.check.{name}", path=Path(args.junit))
+    failed = [c for c in checks if not c.ok]
+    verdict = "REGRESSION" if failed else "within tolerance"
+    print(
+        f"{name}: {verdict}: {len(checks) - len(failed)}/{len(checks)} checks ok ({baseline_path})"
+    )
+    return EXIT_FAILED if failed else EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``coopcarry`` argument parser."""
     p = _Parser(prog="coopcarry", description=__doc__.splitlines()[0] if __doc__ else None)
@@ -106,11 +190,34 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="override a scenario key (dotted path, TOML value; bare word = string)",
     )
+    r.add_argument(
+        "--connect",
+        nargs="?",
+        const=DEFAULT_VIEWER_URL,
+        metavar="URL",
+        help=f"also stream live to a Rerun viewer (default {DEFAULT_VIEWER_URL}); skipped at no "
+        "cost when nothing listens",
+    )
     r.set_defaults(func=_cmd_run)
     v = sub.add_parser("validate", help="check scenario files against the schema")
     v.add_argument("files", nargs="+")
     v.set_defaults(func=_cmd_validate)
     sub.add_parser("list", help="list the bundled scenarios").set_defaults(func=_cmd_list)
+    i = sub.add_parser("inspect", help="scenario, versions and metrics of a run.rrd, from the log")
+    i.add_argument("rrd", help="a run.rrd")
+    i.add_argument("--json", action="store_true", help="print the metrics.json structure")
+    i.add_argument("--csv", metavar="FILE", help="export every signal to a CSV file")
+    i.set_defaults(func=_cmd_inspect)
+    c = sub.add_parser("check", help="regression gate of a run against a baseline")
+    c.add_argument("run", help="a run folder or a run.rrd")
+    c.add_argument("--baseline", metavar="FILE", help="baseline JSON (default: the bundled one)")
+    c.add_argument("--junit", metavar="FILE", help="also write a JUnit XML report")
+    c.add_argument(
+        "--write-baseline",
+        action="store_true",
+        help="write the baseline from this run instead of checking (deliberate)",
+    )
+    c.set_defaults(func=_cmd_check)
     from . import identify_cli
 
     identify_cli.add_parser(sub)
@@ -134,3 +241,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("coopcarry: interrupted", file=sys.stderr)
         return EXIT_FAILED
+    except BrokenPipeError:  # output piped into head & co.
+        sys.stderr.close()
+        return EXIT_OK

@@ -20,6 +20,18 @@ class ScenarioError(CoopCarryError):
         super().__init__(f"{source}: {key or '<top level>'}: {rule}")
 
 
+class InputFileError(CoopCarryError):
+    """A file given on the command line is missing, corrupt, truncated or of the wrong kind.
+
+    The message is one line: ``FILE: what is wrong``.
+    """
+
+    def __init__(self, path: str, rule: str) -> None:
+        self.path = path
+        self.rule = rule
+        super().__init__(f"{path}: {rule}")
+
+
 class SceneError(CoopCarryError):
     """The MJCF scene is missing a name the testbed relies on, or does not compile."""
 

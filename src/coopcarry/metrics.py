@@ -142,3 +142,43 @@ def compute_metrics(
     summary["samples"] = int(time_s.size)
     summary["peak_human_force_n"] = float(np.max(np.abs(human_force_n))) if time_s.size else 0.0
     return {"summary": summary, "movements": movements}
+
+
+METRICS_SCHEMA = "coopcarry.metrics/1"
+
+
+def _finite(obj: Any) -> Any:
+    """JSON-safe copy: non-finite floats become ``None``."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def metrics_document(
+    *,
+    scenario: dict[str, Any],
+    scenario_sha256: str,
+    subject: str,
+    versions: dict[str, str],
+    body: dict[str, Any],
+) -> dict[str, Any]:
+    """The ``metrics.json`` document (also what ``coopcarry inspect --json`` prints)."""
+    return _finite(
+        {
+            "schema": METRICS_SCHEMA,
+            "scenario": {
+                "name": scenario["name"],
+                "sha256": scenario_sha256,
+                "seed": scenario["seed"],
+                "leader": scenario["plan"]["leader"],
+                "law": scenario["robot"]["impedance"]["law"],
+                "subject": subject,
+            },
+            "versions": dict(versions),
+            **body,
+        }
+    )

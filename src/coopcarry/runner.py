@@ -8,7 +8,6 @@ fault and the fault as an ``events`` entry).
 from __future__ import annotations
 
 import json
-import math
 import os
 import platform
 from dataclasses import dataclass
@@ -16,10 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from . import channels as ch
-from .metrics import compute_metrics
+from .metrics import compute_metrics, metrics_document
 from .scenario import LoadedScenario, to_toml
-
-METRICS_SCHEMA = "coopcarry.metrics/1"
 
 
 def versions() -> dict[str, str]:
@@ -39,17 +36,6 @@ def versions() -> dict[str, str]:
     }
 
 
-def _finite(obj: Any) -> Any:
-    """JSON-safe copy: non-finite floats become ``None``."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, list):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 @dataclass
 class RunOutcome:
     """Where a run went and how it ended."""
@@ -58,10 +44,18 @@ class RunOutcome:
     metrics: dict[str, Any] | None
     fault: str | None
     wall_time_s: float
+    streamed: bool = False
+    stream_complete: bool = False
 
 
-def execute(loaded: LoadedScenario, out_dir: Path) -> RunOutcome:
-    """Simulate ``loaded`` and write the run folder ``out_dir`` (created if missing)."""
+def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = None) -> RunOutcome:
+    """Simulate ``loaded`` and write the run folder ``out_dir`` (created if missing).
+
+    Args:
+        loaded: The validated scenario.
+        out_dir: Run folder.
+        connect_url: Also stream to the Rerun viewer at this gRPC URL, if one listens there.
+    """
     import time
 
     from .recording import Recorder
@@ -85,6 +79,8 @@ def execute(loaded: LoadedScenario, out_dir: Path) -> RunOutcome:
         recording_name=f"{sc['name']} (seed {sc['seed']})",
         recording_id=f"{digest}:{sc['seed']}",
         world_every=round(1.0 / (sc["log"]["world_rate_hz"] * sim.dt_s)),
+        connect_url=connect_url,
+        human_leads=sc["plan"]["leader"] == "human",
     )
     recorder.property(
         "scenario",
@@ -110,10 +106,12 @@ def execute(loaded: LoadedScenario, out_dir: Path) -> RunOutcome:
     recorder.events(result.events)
     if result.fault is not None:
         recorder.close()
-        return RunOutcome(out_dir, None, str(result.fault), wall)
+        return RunOutcome(
+            out_dir, None, str(result.fault), wall, recorder.live, recorder.live_complete
+        )
     rec = result.record
     body = compute_metrics(
-        time_s=rec[:, ch.T],
+        time_s=ch.seconds(ch.time_ns(rec[:, ch.T])),  # exactly the times stored in run.rrd
         object_x_m=rec[:, ch.OBJ_X],
         object_v_mps=rec[:, ch.OBJ_V],
         ref_x_m=rec[:, ch.REF_X],
@@ -121,20 +119,8 @@ def execute(loaded: LoadedScenario, out_dir: Path) -> RunOutcome:
         human_force_n=rec[:, ch.F_HUMAN_TRUE],
         plan=result.plan,
     )
-    metrics = _finite(
-        {
-            "schema": METRICS_SCHEMA,
-            "scenario": {
-                "name": sc["name"],
-                "sha256": digest,
-                "seed": sc["seed"],
-                "leader": sc["plan"]["leader"],
-                "law": sc["robot"]["impedance"]["law"],
-                "subject": sim.subject.name,
-            },
-            "versions": vers,
-            **body,
-        }
+    metrics = metrics_document(
+        scenario=sc, scenario_sha256=digest, subject=sim.subject.name, versions=vers, body=body
     )
     text = json.dumps(metrics, indent=2, sort_keys=False)
     recorder.property("metrics", json=text)
@@ -142,4 +128,4 @@ def execute(loaded: LoadedScenario, out_dir: Path) -> RunOutcome:
     tmp = metrics_path.with_suffix(".json.tmp")
     tmp.write_text(text + "\n")
     os.replace(tmp, metrics_path)
-    return RunOutcome(out_dir, metrics, None, wall)
+    return RunOutcome(out_dir, metrics, None, wall, recorder.live, recorder.live_complete)

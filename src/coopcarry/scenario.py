@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import ScenarioError
+from .trajectory import MovementPlan
 
 Scenario = dict[str, Any]
 """A resolved scenario: nested dicts of validated values with every default filled in."""
@@ -464,3 +465,16 @@ def to_toml(sc: Scenario) -> str:
 def scenario_hash(sc: Scenario) -> str:
     """SHA-256 of the canonical TOML of a resolved scenario."""
     return hashlib.sha256(to_toml(sc).encode()).hexdigest()
+
+
+def build_plan(sc: Scenario) -> MovementPlan:
+    """The leader's intended minimum-jerk plan of a resolved scenario."""
+    p = sc["plan"]
+    mvs = p["movements"]
+    return MovementPlan.from_segments(
+        start_s=p["start_s"],
+        start_m=p["start_m"],
+        targets_m=[m["to_m"] for m in mvs],
+        durations_s=[m["duration_s"] for m in mvs],
+        holds_s=[m["hold_s"] for m in mvs],
+    )

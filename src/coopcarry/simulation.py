@@ -34,23 +34,12 @@ from .errors import RunFault
 from .human import FollowerArm, LeaderArm
 from .impedance import ConstantLaw, ImpedanceLaw, make_law
 from .perturbation import perturbation
-from .scenario import Scenario
+from .scenario import Scenario, build_plan
 from .scene import Scene, load_scene, resolve_model_path, warning_count
 from .subjects import Subject, make_subject
 from .trajectory import MovementPlan
 
-
-def build_plan(sc: Scenario) -> MovementPlan:
-    """The leader's intended minimum-jerk plan of a resolved scenario."""
-    p = sc["plan"]
-    mvs = p["movements"]
-    return MovementPlan.from_segments(
-        start_s=p["start_s"],
-        start_m=p["start_m"],
-        targets_m=[m["to_m"] for m in mvs],
-        durations_s=[m["duration_s"] for m in mvs],
-        holds_s=[m["hold_s"] for m in mvs],
-    )
+__all__ = ["RunResult", "Simulation", "build_law", "build_plan"]
 
 
 def build_law(sc: Scenario) -> ImpedanceLaw:

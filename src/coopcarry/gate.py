@@ -1,0 +1,166 @@
+"""``coopcarry check``: regression gate on trajectory error against minimum jerk.
+
+A baseline holds metric values, per-metric tolerances, the hash of the scenario and the versions
+that produced them.  ``check`` passes when every gated metric is within
+``abs_tol + rel_tol * |baseline|`` of the baseline, in **either** direction: a controller change
+that moves trajectory error, better or worse, must be looked at and its baseline rewritten
+deliberately (``coopcarry check RUN --write-baseline``), never by the tests.
+
+Tolerances (:data:`GATED`): on one build and CPU a run is bit-identical; across CPUs (with and
+without AVX-512) and MuJoCo patch releases the floating-point paths differ and these integral
+metrics drift by far less than 0.1 % (DESIGN.md section 4).  1 % (2 % for the fitted-shape error
+and the peak force, which depend on a threshold crossing or a single sample) is 10x above that
+drift and well below the effect of a real change: one extra N s/m of constant damping moves
+``velocity_rmse_mps`` of ``exp2_constant`` by about 2 %, swapping the proposed law for the
+constant one by about 20 %.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ._resources import scenarios_dir
+from .errors import InputFileError
+
+BASELINE_SCHEMA = "coopcarry.baseline/1"
+
+#: Gated metrics (dotted paths into metrics.json) and their (rel_tol, abs_tol).
+GATED: dict[str, tuple[float, float]] = {
+    "summary.velocity_rmse_mps": (0.01, 1e-6),
+    "summary.position_rmse_m": (0.01, 1e-7),
+    "summary.mean_velocity_rms_error_intended": (0.01, 1e-5),
+    "summary.mean_velocity_rms_error_fitted": (0.02, 1e-5),
+    "summary.mean_peak_velocity_ratio": (0.01, 1e-5),
+    "summary.peak_human_force_n": (0.02, 1e-3),
+}
+
+
+def baselines_dir() -> Path:
+    """Folder of the bundled baselines (``scenarios/baselines``)."""
+    return scenarios_dir() / "baselines"
+
+
+def default_baseline(scenario_name: str) -> Path:
+    """The bundled baseline of a scenario name."""
+    return baselines_dir() / f"{scenario_name}.json"
+
+
+def _get(doc: dict[str, Any], dotted: str) -> Any:
+    node: Any = doc
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return None
+        node = node[part]
+    return node
+
+
+def make_baseline(metrics: dict[str, Any]) -> dict[str, Any]:
+    """A baseline document from a run's metrics document."""
+    sc = metrics["scenario"]
+    return {
+        "schema": BASELINE_SCHEMA,
+        "scenario": sc["name"],
+        "scenario_sha256": sc["sha256"],
+        "seed": sc["seed"],
+        "versions": metrics["versions"],
+        "note": "written by `coopcarry check RUN --write-baseline`; tolerances: see coopcarry.gate",
+        "metrics": {
+            key: {"value": _get(metrics, key), "rel_tol": rel, "abs_tol": abs_}
+            for key, (rel, abs_) in GATED.items()
+        },
+    }
+
+
+def write_baseline(metrics: dict[str, Any], path: Path) -> None:
+    """Write a baseline atomically."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(make_baseline(metrics), indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+def read_baseline(path: Path) -> dict[str, Any]:
+    """Read and sanity-check a baseline file."""
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputFileError(str(path), "baseline not found") from None
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputFileError(str(path), f"baseline is not valid JSON: {exc}") from None
+    if not isinstance(doc, dict) or doc.get("schema") != BASELINE_SCHEMA:
+        raise InputFileError(str(path), f"not a coopcarry baseline (schema {BASELINE_SCHEMA!r})")
+    for key, spec in doc.get("metrics", {}).items():
+        if not isinstance(spec, dict) or not {"value", "rel_tol", "abs_tol"} <= set(spec):
+            raise InputFileError(str(path), f"metrics.{key}: needs value, rel_tol and abs_tol")
+    return doc
+
+
+@dataclass(frozen=True)
+class Check:
+    """One comparison of the gate."""
+
+    name: str
+    ok: bool
+    message: str
+
+
+def compare(metrics: dict[str, Any], baseline: dict[str, Any]) -> list[Check]:
+    """Compare a run's metrics with a baseline: one :class:`Check` per metric, plus the scenario."""
+    out: list[Check] = []
+    sha = metrics["scenario"]["sha256"]
+    same = sha == baseline.get("scenario_sha256")
+    out.append(
+        Check(
+            "scenario",
+            same,
+            "same scenario as the baseline"
+            if same
+            else f"scenario differs from the baseline's (sha256 {sha[:12]}… vs "
+            f"{str(baseline.get('scenario_sha256'))[:12]}…)",
+        )
+    )
+    for key, spec in baseline["metrics"].items():
+        ref, rel, abs_ = spec["value"], float(spec["rel_tol"]), float(spec["abs_tol"])
+        got = _get(metrics, key)
+        if ref is None or got is None:
+            ok = ref is None and got is None
+            out.append(Check(key, ok, f"{key}: {got} (baseline {ref})"))
+            continue
+        tol = abs_ + rel * abs(ref)
+        delta = got - ref
+        pct = 100.0 * delta / ref if ref else math.inf
+        ok = abs(delta) <= tol
+        verdict = "ok" if ok else "MOVED"
+        out.append(
+            Check(
+                key,
+                ok,
+                f"{key}: {got:.6g} vs baseline {ref:.6g} ({delta:+.3g}, "
+                f"{pct:+.2f} %; tolerance ±{tol:.3g}) {verdict}",
+            )
+        )
+    return out
+
+
+def junit_xml(checks: list[Check], *, suite: str, path: Path) -> None:
+    """Write the checks as a JUnit XML report (one testcase per check)."""
+    root = ET.Element(
+        "testsuite",
+        name=suite,
+        tests=str(len(checks)),
+        failures=str(sum(not c.ok for c in checks)),
+        errors="0",
+    )
+    for c in checks:
+        case = ET.SubElement(root, "testcase", classname=suite, name=c.name)
+        if c.ok:
+            ET.SubElement(case, "system-out").text = c.message
+        else:
+            ET.SubElement(case, "failure", message=c.message).text = c.message
+    ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)

@@ -1,0 +1,83 @@
+"""Regression gate: every bundled scenario against its shipped baseline (never rewritten here)."""
+
+import json
+import xml.etree.ElementTree as ET
+
+import pytest
+
+from coopcarry import gate
+from coopcarry.runner import execute
+from coopcarry.scenario import load
+
+from ..conftest import SCENARIOS, run_cli
+
+BUNDLED = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
+
+
+def test_every_bundled_scenario_has_a_baseline():
+    for name in BUNDLED:
+        doc = gate.read_baseline(SCENARIOS / "baselines" / f"{name}.json")
+        assert doc["scenario"] == name and doc["versions"]["mujoco"].startswith("4.")
+        assert set(doc["metrics"]) == set(gate.GATED)
+
+
+@pytest.mark.parametrize("name", BUNDLED)
+def test_bundled_scenario_is_within_its_baseline(tmp_path, name):
+    outcome = execute(load(SCENARIOS / f"{name}.toml"), tmp_path / name)
+    assert outcome.metrics is not None, outcome.fault
+    baseline = gate.read_baseline(SCENARIOS / "baselines" / f"{name}.json")
+    failed = [c.message for c in gate.compare(outcome.metrics, baseline) if not c.ok]
+    assert not failed, "\n".join(failed)
+
+
+def test_check_cli_passes_unchanged_and_fails_a_swapped_controller(tmp_path):
+    ok = run_cli("run", "exp2_proposed", "--out", str(tmp_path / "same"))
+    assert ok.returncode == 0, ok.stderr
+    res = run_cli("check", str(tmp_path / "same"), "--junit", str(tmp_path / "ok.xml"))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "within tolerance" in res.stdout
+    swapped = run_cli(
+        "run",
+        "exp2_proposed",
+        "--out",
+        str(tmp_path / "swap"),
+        "--set",
+        'robot.impedance.law="constant"',
+    )
+    assert swapped.returncode == 0, swapped.stderr
+    res = run_cli("check", str(tmp_path / "swap"), "--junit", str(tmp_path / "bad.xml"))
+    assert res.returncode == 1
+    assert "FAIL  summary.velocity_rmse_mps" in res.stdout and "MOVED" in res.stdout
+    suite = ET.parse(tmp_path / "bad.xml").getroot()
+    assert suite.tag == "testsuite" and int(suite.get("failures")) >= 2
+    names = [c.get("name") for c in suite.iter("testcase") if c.find("failure") is not None]
+    assert "summary.velocity_rmse_mps" in names and "scenario" in names
+    assert ET.parse(tmp_path / "ok.xml").getroot().get("failures") == "0"
+
+
+def test_check_reads_a_lone_rrd_and_a_custom_baseline(tmp_path):
+    res = run_cli("run", "exp2_constant", "--out", str(tmp_path / "r"))
+    assert res.returncode == 0, res.stderr
+    # A user's own baseline, written deliberately from their run...
+    mine = tmp_path / "mine.json"
+    res = run_cli("check", str(tmp_path / "r"), "--write-baseline", "--baseline", str(mine))
+    assert res.returncode == 0 and mine.is_file()
+    # ... gates the .rrd alone (metrics recomputed from the log).
+    res = run_cli("check", str(tmp_path / "r" / "run.rrd"), "--baseline", str(mine))
+    assert res.returncode == 0, res.stdout
+    # A tightened tolerance that the run cannot meet fails with the numbers.
+    doc = json.loads(mine.read_text())
+    doc["metrics"]["summary.velocity_rmse_mps"]["value"] *= 1.05
+    mine.write_text(json.dumps(doc))
+    res = run_cli("check", str(tmp_path / "r" / "run.rrd"), "--baseline", str(mine))
+    assert res.returncode == 1 and "-4.76 %" in res.stdout
+
+
+def test_check_bad_input_exits_2(tmp_path):
+    res = run_cli("check", str(tmp_path / "nothing"))
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    bad = tmp_path / "b.json"
+    bad.write_text("{}")
+    run_cli("run", "exp2_constant", "--out", str(tmp_path / "r"))
+    res = run_cli("check", str(tmp_path / "r"), "--baseline", str(bad))
+    assert res.returncode == 2 and "not a coopcarry baseline" in res.stderr
