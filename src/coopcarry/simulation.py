@@ -237,10 +237,10 @@ class Simulation:
         noise_xw = (noise6[:, :3] @ sce.site_rotation[0]).tolist()
         t_list = pre["t"].tolist()
         x_ref, v_ref = pre["x_ref"].tolist(), pre["v_ref"].tolist()
-        a_ref = pre["a_ref"].tolist()
         # The robot-leader's set-points: intended plan plus the identification perturbation.
         x_lead = (pre["x_ref"] + pre["x_pert"]).tolist()
         v_lead = (pre["v_ref"] + pre["v_pert"]).tolist()
+        a_lead = (pre["a_ref"] + np.gradient(pre["v_pert"], dt)).tolist()
         nsub = self.substeps
         step = mujoco.mj_step
         m_virtual = adm.mass_kg
@@ -274,7 +274,7 @@ class Simulation:
                 else:
                     f_h = -f_lp + m_comp * a_cmd
                     x_cmd, v_cmd = x_lead[i], v_lead[i]
-                    a_cmd = a_ref[i]
+                    a_cmd = a_lead[i]
                     imp_m = imp_c = imp_k = nan
                     state = 2
                 ctrlv[mc] = x_cmd

@@ -91,3 +91,23 @@ def test_fault_leaves_a_log_and_no_metrics(tmp_path):
     sig = read_signals(tmp_path / "run" / "run.rrd")
     t, _ = sig["signals/object/velocity"]
     assert 0.05 < t[-1] < 1.0 and np.all(np.diff(t) > 0)
+
+
+def test_random_subjects_come_from_the_seed():
+    r1 = _run("exp2_constant", ["human.subject=random"], seed=5)
+    r2 = _run("exp2_constant", ["human.subject=random"], seed=5)
+    r3 = _run("exp2_constant", ["human.subject=random"], seed=6)
+    assert r1.subject == r2.subject and r1.subject != r3.subject
+    assert r1.fault is None and r3.fault is None
+
+
+def test_perturbed_leader_adds_a_small_zero_mean_signal_to_the_plan():
+    r = _run("exp1_follower_perturbed")
+    rec = r.record
+    d = rec[:, ch.CMD_X] - rec[:, ch.REF_X]
+    moving = rec[:, ch.T] > 1.0
+    assert 0.5e-3 < np.sqrt(np.mean(d[moving] ** 2)) < 1.0e-3  # 0.7 mm RMS requested
+    assert abs(np.mean(d[moving])) < 1e-4
+    # The follower still feels two movements, not the vibration.
+    felt = [e for e in r.events if "felt onset" in e[2]]
+    assert len(felt) == 2
