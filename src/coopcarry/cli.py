@@ -238,6 +238,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CoopCarryError as exc:  # SceneError and other input problems
         print(f"coopcarry: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except (PermissionError, FileExistsError, NotADirectoryError, IsADirectoryError) as exc:
+        print(f"coopcarry: {exc.filename}: {exc.strerror}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("coopcarry: interrupted", file=sys.stderr)
         return EXIT_FAILED

@@ -134,6 +134,13 @@ def test_bad_input_exits_2_with_one_line(tmp_path, args, needle):
     assert not (tmp_path / "x").exists()  # nothing half-written
 
 
+def test_out_that_is_a_file_is_bad_input(tmp_path):
+    (tmp_path / "taken").write_text("")
+    res = run_cli("run", "--out", str(tmp_path / "taken"))
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    assert "taken" in res.stderr and "Traceback" not in res.stderr
+
+
 def test_validate_reports_each_bad_file(tmp_path):
     bad = tmp_path / "bad.toml"
     bad.write_text((SCENARIOS / "exp2_proposed.toml").read_text().replace("seed = 1", "seed = 1.5"))
