@@ -1,9 +1,235 @@
-"""``coopcarry identify``: impedance identification from CSV files or testbed runs (stub)."""
+"""``coopcarry identify``: impedance identification from CSV files or testbed runs.
+
+``coopcarry identify INPUT... --out OUT.csv [--method M] [--regressor R] ...``; INPUT is a CSV
+(``time_s,position_m,force_n``), a run folder or a ``run.rrd``
+(:mod:`coopcarry.identification.io`). Recursive methods and ``batch`` write one row per input
+sample (an ``input`` column numbers the inputs); ``ensemble`` writes one row per time since
+onset. How records are split into movements: :mod:`coopcarry.identification.pipeline`.
+When an input carries the testbed's ground truth, the RMS error against it over 0.02-0.4 s
+after the true onset is printed. Bad input: exit 2 with one line naming file, column and rule.
+"""
 
 from __future__ import annotations
 
 import argparse
 
+import numpy as np
+from numpy.typing import NDArray
+
+from .errors import ScenarioError
+
+EXIT_OK = 0
+#: Window after onset over which errors against the ground truth are reported [s].
+TRUTH_WINDOW_S = (0.02, 0.4)
+NAMES = ("mass_kg", "damping_nspm", "stiffness_npm")
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Register the ``identify`` sub-command (to be implemented)."""
+    """Register the ``identify`` sub-command."""
+    from .identification.pipeline import DEFAULT_TUNING, METHODS
+
+    p = sub.add_parser(
+        "identify",
+        help="identify arm impedance m, c, k from CSV files or testbed runs",
+        description=__doc__.splitlines()[0] if __doc__ else None,
+    )
+    p.add_argument("inputs", nargs="+", metavar="INPUT", help="CSV file, run folder or .rrd")
+    p.add_argument("--out", required=True, help="output CSV")
+    p.add_argument("--method", choices=METHODS, default="ensemble")
+    p.add_argument("--regressor", choices=("paper", "physical"), default="physical")
+    p.add_argument(
+        "--forgetting", type=float, metavar="λ", help=f"ff (default {DEFAULT_TUNING['ff']})"
+    )
+    p.add_argument("--drift", type=float, metavar="R1", help=f"kf (default {DEFAULT_TUNING['kf']})")
+    p.add_argument(
+        "--gain", type=float, metavar="γ", help=f"ng/ug (default {DEFAULT_TUNING['ng']}/"
+        f"{DEFAULT_TUNING['ug']})",
+    )  # fmt: skip
+    p.add_argument("--p0", type=float, default=1e4, help="initial covariance scale (ff, kf)")
+    p.add_argument("--onset-s", type=float, help="onset time of every input (one movement each)")
+    p.add_argument(
+        "--cutoff-hz",
+        type=float,
+        help="low-pass of position and force for the physical regressor "
+        "(default 30 Hz recursive, 6 Hz ensemble)",
+    )
+    p.add_argument(
+        "--horizon-s", type=float, default=1.0, help="ensemble: time after onset (default 1 s)"
+    )
+    p.set_defaults(func=_cmd_identify)
+
+
+def _tuning(args: argparse.Namespace) -> float | None:
+    """The tuning option of the chosen method (λ, R1 or γ), ``None`` for its default."""
+    return {"ff": args.forgetting, "kf": args.drift, "ng": args.gain, "ug": args.gain}.get(
+        args.method
+    )
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    src = "--" + args.method
+    if args.forgetting is not None and not 0.0 < args.forgetting <= 1.0:
+        raise ScenarioError("--forgetting", "λ", f"must be in (0, 1], got {args.forgetting}")
+    if args.drift is not None and not args.drift >= 0.0:
+        raise ScenarioError("--drift", "R1", f"must be >= 0, got {args.drift}")
+    if args.gain is not None and not args.gain > 0.0:
+        raise ScenarioError("--gain", "γ", f"must be > 0, got {args.gain}")
+    if not args.p0 > 0.0:
+        raise ScenarioError("--p0", "P0", f"must be > 0, got {args.p0}")
+    if args.cutoff_hz is not None and not args.cutoff_hz > 0.0:
+        raise ScenarioError("--cutoff-hz", "cutoff", f"must be > 0, got {args.cutoff_hz}")
+    if args.method == "ensemble" and args.regressor == "paper":
+        raise ScenarioError(
+            src, "--regressor", "ensemble works on the physical regressor only (no ARX memory)"
+        )
+    if not args.horizon_s > 0.0:
+        raise ScenarioError("--horizon-s", "horizon", f"must be > 0, got {args.horizon_s}")
+
+
+def _true_onsets(truth: dict[str, NDArray[np.float64]], starts: list[int]) -> list[int | None]:
+    """First sample of each segment where the logged damping leaves its segment-start value."""
+    c = truth["damping_nspm"]
+    bounds = [*starts, c.size]
+    out: list[int | None] = []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        moved = np.flatnonzero(np.abs(c[a:b] - c[a]) > 1e-9)
+        out.append(a + int(moved[0]) if moved.size else None)
+    return out
+
+
+def _print_errors(label: str, err: NDArray[np.float64], truth_ref: NDArray[np.float64]) -> None:
+    """``err`` (3,) RMS errors; ``truth_ref`` (3,): true m and peak c, k in the window."""
+    parts = []
+    for name, e, ref in zip(NAMES, err, truth_ref, strict=True):
+        what = "true" if name == "mass_kg" else "peak"
+        parts.append(f"{name} {e:.4g} ({100 * e / ref:.1f} % of {what} {ref:.4g})")
+    lo, hi = TRUTH_WINDOW_S
+    print(f"{label}: RMS error vs ground truth over {lo:g}-{hi:g} s after onset: " + ", ".join(parts))
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from .identification.errors import IdentificationError
+    from .identification.io import read_input, write_csv
+    from .identification.pipeline import identify_ensemble, identify_samples
+
+    _check_options(args)
+    records = [read_input(p) for p in args.inputs]
+    periods = [r.trial.sample_time_s for r in records]
+    if max(periods) - min(periods) > 1e-6 * min(periods):
+        raise ScenarioError(records[0].source, "time_s", "all inputs must share one sample time")
+    try:
+        if args.method == "ensemble":
+            est = identify_ensemble(
+                [r.trial for r in records],
+                onset_s=args.onset_s,
+                cutoff_hz=args.cutoff_hz,
+                horizon_s=args.horizon_s,
+            )
+            _write_ensemble(args, records, est, write_csv)
+        else:
+            _run_samples(args, records, identify_samples, write_csv)
+    except IdentificationError as exc:
+        raise ScenarioError(", ".join(args.inputs), "INPUT", str(exc)) from None
+    print(f"wrote {args.out}")
+    return EXIT_OK
+
+
+def _run_samples(args, records, identify_samples, write_csv) -> None:  # type: ignore[no-untyped-def]
+    cols: dict[str, list[NDArray[np.generic]]] = {}
+    for i, rec in enumerate(records):
+        res = identify_samples(
+            rec.trial,
+            method=args.method,
+            regressor=args.regressor,
+            tuning=_tuning(args),
+            p0=args.p0,
+            cutoff_hz=args.cutoff_hz,
+            onset_s=args.onset_s,
+        )
+        coef_names = (
+            ("a1_npm", "a2_npm", "a3_npm")
+            if args.regressor == "paper"
+            else ("coef_m_kg", "coef_c_nspm", "coef_k_npm")
+        )
+        parts: list[tuple[str, NDArray[np.generic]]] = [
+            ("input", np.full(res.time_s.size, i, dtype=np.int64)),
+            ("time_s", res.time_s),
+            ("segment", res.segment),
+            ("time_since_onset_s", res.time_since_onset_s),
+            *((n, res.physical[:, j]) for j, n in enumerate(NAMES)),
+            *((n, res.coefficients[:, j]) for j, n in enumerate(coef_names)),
+            ("condition_number", res.condition_number),
+            ("condition_number_raw", res.condition_number_raw),
+        ]
+        for name, arr in parts:
+            cols.setdefault(name, []).append(arr)
+        if rec.truth is not None:
+            starts = [int(np.searchsorted(res.segment, s)) for s in np.unique(res.segment)]
+            onsets = _true_onsets(rec.truth, starts)
+            mask = np.zeros(res.time_s.size, dtype=bool)
+            peak_mask = mask.copy()
+            for on in onsets:
+                if on is None:
+                    continue
+                since = res.time_s - res.time_s[on]
+                mask |= (since >= TRUTH_WINDOW_S[0]) & (since <= TRUTH_WINDOW_S[1])
+                peak_mask |= (since >= 0.0) & (since <= TRUTH_WINDOW_S[1])
+            if mask.any():
+                truth = np.column_stack([rec.truth[n] for n in NAMES])
+                err = np.sqrt(np.nanmean((res.physical[mask] - truth[mask]) ** 2, axis=0))
+                peak = np.max(truth[peak_mask, 1:], axis=0)
+                ref = np.array([np.mean(truth[mask, 0]), *peak])
+                _print_errors(f"{rec.source} ({args.method}, {args.regressor})", err, ref)
+    write_csv(args.out, [(n, np.concatenate(v)) for n, v in cols.items()])
+
+
+def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-untyped-def]
+    from .identification.segmentation import segment_movements
+
+    ens = est.fit.ensemble
+    se = ens.std_error
+    write_csv(
+        args.out,
+        [
+            ("time_since_onset_s", ens.time_since_onset_s),
+            ("mass_kg", ens.mass_kg),
+            ("damping_nspm", ens.damping_nspm),
+            ("stiffness_npm", ens.stiffness_npm),
+            ("mass_std_kg", se[:, 0]),
+            ("damping_std_nspm", se[:, 1]),
+            ("stiffness_std_npm", se[:, 2]),
+            ("condition_number", ens.condition_number),
+            ("n_rows", ens.n_rows),
+        ],
+    )
+    n_in = len(records)
+    print(
+        f"ensemble of {est.onsets_s.size} movements from {n_in} input(s); onsets [s]: "
+        + " ".join(f"{t:.3f}" for t in est.onsets_s)
+    )
+    # Ground truth: each trial's truth aligned at its true onset, averaged per time.
+    g = ens.time_since_onset_s
+    rows = []
+    for r_i, rec in enumerate(records):
+        if rec.truth is None:
+            continue
+        t = rec.trial.time_s
+        starts = [0]
+        if args.onset_s is None:  # the same split as the estimator's
+            starts = [mv.start for mv in segment_movements(t, rec.trial.position_m)]
+        for on in _true_onsets(rec.truth, starts):
+            if on is None:
+                continue
+            rows.append(
+                np.column_stack(
+                    [np.interp(t[on] + g, t, rec.truth[n], right=np.nan) for n in NAMES]
+                )
+            )
+    if not rows:
+        return
+    truth = np.nanmean(np.stack(rows), axis=0)
+    est_arr = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
+    w = (g >= TRUTH_WINDOW_S[0]) & (g <= TRUTH_WINDOW_S[1])
+    err = np.sqrt(np.nanmean((est_arr[w] - truth[w]) ** 2, axis=0))
+    peak = np.nanmax(truth[g <= TRUTH_WINDOW_S[1], 1:], axis=0)
+    _print_errors("ensemble", err, np.array([np.nanmean(truth[w, 0]), *peak]))
