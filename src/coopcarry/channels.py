@@ -36,7 +36,8 @@ TRUTH_C = 26  # damping [N s/m]
 TRUTH_K = 27  # stiffness [N/m]
 TRUTH_X0 = 28  # position the stiffness acts about [m]
 ENC_X = 29  # object position as the encoder measures it (quantised) [m]
-NCHAN = 30
+TRUTH_T = 30  # follower arm ground truth: time on its schedule's clock [s] (0 at rest)
+NCHAN = 31
 
 #: Entity path -> first column and number of columns (one scalar series per column).
 SIGNALS: dict[str, tuple[int, int]] = {
@@ -64,6 +65,7 @@ SIGNALS: dict[str, tuple[int, int]] = {
     "signals/human/truth/damping": (TRUTH_C, 1),
     "signals/human/truth/stiffness": (TRUTH_K, 1),
     "signals/human/truth/origin": (TRUTH_X0, 1),
+    "signals/human/truth/schedule_time": (TRUTH_T, 1),
 }
 
 TIMELINE = "sim_time"

@@ -20,8 +20,9 @@ Follower (Experiment 1), a passive arm with known, time-varying impedance::
 
     f = -(c(t) v + k(t) (x - x_start)) + noise
 
-with the schedule clock started ``reaction_delay_s`` after the felt onset (hand speed above a
-threshold) and the schedule's final (low) values at rest.  Together with the hand mass ``m``
+with ``x_start`` the position the arm rested at before the movement, the schedule clock started
+``reaction_delay_s`` after the felt onset (hand speed above a threshold) and the schedule's
+final (low) values at rest.  Together with the hand mass ``m``
 the arm's force on the handle is
 ``-(m a + c(t) v + k(t)(x - x_start))``: eq. 9 with ``f`` the force acting on the arm.
 """
@@ -83,8 +84,9 @@ class FollowerArm:
 
     States: ``REST`` (impedance at the schedule's final values, the stiffness origin relaxing
     towards the hand with time constant ``rest_origin_tau_s`` so a new movement starts without a
-    force step), ``DELAY`` (movement felt: the origin is set to the hand position; impedance still
-    at rest values for ``reaction_delay_s``), ``MOVE`` (schedule clock running from 0).  The
+    force step), ``DELAY`` (movement felt: the origin freezes where the arm rested, i.e. at the
+    movement's start position; impedance still at rest values for ``reaction_delay_s``),
+    ``MOVE`` (schedule clock running from 0).  The
     movement ends when the hand speed stays below half the onset speed for ``end_hold_s``
     (hysteresis, so the end of one movement is not felt as the start of the next).
 
@@ -156,7 +158,6 @@ class FollowerArm:
             if speed > self.v_on:
                 state = self.DELAY
                 self.t_mark_s = t_s
-                self.x_start_m = x_m
                 self.events.append((t_s, "human felt onset", x_m))
             else:
                 self.x_start_m += self.origin_alpha * (x_m - self.x_start_m)

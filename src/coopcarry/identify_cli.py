@@ -12,6 +12,8 @@ after the true onset is printed. Bad input: exit 2 with one line naming file, co
 from __future__ import annotations
 
 import argparse
+import itertools
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,10 +26,15 @@ TRUTH_WINDOW_S = (0.02, 0.4)
 NAMES = ("mass_kg", "damping_nspm", "stiffness_npm")
 
 
-def add_parser(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Register the ``identify`` sub-command."""
-    from .identification.pipeline import DEFAULT_TUNING, METHODS
+#: The CLI's choices and defaults, kept here so that building the parser (``coopcarry list``)
+#: does not import scipy; ``tests/unit/test_identify_csv.py`` checks them against
+#: :mod:`coopcarry.identification.pipeline`.
+METHODS = ("ff", "kf", "ng", "ug", "batch", "ensemble")
+DEFAULT_TUNING = {"ff": 0.98, "kf": 1e-2, "ng": 0.5, "ug": 1e-2}
 
+
+def add_parser(sub: Any) -> None:
+    """Register the ``identify`` sub-command on the ``coopcarry`` sub-parsers."""
     p = sub.add_parser(
         "identify",
         help="identify arm impedance m, c, k from CSV files or testbed runs",
@@ -91,7 +98,7 @@ def _true_onsets(truth: dict[str, NDArray[np.float64]], starts: list[int]) -> li
     c = truth["damping_nspm"]
     bounds = [*starts, c.size]
     out: list[int | None] = []
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+    for a, b in itertools.pairwise(bounds):
         moved = np.flatnonzero(np.abs(c[a:b] - c[a]) > 1e-9)
         out.append(a + int(moved[0]) if moved.size else None)
     return out
@@ -104,7 +111,9 @@ def _print_errors(label: str, err: NDArray[np.float64], truth_ref: NDArray[np.fl
         what = "true" if name == "mass_kg" else "peak"
         parts.append(f"{name} {e:.4g} ({100 * e / ref:.1f} % of {what} {ref:.4g})")
     lo, hi = TRUTH_WINDOW_S
-    print(f"{label}: RMS error vs ground truth over {lo:g}-{hi:g} s after onset: " + ", ".join(parts))
+    print(
+        f"{label}: RMS error vs ground truth over {lo:g}-{hi:g} s after onset: " + ", ".join(parts)
+    )
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
@@ -210,7 +219,7 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
     # Ground truth: each trial's truth aligned at its true onset, averaged per time.
     g = ens.time_since_onset_s
     rows = []
-    for r_i, rec in enumerate(records):
+    for rec in records:
         if rec.truth is None:
             continue
         t = rec.trial.time_s

@@ -52,6 +52,7 @@ _SERIES: dict[str, tuple[str | list[str], Any]] = {
     "signals/human/truth/damping": ("arm damping, truth [N s/m]", [152, 223, 138]),
     "signals/human/truth/stiffness": ("arm stiffness, truth [N/m]", [158, 218, 229]),
     "signals/human/truth/origin": ("arm stiffness origin, truth", [196, 156, 148]),
+    "signals/human/truth/schedule_time": ("arm schedule clock, truth [s]", [247, 182, 210]),
 }
 
 

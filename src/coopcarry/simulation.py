@@ -285,11 +285,12 @@ class Simulation:
                 if human_leads:
                     f_m = arm.step(i, x_hand, v_hand)  # type: ignore[call-arg]
                     eq = x_ref[i]
-                    tc = tk = tx0 = nan
+                    tc = tk = tx0 = tt = nan
                 else:
                     f_m = arm.step(i, t, x_hand, v_hand)  # type: ignore[call-arg]
                     eq = nan
                     tc, tk, tx0 = arm.damping_nspm, arm.stiffness_npm, arm.x_start_m  # type: ignore[union-attr]
+                    tt = arm.clock_s  # type: ignore[union-attr]
                 # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that.
                 if not abs(x_cmd) + abs(v_cmd) + abs(f_m) < 1e9:  # also catches NaN
                     raise FloatingPointError("non-finite or huge motor set-point or muscle force")
@@ -330,6 +331,7 @@ class Simulation:
                     tk,
                     tx0,
                     enc,
+                    tt,
                 )
                 if (i + 1) % chunk == 0 or i == n - 1:
                     fault = self._check(buf, i_done, i + 1, d, warn0)

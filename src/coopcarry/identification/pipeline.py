@@ -1,0 +1,307 @@
+r"""From records (time, position, force on the arm) to impedance estimates: the steps the CLI runs.
+
+**Records and movements.** A record may hold several movements (a testbed run goes forward and
+back). Every estimator works per movement (:func:`coopcarry.identification.segmentation.
+segment_movements`), because eq. 9 measures :math:`x` from the start of the movement and the
+arm's impedance schedule restarts with each movement:
+
+* recursive estimators (``ff``, ``kf``, ``ng``, ``ug``) and ``batch`` are restarted at the first
+  sample of each movement's segment (fresh :math:`\theta_0, P_0`) with :math:`x` relative to
+  that sample, which lies in the rest before the movement; a record with one movement is one
+  segment starting at its first sample, i.e. :math:`x` relative to the first sample, as the CSV
+  contract says. Running one estimator across a whole record instead would carry the first
+  movement's estimate and, worse, its position origin into the next (the return movement starts
+  0.11-0.19 m away from the first one's origin, which a stiffness of a few hundred N/m turns into
+  tens of newtons of spurious force). Every input sample still gets one output row.
+* ``ensemble`` treats each movement of each record as one trial, aligned at its impedance onset
+  (:func:`coopcarry.identification.segmentation.detect_impedance_onset`, then
+  :func:`refine_onsets` against the ensemble profile; or the ``onset_s`` given, then each
+  record is one movement) with one fitted stiffness origin per trial
+  (:func:`coopcarry.identification.origin.ensemble_with_origins`).
+
+**Filtering.** The physical regressor differentiates a low-pass filtered position; the default
+cutoff is 30 Hz for the recursive estimators (their memory already averages) and 6 Hz for the
+ensemble, whose estimate at each instant rests on one sample per trial. 6 Hz is low on purpose:
+the force sensor sees the arm through the compliance of the grip and palm (the testbed's
+20 kN/m grip and 1.6 kg hand resonate at 18 Hz), which makes the apparent mass grow with
+frequency (measured on the testbed: 2.6 kg at a 20 Hz cutoff, 1.7 kg at 4 Hz, for a true 1.65 kg),
+while arm impedance is a low-frequency property. The force is filtered with the same filter,
+which keeps the equation exact.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .batch import batch_least_squares
+from .errors import IdentificationError
+from .origin import OriginFit, ensemble_with_origins
+from .recursive import make_estimator, running_condition
+from .regressor import (
+    arx_to_physical,
+    central_derivatives,
+    lowpass,
+    paper_regressor,
+    physical_regressor,
+)
+from .segmentation import Movement, movement_onsets, segment_movements
+from .trials import Trial, align_trials
+
+FloatArray = NDArray[np.float64]
+
+RECURSIVE_METHODS = ("ff", "kf", "ng", "ug")
+METHODS = (*RECURSIVE_METHODS, "batch", "ensemble")
+#: Default tuning of each recursive method: λ, R1, γ, γ (the estimator classes' defaults).
+DEFAULT_TUNING = {"ff": 0.98, "kf": 1e-2, "ng": 0.5, "ug": 1e-2}
+DEFAULT_CUTOFF_HZ = {"recursive": 30.0, "ensemble": 6.0}
+
+
+@dataclass(frozen=True, eq=False)
+class SampleEstimates:
+    """Per-sample estimates of one record (recursive methods and ``batch``).
+
+    Attributes:
+        time_s: Shape ``(N,)`` [s].
+        segment: Movement index of each sample, shape ``(N,)``.
+        time_since_onset_s: Time since the segment's onset, shape ``(N,)`` [s]; the onset is
+            the ``onset_s`` given or the detected impedance onset (NaN if none was found).
+        coefficients: Raw estimates, shape ``(N, 3)``: ``[a1, a2, a3]`` [N/m] (paper) or
+            ``[m, c, k]`` (physical).
+        physical: ``[m, c, k]`` [kg, N s/m, N/m], shape ``(N, 3)``; NaN where undefined.
+        condition_number: Condition number of the column-scaled information matrix, shape
+            ``(N,)`` (``inf`` while singular).
+        condition_number_raw: The same unscaled, shape ``(N,)``.
+        onsets_s: Onset per segment [s].
+    """
+
+    time_s: FloatArray
+    segment: NDArray[np.int64]
+    time_since_onset_s: FloatArray
+    coefficients: FloatArray
+    physical: FloatArray
+    condition_number: FloatArray
+    condition_number_raw: FloatArray
+    onsets_s: FloatArray
+
+
+@dataclass(frozen=True, eq=False)
+class EnsembleEstimates:
+    """Ensemble estimate across the movements of several records.
+
+    Attributes:
+        fit: Ensemble result and fitted origins.
+        onsets_s: Onset of each trial in its record's time base [s].
+        record_index: Record of each trial.
+    """
+
+    fit: OriginFit
+    onsets_s: FloatArray
+    record_index: NDArray[np.int64]
+
+
+def _segments(record: Trial, onset_s: float | None) -> tuple[list[Movement], FloatArray]:
+    n = record.time_s.size
+    if onset_s is not None:
+        if not record.time_s[0] <= onset_s < record.time_s[-1]:
+            raise IdentificationError(
+                f"onset {onset_s} s is outside the record [{record.time_s[0]}, "
+                f"{record.time_s[-1]}] s"
+            )
+        return [Movement(0, n, 0, n, 1)], np.array([onset_s])
+    moves = segment_movements(record.time_s, record.position_m)
+    return moves, movement_onsets(record, moves)
+
+
+def identify_samples(
+    record: Trial,
+    *,
+    method: str,
+    regressor: Literal["paper", "physical"] = "physical",
+    tuning: float | None = None,
+    p0: float = 1e4,
+    cutoff_hz: float | None = None,
+    onset_s: float | None = None,
+    detect_onsets: bool = True,
+) -> SampleEstimates:
+    """Run a recursive method or ``batch`` over each movement of a record.
+
+    Args:
+        record: Time, position and force on the arm.
+        method: ``ff``, ``kf``, ``ng``, ``ug`` or ``batch``.
+        regressor: ``paper`` (eqs. 10-11) or ``physical``.
+        tuning: λ (ff), R1 (kf) or γ (ng, ug); default :data:`DEFAULT_TUNING`.
+        p0: Initial covariance scale (ff, kf).
+        cutoff_hz: Position/force low-pass of the physical regressor [Hz]; default 30 Hz;
+            the paper regressor is used unfiltered.
+        onset_s: Onset time; the record is then one movement.
+        detect_onsets: Locate impedance onsets (only for ``time_since_onset_s``); without,
+            the segment's kinematic start is used.
+    """
+    if method not in (*RECURSIVE_METHODS, "batch"):
+        raise IdentificationError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
+    t, x, f = record.time_s, record.position_m, record.force_n
+    N = t.size
+    if onset_s is not None or detect_onsets:
+        moves, onsets = _segments(record, onset_s)
+    else:
+        moves = segment_movements(t, x)
+        onsets = np.array([t[m.moving_start] for m in moves])
+    coef = np.full((N, 3), np.nan)
+    cond = np.full(N, np.nan)
+    cond_raw = np.full(N, np.nan)
+    segment = np.zeros(N, dtype=np.int64)
+    since = np.full(N, np.nan)
+    cut = DEFAULT_CUTOFF_HZ["recursive"] if cutoff_hz is None else cutoff_hz
+    for i, mv in enumerate(moves):
+        sl = slice(mv.start, mv.stop)
+        segment[sl] = i
+        since[sl] = t[sl] - onsets[i]
+        if regressor == "paper":
+            data = paper_regressor(time_s=t[sl], position_m=x[sl], force_n=f[sl])
+        else:
+            data = physical_regressor(time_s=t[sl], position_m=x[sl], force_n=f[sl], cutoff_hz=cut)
+        if method == "batch":
+            res = batch_least_squares(data.phi, data.y)
+            coef[sl] = res.theta
+            cond[sl], cond_raw[sl] = res.cond_scaled, res.cond_raw
+        else:
+            arg = DEFAULT_TUNING[method] if tuning is None else tuning
+            est = make_estimator(method, arg, p0=p0)
+            rr = est.run(data.phi, data.y, conditioning=False)
+            coef[sl] = rr.theta
+            lam = est.info_forgetting
+            c_raw, c_s = running_condition(data.phi, data.valid, forgetting=lam)
+            cond[sl], cond_raw[sl] = c_s, c_raw
+    if regressor == "paper":
+        phys = arx_to_physical(coef, sample_time_s=record.sample_time_s)
+    else:
+        phys = coef.copy()
+    return SampleEstimates(t, segment, since, coef, phys, cond, cond_raw, onsets)
+
+
+def identify_ensemble(
+    records: Sequence[Trial],
+    *,
+    onset_s: float | None = None,
+    cutoff_hz: float | None = None,
+    horizon_s: float = 1.0,
+    window: int = 0,
+    origin_window_s: tuple[float, float] = (0.0, 0.5),
+    refine_iterations: int = 15,
+    refine_max_shift_s: float = 0.03,
+) -> EnsembleEstimates:
+    """Ensemble estimate over every movement of every record (module docstring).
+
+    Args:
+        records: Records with a common sample time.
+        onset_s: Onset time of every record (each record is then one movement); ``None``
+            locates the impedance onset of each movement.
+        cutoff_hz: Low-pass of position and force [Hz]; default 6 Hz.
+        horizon_s: Length of the output grid after onset [s] (cut to the data).
+        window: Pooling half-width [samples].
+        origin_window_s: Times since onset that fit the stiffness origins [s].
+        refine_iterations: Most rounds of :func:`refine_onsets` after detection (not with
+            ``onset_s``); stops early when no onset moves. Each round re-fits the ensemble:
+            on 18 testbed runs the onsets' spread falls from 10 ms (detection) to 3 ms.
+        refine_max_shift_s: Largest onset shift per round [s].
+    """
+    trials: list[Trial] = []
+    onsets: list[float] = []
+    owner: list[int] = []
+    for r, rec in enumerate(records):
+        moves, ons = _segments(rec, onset_s)
+        for mv, on in zip(moves, ons, strict=True):
+            sl = slice(mv.start, mv.stop)
+            trials.append(Trial(rec.time_s[sl], rec.position_m[sl], rec.force_n[sl]))
+            onsets.append(float(on))
+            owner.append(r)
+    if len(trials) < 4:
+        raise IdentificationError(
+            f"the ensemble needs at least 4 movements in all, got {len(trials)}"
+        )
+    longest = max(float(tr.time_s[-1]) - on for tr, on in zip(trials, onsets, strict=True))
+    cut = DEFAULT_CUTOFF_HZ["ensemble"] if cutoff_hz is None else cutoff_hz
+    aligned = align_trials(
+        trials, onsets_s=onsets, cutoff_hz=cut, horizon_s=min(horizon_s, longest)
+    )
+    fit = ensemble_with_origins(aligned, fit_window_s=origin_window_s, window=window)
+    ons = np.array(onsets)
+    if onset_s is None:
+        for _ in range(refine_iterations):
+            new = refine_onsets(
+                trials, ons, fit, cutoff_hz=cut, max_shift_s=refine_max_shift_s,
+                fit_window_s=origin_window_s,
+            )  # fmt: skip
+            if np.array_equal(new, ons):
+                break
+            ons = new
+            aligned = align_trials(
+                trials, onsets_s=ons, cutoff_hz=cut, horizon_s=min(horizon_s, longest)
+            )
+            fit = ensemble_with_origins(aligned, fit_window_s=origin_window_s, window=window)
+    return EnsembleEstimates(fit, ons, np.array(owner, dtype=np.int64))
+
+
+def refine_onsets(
+    trials: Sequence[Trial],
+    onsets_s: FloatArray,
+    fit: OriginFit,
+    *,
+    cutoff_hz: float,
+    max_shift_s: float = 0.03,
+    fit_window_s: tuple[float, float] = (0.0, 0.5),
+) -> FloatArray:
+    r"""Shift each trial's onset to best match the ensemble profile (template alignment).
+
+    For each trial and each shift :math:`\delta` of its onset within ``max_shift_s`` (whole
+    samples), the force residual against the current profile :math:`(m, c, k)(t)` on
+    ``fit_window_s``, with the trial's origin re-fitted in closed form, is evaluated; the
+    shift of least residual wins. The mean shift is removed: alignment fixes the onsets only
+    relative to each other, the absolute onset stays the detector's.
+
+    Args:
+        trials: One movement each.
+        onsets_s: Current onsets [s] (sample times).
+        fit: Ensemble fit at those onsets.
+        cutoff_hz: Low-pass used for the fit [Hz].
+        max_shift_s: Largest shift tried [s].
+        fit_window_s: Times since onset compared [s].
+
+    Returns:
+        The refined onsets [s].
+    """
+    ens = fit.ensemble
+    g = ens.time_since_onset_s
+    sel = (g >= fit_window_s[0]) & (g <= fit_window_s[1])
+    m, c, k = ens.mass_kg[sel], ens.damping_nspm[sel], ens.stiffness_npm[sel]
+    good = np.isfinite(m) & np.isfinite(c) & np.isfinite(k)
+    j = np.flatnonzero(sel)
+    T = trials[0].sample_time_s
+    w = round(max_shift_s / T)
+    shifts = np.zeros(len(trials))
+    for i, (tr, on) in enumerate(zip(trials, onsets_s, strict=True)):
+        x, v, a = central_derivatives(
+            tr.position_m - tr.position_m[0], sample_time_s=T, cutoff_hz=cutoff_hz
+        )
+        f = lowpass(tr.force_n, sample_time_s=T, cutoff_hz=cutoff_hz)
+        i0 = round((on - tr.time_s[0]) / T)
+        best = (np.inf, 0)
+        for d in range(-w, w + 1):
+            idx = i0 + d + j
+            if i0 + d < 1 or idx[-1] >= tr.time_s.size - 1:
+                continue
+            r0 = f[idx] - m * a[idx] - c * v[idx] - k * (x[idx] - x[i0 + d])
+            ok = good & np.isfinite(r0)
+            kk, rr = k[ok], r0[ok]
+            o = -float(kk @ rr) / float(kk @ kk) if kk.size else 0.0
+            cost = float(np.sum((rr + kk * o) ** 2))
+            if cost < best[0]:
+                best = (cost, d)
+        shifts[i] = best[1]
+    shifts -= np.round(np.mean(shifts))
+    return np.asarray(onsets_s + shifts * T, dtype=float)

@@ -1,0 +1,217 @@
+r"""Split a record into movements and locate where the arm's impedance schedule starts.
+
+A record (a CSV, a testbed run) may hold several movements (forward and back). Two steps:
+
+1. :func:`segment_movements` finds each movement from the position alone: the speed of the
+   position low-pass filtered at ``cutoff_hz`` (2 Hz by default: far below a 3-12 Hz
+   identification perturbation, which would otherwise look like movement) must exceed
+   ``max(threshold_mps, relative_threshold * peak speed)``; blocks of one direction closer than
+   ``merge_gap_s`` are merged. Each movement owns the samples from half-way after the previous
+   movement to half-way before the next one.
+2. :func:`detect_impedance_onset` finds, inside one movement, the time :math:`s` at which the
+   impedance starts to change, by fitting the force with a *step-and-decay* impedance
+
+   .. math::  f = m\ddot x + (c_r + \Delta c\,e(t))\dot x + (k_r + \Delta k\,e(t))(x - o),
+              \quad e(t) = H(t - s)\,e^{-(t-s)/\tau}
+
+   (rest values :math:`c_r, k_r` before the onset, the paper's decaying shape after it, an
+   unknown origin :math:`o`) for each candidate :math:`s` on a grid and a few :math:`\tau`; for
+   fixed :math:`(s, \tau)` the model is linear in
+   :math:`[m, c_r, \Delta c, k_r, \Delta k, -k_r o, -\Delta k\,o]`, and the onset is the
+   :math:`s` of least squared residual. The fit uses the whole shape, not a threshold on one
+   sample, so it finds the step in impedance of a follower that reacts late (the testbed's
+   follower keeps its rest impedance for its reaction delay after it feels the movement) as
+   well as a schedule that starts with the movement. Measured on the 36 movements of 18
+   perturbed testbed runs (3 amplitudes x 6 durations): 8 ms late on average (the F/T sensor
+   sees the step through the grip's ~15 ms rise and one sample of sensor delay), spread 6 ms,
+   worst 22 ms. The kinematic onset (:func:`coopcarry.identification.trials.detect_onset`) is
+   hundreds of ms early there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import IdentificationError
+from .regressor import central_derivatives, lowpass, sample_time
+from .trials import Trial
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Movement:
+    """One movement of a record, as sample indices into it.
+
+    Attributes:
+        start: First sample of the movement's segment (inclusive).
+        stop: End of the segment (exclusive).
+        moving_start: First sample above the speed threshold.
+        moving_stop: First sample after the movement falls below the threshold again.
+        direction: +1 for a movement towards +x, -1 towards -x.
+    """
+
+    start: int
+    stop: int
+    moving_start: int
+    moving_stop: int
+    direction: int
+
+
+def segment_movements(
+    time_s: ArrayLike,
+    position_m: ArrayLike,
+    *,
+    cutoff_hz: float = 2.0,
+    threshold_mps: float = 0.02,
+    relative_threshold: float = 0.2,
+    merge_gap_s: float = 0.3,
+) -> list[Movement]:
+    """Movements of a record (see the module docstring).
+
+    Args:
+        time_s: Uniform sample times, shape ``(N,)`` [s].
+        position_m: Position, shape ``(N,)`` [m].
+        cutoff_hz: Low-pass cutoff of the position for the speed [Hz].
+        threshold_mps: Lowest speed threshold [m/s].
+        relative_threshold: Threshold as a fraction of the peak filtered speed.
+        merge_gap_s: Blocks of one direction separated by less than this merge [s].
+
+    Returns:
+        The movements in time order; segments tile the record.
+
+    Raises:
+        IdentificationError: If nothing moves faster than the threshold.
+    """
+    t = np.asarray(time_s, dtype=float)
+    x = np.asarray(position_m, dtype=float)
+    T = sample_time(t)
+    _, v, _ = central_derivatives(x - x[0], sample_time_s=T, cutoff_hz=cutoff_hz)
+    v = np.nan_to_num(v)
+    speed = np.abs(v)
+    thr = max(threshold_mps, relative_threshold * float(speed.max()))
+    on = np.concatenate([[False], speed > thr, [False]]).astype(np.int8)
+    d = np.diff(on)
+    begins, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    if begins.size == 0:
+        raise IdentificationError(
+            f"no movement: the {cutoff_hz:g} Hz filtered speed never exceeds {thr:.3g} m/s"
+        )
+    blocks: list[list[int]] = []
+    gap = merge_gap_s / T
+    for b, e in zip(begins.tolist(), ends.tolist(), strict=True):
+        sign = 1 if v[b] > 0 else -1
+        if blocks and blocks[-1][2] == sign and b - blocks[-1][1] < gap:
+            blocks[-1][1] = e
+        else:
+            blocks.append([b, e, sign])
+    out = []
+    for i, (b, e, sign) in enumerate(blocks):
+        start = 0 if i == 0 else (blocks[i - 1][1] + b) // 2
+        stop = t.size if i == len(blocks) - 1 else (e + blocks[i + 1][0]) // 2
+        out.append(Movement(start, stop, b, e, sign))
+    return out
+
+
+def _onset_cost(
+    u_s: FloatArray, cols: FloatArray, f: FloatArray, tau_s: float
+) -> tuple[float, FloatArray]:
+    """Residual sum of squares of the step-and-decay model for one (s, tau)."""
+    a, v, x = cols
+    e = np.where(u_s >= 0.0, np.exp(-np.maximum(u_s, 0.0) / tau_s), 0.0)
+    P = np.column_stack([a, v, e * v, x, e * x, np.ones_like(x), e])
+    scale = np.linalg.norm(P, axis=0)
+    scale[scale == 0.0] = 1.0
+    Ps = P / scale
+    theta, *_ = np.linalg.lstsq(Ps, f, rcond=1e-10)
+    r = f - Ps @ theta
+    return float(r @ r), theta / scale
+
+
+def detect_impedance_onset(
+    trial: Trial,
+    *,
+    search_s: tuple[float, float],
+    cutoff_hz: float = 30.0,
+    tau_grid_s: tuple[float, ...] = (0.03, 0.06, 0.12, 0.25),
+    coarse_step: int = 10,
+    context_s: tuple[float, float] = (0.5, 1.2),
+) -> float:
+    """Time at which the impedance schedule starts (see the module docstring).
+
+    Args:
+        trial: The movement (time, position, force on the arm).
+        search_s: Candidate onsets ``(earliest, latest)`` [s].
+        cutoff_hz: Zero-phase low-pass of position and force for the fit [Hz]: high, so the
+            step stays sharp (its placement, not the parameter values, is what matters here).
+        tau_grid_s: Decay time constants tried [s].
+        coarse_step: Spacing of the coarse onset grid [samples]; refined to 1 sample after.
+        context_s: Data fitted before the earliest and after the latest candidate [s].
+
+    Returns:
+        The onset [s], one of ``trial.time_s``.
+    """
+    t = trial.time_s
+    T = trial.sample_time_s
+    lo_s, hi_s = search_s
+    w0 = int(np.searchsorted(t, lo_s - context_s[0]))
+    w1 = int(np.searchsorted(t, hi_s + context_s[1]))
+    tw, xw, fw = t[w0:w1], trial.position_m[w0:w1], trial.force_n[w0:w1]
+    if tw.size < 64:
+        raise IdentificationError(f"movement too short to locate its onset ({tw.size} samples)")
+    x, v, a = central_derivatives(xw - xw[0], sample_time_s=T, cutoff_hz=cutoff_hz)
+    f = lowpass(fw, sample_time_s=T, cutoff_hz=cutoff_hz)
+    ok = np.isfinite(a)
+    tw, cols, f = tw[ok], np.stack([a[ok], v[ok], x[ok]]), f[ok]
+    i_lo = int(np.searchsorted(tw, lo_s))
+    i_hi = max(i_lo + 1, int(np.searchsorted(tw, hi_s)))
+    best = (np.inf, float(tw[i_lo]))
+
+    def scan(indices: range) -> None:
+        nonlocal best
+        for i in indices:
+            s = float(tw[i])
+            for tau in tau_grid_s:
+                cost, _ = _onset_cost(tw - s, cols, f, tau)
+                if cost < best[0]:
+                    best = (cost, s)
+
+    scan(range(i_lo, i_hi, max(1, coarse_step)))
+    ib = int(np.searchsorted(tw, best[1]))
+    scan(range(max(i_lo, ib - coarse_step), min(i_hi, ib + coarse_step + 1)))
+    return best[1]
+
+
+def movement_onsets(
+    trial: Trial,
+    movements: list[Movement],
+    *,
+    lead_s: float = 0.5,
+    lag_s: float = 0.5,
+    cutoff_hz: float = 30.0,
+) -> FloatArray:
+    """Impedance onset of each movement, searched around its kinematic start.
+
+    Args:
+        trial: The whole record.
+        movements: Its movements (:func:`segment_movements`).
+        lead_s: Search this long before the speed threshold is crossed [s].
+        lag_s: ... and this long after [s].
+        cutoff_hz: Low-pass cutoff of the fit [Hz].
+
+    Returns:
+        Onset per movement [s], shape ``(len(movements),)``.
+    """
+    t = trial.time_s
+    out = []
+    for mv in movements:
+        seg = Trial(t[mv.start : mv.stop], trial.position_m[mv.start : mv.stop],
+                    trial.force_n[mv.start : mv.stop])  # fmt: skip
+        t_cross = float(t[mv.moving_start])
+        lo = max(float(seg.time_s[0]) + 0.05, t_cross - lead_s)
+        hi = min(float(seg.time_s[-1]) - 0.05, t_cross + lag_s)
+        out.append(detect_impedance_onset(seg, search_s=(lo, hi), cutoff_hz=cutoff_hz))
+    return np.array(out, dtype=float)

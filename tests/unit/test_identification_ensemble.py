@@ -1,0 +1,164 @@
+"""Ensemble estimator, onset detection and the proposed-model fit on synthetic trials.
+
+Truth: m = 1.2 kg, c(t) = 3 + 27 e^(-t/0.1) N s/m, k(t) = 20 + 280 e^(-t/0.1) N/m (t since
+onset); 18 trials (0.11/0.15/0.19 m x 0.4...1.4 s, 1 kHz), each minimum jerk plus a seeded
+random multisine (4 sines, 2-15 Hz, 1 mm RMS, faded in over 50 ms so position, velocity and
+acceleration stay continuous at onset); force computed analytically from the analytic
+position, then 0.05 N force noise and 1 um position quantisation. Onsets fall between samples.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopcarry.identification import (
+    PARAMETER_NAMES,
+    IdentificationError,
+    Trial,
+    align_trials,
+    detect_onset,
+    ensemble_least_squares,
+    fit_proposed_model,
+)
+
+T = 1e-3
+M, C0, CINF, K0, KINF, TAU = 1.2, 30.0, 3.0, 300.0, 20.0, 0.1
+TRUTH = np.array([M, C0, CINF, K0, KINF, TAU])
+
+
+def min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
+    s = np.clip(u / duration, 0.0, 1.0)
+    inside = (u >= 0) & (u <= duration)
+    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
+    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
+    return x, v, a
+
+
+def make_trial(
+    rng: np.random.Generator, amplitude: float, duration: float, perturbation_rms_m: float
+) -> tuple[Trial, float]:
+    onset = 0.25 + rng.uniform(0.0, T)
+    t = np.arange(round((0.25 + duration + 0.5) / T) + 1) * T
+    u = t - onset
+    x, v, a = min_jerk(u, amplitude, duration)
+    w = 2 * np.pi * rng.uniform(2.0, 15.0, 4)
+    arg = np.outer(u, w) + rng.uniform(0, 2 * np.pi, 4)
+    amp = perturbation_rms_m * np.sqrt(2.0 / 4)
+    s, sd, sdd = (
+        amp * np.sin(arg).sum(1),
+        amp * (w * np.cos(arg)).sum(1),
+        -amp * (w**2 * np.sin(arg)).sum(1),
+    )
+    r, rd, rdd = min_jerk(u, 1.0, 0.05)  # smooth fade-in of the perturbation
+    x, v, a = x + r * s, v + rd * s + r * sd, a + rdd * s + 2 * rd * sd + r * sdd
+    decay = np.exp(-np.maximum(u, 0.0) / TAU)
+    f = M * a + (CINF + (C0 - CINF) * decay) * v + (KINF + (K0 - KINF) * decay) * x
+    f = f + 0.05 * rng.standard_normal(t.size)
+    xq = np.round((x + 0.0123) / 1e-6) * 1e-6  # arbitrary origin, 1 um quantisation
+    return Trial(t, xq, f), onset
+
+
+def make_set(seed: int, perturbation_rms_m: float = 1e-3) -> tuple[list[Trial], np.ndarray]:
+    rng = np.random.default_rng(seed)
+    trials, onsets = [], []
+    for amplitude in (0.11, 0.15, 0.19):
+        for duration in (0.4, 0.6, 0.8, 1.0, 1.2, 1.4):
+            trial, onset = make_trial(rng, amplitude, duration, perturbation_rms_m)
+            trials.append(trial)
+            onsets.append(onset)
+    return trials, np.array(onsets)
+
+
+@pytest.fixture(scope="module")
+def synthetic() -> tuple[list[Trial], np.ndarray]:
+    return make_set(seed=1)
+
+
+def rms_errors(result) -> tuple[float, float, float]:  # type: ignore[no-untyped-def]
+    t = result.time_since_onset_s
+    sel = (t >= 0.02 - 1e-9) & (t <= 0.4 + 1e-9)
+    decay = np.exp(-t[sel] / TAU)
+    c_err = np.sqrt(np.mean((result.c[sel] - (CINF + (C0 - CINF) * decay)) ** 2))
+    k_err = np.sqrt(np.mean((result.k[sel] - (KINF + (K0 - KINF) * decay)) ** 2))
+    m_err = np.sqrt(np.mean((result.m[sel] - M) ** 2))
+    return c_err / C0, k_err / K0, m_err / M
+
+
+def test_onset_detection_accuracy(synthetic: tuple[list[Trial], np.ndarray]) -> None:
+    trials, onsets = synthetic
+    err_ms = (np.array([detect_onset(tr) for tr in trials]) - onsets) * 1e3
+    # Measured (seeds 1-3): 0.4 ms early to 7 ms late, mean 1.0-1.6 ms late.
+    assert err_ms.min() > -1.0 and err_ms.max() < 10.0
+    assert 0.0 < err_ms.mean() < 3.0
+
+
+@pytest.mark.parametrize("given_onsets", [True, False])
+def test_ensemble_recovers_time_varying_impedance(
+    synthetic: tuple[list[Trial], np.ndarray], given_onsets: bool
+) -> None:
+    trials, onsets = synthetic
+    result = ensemble_least_squares(trials, onsets_s=onsets if given_onsets else None, window=5)
+    c_err, k_err, m_err = rms_errors(result)
+    # Acceptance: < 10 % of peak c, < 20 % of peak k, < 30 % of m (RMS over 0.02-0.4 s).
+    # Measured with window=5, 30 Hz filter on position and force: true onsets c 0.71 %,
+    # k 2.7 %, m 0.17 %; detected onsets c 0.59 %, k 1.8 %, m 0.17 %.
+    assert c_err < 0.10 and k_err < 0.20 and m_err < 0.30
+    assert (result.n_rows[5:401] == 18 * 11).all()  # the window is clipped before 5 ms
+    assert result.n_rows[0] == 18 * 6
+    assert np.isfinite(result.condition_number[20:400]).all()
+
+
+def test_scaled_minimum_jerk_trials_are_collinear_early() -> None:
+    plain, onsets = make_set(seed=1, perturbation_rms_m=0.0)
+    perturbed, onsets_p = make_set(seed=1)
+    r_plain = ensemble_least_squares(plain, onsets_s=onsets, window=5)
+    r_pert = ensemble_least_squares(perturbed, onsets_s=onsets_p, window=5)
+    early = slice(10, 50)  # 10-50 ms after onset
+    # Measured median condition number: ~250 without, ~10 with the perturbation.
+    assert np.median(r_plain.condition_number[early]) > 10 * np.median(
+        r_pert.condition_number[early]
+    )
+    assert rms_errors(r_plain)[1] > 0.5  # k is not identifiable from scaled copies alone
+
+
+def test_proposed_model_fit_recovers_parameters(synthetic: tuple[list[Trial], np.ndarray]) -> None:
+    trials, onsets = synthetic
+    fit = fit_proposed_model(trials, onsets_s=onsets, fit_window_s=(0.0, 0.6))
+    err = fit.values - TRUTH
+    # Measured relative errors (seeds 1-3) <= 1.3 %; tolerance 3 %.
+    np.testing.assert_allclose(fit.values, TRUTH, rtol=0.03)
+    # The white-noise CI is 3-5x too narrow here (the force is low-pass filtered, so the
+    # residual is coloured); the Newey-West CI covers the error to within 1.5x its half-width
+    # (measured max |err| / half-width 1.45 over seeds 1-3, 0.85 for seed 1).
+    assert (fit.ci95_halfwidth_hac > 2.0 * fit.ci95_halfwidth).all()
+    assert (np.abs(err) <= 1.5 * fit.ci95_halfwidth_hac).all()
+    lo, hi = fit.ci95("mass_kg")
+    assert lo <= M <= hi
+    sched = fit.schedule(duration_s=0.5, sample_time_s=T)
+    assert sched.time_s.shape == (501,) and sched.time_s[-1] == pytest.approx(0.5)
+    np.testing.assert_allclose(sched.damping_nspm[0], fit.damping0_nspm)
+    truth_c = CINF + (C0 - CINF) * np.exp(-sched.time_s / TAU)
+    assert np.max(np.abs(sched.damping_nspm - truth_c)) < 0.03 * C0
+    assert PARAMETER_NAMES[0] == "mass_kg"
+
+
+def test_proposed_model_fit_with_detected_onsets(synthetic: tuple[list[Trial], np.ndarray]) -> None:
+    trials, _ = synthetic
+    fit = fit_proposed_model(trials, fit_window_s=(0.0, 0.6))
+    # Detected onsets are ~1 ms late on average: measured relative errors <= 1.9 %.
+    np.testing.assert_allclose(fit.values, TRUTH, rtol=0.03)
+
+
+def test_alignment_errors() -> None:
+    trials, onsets = make_set(seed=2)
+    with pytest.raises(IdentificationError, match="onsets for"):
+        align_trials(trials, onsets_s=onsets[:3])
+    with pytest.raises(IdentificationError, match="outside"):
+        align_trials(trials[:1], onsets_s=[99.0])
+    other = Trial(np.arange(100) * 2e-3, np.zeros(100), np.zeros(100))
+    with pytest.raises(IdentificationError, match="sample time"):
+        align_trials([trials[0], other], onsets_s=[0.25, 0.01])
+    with pytest.raises(IdentificationError, match="no movement"):
+        detect_onset(Trial(np.arange(100) * T, np.zeros(100), np.zeros(100)))

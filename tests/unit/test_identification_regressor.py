@@ -1,0 +1,133 @@
+"""Regressors, the ARX <-> physical conversion and batch least squares."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopcarry.identification import (
+    IdentificationError,
+    arx_to_physical,
+    arx_to_physical_matrix,
+    batch_least_squares,
+    central_derivatives,
+    paper_regressor,
+    physical_regressor,
+    physical_to_arx,
+)
+
+T = 1e-3
+MCK = np.array([1.2, 25.0, 300.0])
+
+
+def test_conversion_round_trip_and_matrix() -> None:
+    rng = np.random.default_rng(3)
+    p = rng.uniform([0.1, 1.0, 10.0], [3.0, 100.0, 800.0], size=(50, 3))
+    for T_ in (1e-3, 1e-2):
+        a = physical_to_arx(p, sample_time_s=T_)
+        np.testing.assert_allclose(arx_to_physical(a, sample_time_s=T_), p, rtol=1e-9)
+        np.testing.assert_allclose(a @ arx_to_physical_matrix(T_).T, p, rtol=1e-9)
+    # eq. 11 coefficients written out
+    m, c, k = MCK
+    np.testing.assert_allclose(
+        physical_to_arx(MCK, sample_time_s=T),
+        [(m + c * T + k * T**2) / T**2, -(2 * m + c * T) / T**2, m / T**2],
+    )
+
+
+def smooth_position(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * T
+    x = 0.15 * (1 - np.cos(2 * np.pi * 0.7 * t)) / 2
+    for f in rng.uniform(2, 15, 4):
+        x += 1e-3 * np.sin(2 * np.pi * f * t + rng.uniform(0, 2 * np.pi))
+    return x - x[0]
+
+
+def test_eq10_backward_differences_reproduce_arx_and_batch_recovers_exactly() -> None:
+    n = 3000
+    t = np.arange(n) * T
+    x = smooth_position(n)
+    xd = np.full(n, np.nan)
+    xdd = np.full(n, np.nan)
+    xd[1:] = np.diff(x) / T
+    xdd[2:] = (x[2:] - 2 * x[1:-1] + x[:-2]) / T**2
+    f = MCK[0] * xdd + MCK[1] * xd + MCK[2] * x  # eq. 10 with backward differences
+    reg = paper_regressor(time_s=t, position_m=x, force_n=f)
+    assert np.isnan(reg.phi[:2]).all() and reg.valid[2:].all()
+    a = physical_to_arx(MCK, sample_time_s=T)
+    np.testing.assert_allclose(reg.phi[2:] @ a, f[2:], rtol=1e-9, atol=1e-9 * np.nanmax(np.abs(f)))
+    res = batch_least_squares(reg.phi, reg.y)
+    np.testing.assert_allclose(arx_to_physical(res.theta, sample_time_s=T), MCK, rtol=1e-8)
+    assert res.cond_raw > 1e5  # the paper's regressor is badly conditioned at 1 kHz
+    assert res.n_rows == n - 2
+
+
+def test_physical_form_recovers_analytic_truth() -> None:
+    # Minimum jerk (0.15 m, 1 s) plus a small multisine, all analytic; force from eq. 9.
+    n = 1501
+    t = np.arange(n) * T
+    s = np.clip(t, 0, 1.0)
+    x = 0.15 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    v = np.where(t <= 1, 0.15 * (30 * s**2 - 60 * s**3 + 30 * s**4), 0)
+    a = np.where(t <= 1, 0.15 * (60 * s - 180 * s**2 + 120 * s**3), 0)
+    for amp, fr, ph in ((1e-3, 3.1, 0.3), (7e-4, 7.7, 1.1), (5e-4, 12.9, 2.0)):
+        w = 2 * np.pi * fr
+        x = x + amp * (np.sin(w * t + ph) - np.sin(ph))
+        v = v + amp * w * np.cos(w * t + ph)
+        a = a - amp * w**2 * np.sin(w * t + ph)
+    f = MCK[0] * a + MCK[1] * v + MCK[2] * x
+    reg = physical_regressor(time_s=t, position_m=x, force_n=f)
+    res = batch_least_squares(reg.phi, reg.y)
+    # Central differences are O(T^2), plus local errors at the jerk steps of minimum jerk at
+    # t = 0 and 1 s: measured relative error 4.6e-4 on m, 5e-5 on c; tolerance 1e-3.
+    np.testing.assert_allclose(res.theta, MCK, rtol=1e-3)
+    # With the default same filter on both sides (30 Hz), still within 0.5 %.
+    regf = physical_regressor(time_s=t, position_m=x, force_n=f, cutoff_hz=30.0)
+    np.testing.assert_allclose(batch_least_squares(regf.phi, regf.y).theta, MCK, rtol=5e-3)
+    # Decimation by 5 (200 Hz, filter 30 Hz below the new Nyquist): the O(T^2) error of the
+    # second difference at 5 ms is 1.4 % for the 12.9 Hz component; measured 1.1 % on m.
+    regd = physical_regressor(time_s=t, position_m=x, force_n=f, cutoff_hz=30.0, decimation=5)
+    assert regd.sample_time_s == pytest.approx(5 * T)
+    np.testing.assert_allclose(batch_least_squares(regd.phi, regd.y).theta, MCK, rtol=2e-2)
+
+
+def test_batch_covariance_and_conditioning() -> None:
+    rng = np.random.default_rng(1)
+    phi = rng.normal(size=(500, 3)) * [10.0, 1.0, 0.01]
+    y = phi @ MCK + 0.1 * rng.standard_normal(500)
+    res = batch_least_squares(phi, y)
+    r = y - phi @ res.theta
+    sigma2 = r @ r / (500 - 3)
+    np.testing.assert_allclose(res.covariance, sigma2 * np.linalg.inv(phi.T @ phi), rtol=1e-8)
+    assert res.cond_raw == pytest.approx(np.linalg.cond(phi))
+    scaled = phi / np.linalg.norm(phi, axis=0)
+    assert res.cond_scaled == pytest.approx(np.linalg.cond(scaled))
+    assert res.cond_scaled < res.cond_raw / 100
+    assert res.residual_rms == pytest.approx(np.sqrt(np.mean(r**2)))
+
+
+def test_bad_input_raises() -> None:
+    t = np.arange(10) * T
+    with pytest.raises(IdentificationError, match="equal length"):
+        paper_regressor(time_s=t, position_m=np.zeros(9), force_n=np.zeros(10))
+    with pytest.raises(IdentificationError, match="uniformly"):
+        physical_regressor(time_s=t**2, position_m=t, force_n=t)
+    with pytest.raises(IdentificationError, match="at least"):
+        paper_regressor(time_s=t[:2], position_m=t[:2], force_n=t[:2])
+    with pytest.raises(IdentificationError, match="Nyquist"):
+        central_derivatives(np.zeros(100), sample_time_s=T, cutoff_hz=600.0)
+    with pytest.raises(IdentificationError, match="too short"):
+        central_derivatives(np.zeros(10), sample_time_s=T, cutoff_hz=30.0)
+    with pytest.raises(IdentificationError, match="aliases"):
+        physical_regressor(
+            time_s=np.arange(200) * T,
+            position_m=np.zeros(200),
+            force_n=np.zeros(200),
+            cutoff_hz=100.0,
+            decimation=10,
+        )
+    with pytest.raises(IdentificationError, match="rows"):
+        batch_least_squares(np.ones((3, 3)), np.ones(3))
+    with pytest.raises(IdentificationError, match="rank"):
+        batch_least_squares(np.ones((10, 3)), np.ones(10))

@@ -1,0 +1,246 @@
+"""``coopcarry identify`` on CSV files: analytic truth, hand-written files, bad input.
+
+Truth comes from an analytic arm, not from the estimators: the position is minimum jerk plus a
+sum of sines (closed-form derivatives), the force on the arm m ẍ + c(t) ẋ + k(t) x computed
+from it, then 0.05 N force noise and 1 µm position quantisation. The CSVs are written with
+plain string formatting, as a user would.
+"""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coopcarry.errors import ScenarioError
+from coopcarry.identification.io import read_csv
+
+from ..conftest import run_cli
+
+T = 1e-3
+
+
+def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
+    s = np.clip(u / duration, 0.0, 1.0)
+    inside = (u >= 0) & (u <= duration)
+    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
+    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
+    return x, v, a
+
+
+def _movement(
+    rng, amplitude, duration, *, onset, pert_rms=0.001, pre_excite=False, band_hz=(1.5, 5.0)
+):
+    """Time, position, velocity, acceleration of one movement starting at ``onset``.
+
+    Plus a 4-sine perturbation: over the whole record (``pre_excite``) or faded in over 50 ms
+    from the onset (position, velocity and acceleration stay continuous).
+    """
+    t = np.arange(round((onset + duration + 0.6) / T) + 1) * T
+    u = t - onset
+    x, v, a = _min_jerk(u, amplitude, duration)
+    w = 2 * np.pi * rng.uniform(*band_hz, 4)
+    ph = rng.uniform(0, 2 * np.pi, 4)
+    amp = pert_rms * np.sqrt(2.0 / 4)
+    arg = np.outer(t if pre_excite else u, w) + ph
+    s, sd, sdd = (
+        amp * np.sin(arg).sum(1),
+        amp * (w * np.cos(arg)).sum(1),
+        -amp * (w**2 * np.sin(arg)).sum(1),
+    )
+    if pre_excite:
+        return t, x + s, v + sd, a + sdd
+    r, rd, rdd = _min_jerk(u, 1.0, 0.05)  # fade the perturbation in with the movement
+    return t, x + r * s, v + rd * s + r * sd, a + rdd * s + 2 * rd * sd + r * sdd
+
+
+def _write(path: Path, t, x, f, header="time_s,position_m,force_n") -> Path:
+    lines = [header] + [f"{ti:.6f},{xi:.9f},{fi:.6f}" for ti, xi, fi in zip(t, x, f, strict=True)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _read(path: Path) -> dict[str, np.ndarray]:
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return {name: np.array([float(r[i]) for r in rows[1:]]) for i, name in enumerate(rows[0])}
+
+
+def test_batch_recovers_constant_impedance_from_a_handwritten_csv(tmp_path):
+    rng = np.random.default_rng(3)
+    m, c, k = 1.4, 22.0, 260.0
+    t, x, v, a = _movement(rng, 0.15, 0.8, onset=0.3, pre_excite=True)
+    f = m * a + c * v + k * (x - x[0]) + 0.05 * rng.standard_normal(t.size)
+    xq = np.round((x + 0.2) / 1e-6) * 1e-6  # arbitrary origin, 1 µm encoder
+    src = _write(tmp_path / "lab.csv", t, xq, f)
+    out = tmp_path / "est.csv"
+    res = run_cli("identify", str(src), "--method", "batch", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    got = _read(out)
+    assert got["time_s"].size == t.size  # one row per input sample
+    assert np.allclose(got["time_s"], np.round(t, 6))
+    assert got["mass_kg"][500] == pytest.approx(m, rel=0.03)
+    assert got["damping_nspm"][500] == pytest.approx(c, rel=0.03)
+    assert got["stiffness_npm"][500] == pytest.approx(k, rel=0.03)
+
+
+@pytest.mark.parametrize("regressor", ["physical", "paper"])
+def test_forgetting_rls_tracks_constant_impedance(tmp_path, regressor):
+    rng = np.random.default_rng(4)
+    m, c, k = 1.0, 15.0, 200.0
+    t, x, v, a = _movement(rng, 0.19, 1.0, onset=0.3, pre_excite=True)
+    f = m * a + c * v + k * (x - x[0]) + 0.01 * rng.standard_normal(t.size)
+    src = _write(tmp_path / "lab.csv", t, x, f)
+    out = tmp_path / "est.csv"
+    args = ["identify", str(src), "--method", "ff", "--forgetting", "0.999"]
+    res = run_cli(*args, "--regressor", regressor, "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    got = _read(out)
+    end = slice(-300, None)
+    assert np.all(np.isfinite(got["condition_number"][end]))
+    if regressor == "physical":
+        assert np.median(got["mass_kg"][end]) == pytest.approx(m, rel=0.05)
+        assert np.median(got["damping_nspm"][end]) == pytest.approx(c, rel=0.05)
+        assert np.median(got["stiffness_npm"][end]) == pytest.approx(k, rel=0.05)
+    else:
+        # The paper's ARX form is nearly collinear at 1 ms (DESIGN.md section 6): from
+        # theta0 = 0, P0 = 1e4 I only the stiffness direction a1 + a2 + a3 converges.
+        a1, a2, a3 = (np.median(got[n][end]) for n in ("a1_npm", "a2_npm", "a3_npm"))
+        assert a1 + a2 + a3 == pytest.approx(k, rel=0.05)  # eq. 11 inverse, by hand
+        assert np.median(got["stiffness_npm"][end]) == pytest.approx(k, rel=0.05)
+
+
+M, C0, CI, K0, KI, TAU = 1.2, 30.0, 3.0, 300.0, 20.0, 0.1
+
+
+def _ensemble_files(tmp_path, *, pre_excite: bool, seed: int) -> list[str]:
+    """18 movements (3 amplitudes x 6 durations) of an arm whose c(t), k(t) decay from onset."""
+    rng = np.random.default_rng(seed)
+    files = []
+    for amp in (0.11, 0.15, 0.19):
+        for dur in (0.4, 0.6, 0.8, 1.0, 1.2, 1.4):
+            onset = 0.3 + rng.uniform(0.0, T)  # between samples
+            t, x, v, a = _movement(rng, amp, dur, onset=onset, pre_excite=pre_excite,
+                                   pert_rms=0.0007, band_hz=(3.0, 12.0))  # fmt: skip
+            e = np.where(t >= onset, np.exp(-np.maximum(t - onset, 0.0) / TAU), 0.0)
+            f = M * a + (CI + (C0 - CI) * e) * v + (KI + (K0 - KI) * e) * (x - x[0])
+            f += 0.05 * rng.standard_normal(t.size)
+            xq = np.round(x / 1e-6) * 1e-6
+            files.append(str(_write(tmp_path / f"trial_{amp}_{dur}.csv", t, xq, f)))
+    return files
+
+
+def _ensemble_errors(path: Path) -> tuple[float, float, float]:
+    got = _read(path)
+    g = got["time_since_onset_s"]
+    w = (g >= 0.02) & (g <= 0.4)
+    e = np.exp(-g / TAU)
+
+    def rms(d: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(d[w] ** 2)))
+
+    return (
+        rms(got["mass_kg"] - M) / M,
+        rms(got["damping_nspm"] - (CI + (C0 - CI) * e)) / C0,
+        rms(got["stiffness_npm"] - (KI + (K0 - KI) * e)) / K0,
+    )
+
+
+def test_ensemble_with_detected_onsets_on_perturbed_analytic_trials(tmp_path):
+    """Protocol of the perturbed testbed scenario: the perturbation runs before the movement.
+
+    A rigid grip (no compliance between sensor and arm), so the 30 Hz cutoff is the right one
+    here; the 6 Hz default guards against the testbed's grip resonance (see the study).
+    """
+    files = _ensemble_files(tmp_path, pre_excite=True, seed=11)
+    out = tmp_path / "ens.csv"
+    res = run_cli("identify", *files, "--cutoff-hz", "30", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    em, ec, ek = _ensemble_errors(out)
+    assert em < 0.3 and ec < 0.1 and ek < 0.2, (em, ec, ek)
+
+
+def test_ensemble_with_given_onset_on_paper_protocol_trials(tmp_path):
+    """No perturbation before onset (faded in with the movement); --onset-s for all files."""
+    files = _ensemble_files(tmp_path, pre_excite=False, seed=12)
+    out = tmp_path / "ens.csv"
+    args = ["identify", *files, "--method", "ensemble", "--onset-s", "0.3", "--cutoff-hz", "30"]
+    res = run_cli(*args, "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    em, ec, ek = _ensemble_errors(out)
+    assert em < 0.3 and ec < 0.1 and ek < 0.2, (em, ec, ek)
+
+
+def test_explicit_onset_gives_time_since_onset(tmp_path):
+    rng = np.random.default_rng(5)
+    t, x, v, a = _movement(rng, 0.15, 0.8, onset=0.3, pre_excite=True)
+    f = 1.0 * a + 10.0 * v + 100.0 * x
+    src = _write(tmp_path / "lab.csv", t, x, f)
+    out = tmp_path / "est.csv"
+    res = run_cli("identify", str(src), "--method", "kf", "--onset-s", "0.3", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    got = _read(out)
+    assert np.allclose(got["time_since_onset_s"], got["time_s"] - 0.3, atol=1e-9)
+    assert set(got["segment"]) == {0.0}
+
+
+def _good(n=400):
+    t = np.arange(n) * T
+    x = 0.1 * np.sin(2 * np.pi * t)
+    return t, x, 10 * x
+
+
+@pytest.mark.parametrize(
+    ("mutate", "column", "words"),
+    [
+        (lambda t, x, f: (t, x, f, "time_s,position_m"), "force_n", "missing column"),
+        (lambda t, x, f: (t, np.where(np.arange(t.size) == 9, np.nan, x), f, None),
+         "position_m", "row 11"),
+        (lambda t, x, f: (t[::-1], x, f, None), "time_s", "strictly increasing"),
+        (lambda t, x, f: (t + np.where(t > 0.2, 5e-4, 0.0), x, f, None), "time_s", "uniform"),
+        (lambda t, x, f: (t[:20], x[:20], f[:20], None), "time_s", "too short"),
+    ],
+)  # fmt: skip
+def test_bad_csv_is_one_line_and_exit_2(tmp_path, mutate, column, words):
+    t, x, f, header = mutate(*_good())
+    src = tmp_path / "bad.csv"
+    if header is None:
+        _write(src, t, x, f)
+    else:
+        src.write_text(
+            header + "\n" + "\n".join(f"{a},{b}" for a, b in zip(t, x, strict=True)) + "\n"
+        )
+    res = run_cli("identify", str(src), "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in res.stderr
+    assert str(src) in lines[0] and column in lines[0] and words in lines[0]
+    with pytest.raises(ScenarioError):
+        read_csv(src)
+
+
+def test_text_cell_and_bad_options_exit_2(tmp_path):
+    t, x, f = _good()
+    src = _write(tmp_path / "a.csv", t, x, f)
+    txt = src.read_text().replace("0.005000,", "abc,", 1)
+    bad = tmp_path / "b.csv"
+    bad.write_text(txt)
+    res = run_cli("identify", str(bad), "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 2 and "time_s" in res.stderr and "'abc'" in res.stderr
+    res = run_cli("identify", str(src), "--regressor", "paper", "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 2 and "--regressor" in res.stderr  # ensemble: physical only
+    res = run_cli("identify", str(src), "--method", "ff", "--forgetting", "1.5", "--out", "o.csv")
+    assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
+    res = run_cli("identify", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 2 and "nope.csv" in res.stderr
+
+
+def test_cli_choices_match_the_pipeline():
+    from coopcarry import identify_cli
+    from coopcarry.identification import pipeline
+
+    assert identify_cli.METHODS == pipeline.METHODS
+    assert identify_cli.DEFAULT_TUNING == pipeline.DEFAULT_TUNING
