@@ -28,6 +28,7 @@ import numpy as np
 
 from coopcarry import channels as ch
 from coopcarry.identification import Trial
+from coopcarry.identification.io import observed_trial
 from coopcarry.identification.pipeline import identify_ensemble, identify_samples
 from coopcarry.scenario import load
 from coopcarry.simulation import Simulation
@@ -61,7 +62,7 @@ def simulate(scenario: str, seed0: int) -> list[tuple[np.ndarray, np.ndarray]]:
 
 def observed(record: np.ndarray) -> Trial:
     x = record[:, ch.ENC_X]
-    return Trial(record[:, ch.T], x - x[0], -record[:, ch.F_HUMAN])
+    return observed_trial(record[:, ch.T], x, record[:, ch.F_HUMAN])
 
 
 TRUTH_COLS = (ch.TRUTH_M, ch.TRUTH_C, ch.TRUTH_K)

@@ -68,6 +68,31 @@ SIGNALS: dict[str, tuple[int, int]] = {
     "signals/human/truth/schedule_time": (TRUTH_T, 1),
 }
 
+#: Entity paths every run.rrd holds (DESIGN.md section 7, public contract).
+CONTRACT_SIGNALS = (
+    "signals/object/position",
+    "signals/object/velocity",
+    "signals/reference/position",
+    "signals/reference/velocity",
+    "signals/robot/command_position",
+    "signals/force/sensor",
+    "signals/force/human",
+    "signals/impedance/mass",
+    "signals/impedance/damping",
+    "signals/impedance/stiffness",
+)
+
+#: Entities that exist only in one kind of run (they would be all-NaN in the other).
+ONLY_WHEN_HUMAN_LEADS = ("signals/human/equilibrium_position",)
+ONLY_WHEN_ROBOT_LEADS = tuple(p for p in SIGNALS if p.startswith("signals/human/truth/"))
+
+
+def signals_for(*, human_leads: bool) -> dict[str, tuple[int, int]]:
+    """The entities a run logs: all of :data:`SIGNALS` but those that do not apply to it."""
+    skip = ONLY_WHEN_ROBOT_LEADS if human_leads else ONLY_WHEN_HUMAN_LEADS
+    return {p: c for p, c in SIGNALS.items() if p not in skip}
+
+
 TIMELINE = "sim_time"
 DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"
 """Where ``coopcarry run --connect`` streams without a URL: the local viewer, loopback only."""

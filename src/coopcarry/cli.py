@@ -16,7 +16,7 @@ from typing import Any
 
 from ._resources import DEFAULT_SCENARIO, bundled_scenarios
 from .channels import DEFAULT_VIEWER_URL
-from .errors import CoopCarryError, InputFileError, RunFault, ScenarioError
+from .errors import CoopCarryError, IncompleteRun, InputFileError, RunFault, ScenarioError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -116,11 +116,10 @@ def _load_metrics(target: Path) -> dict[str, Any]:
         if not (target / "run.rrd").is_file():
             raise InputFileError(str(target), "not a run folder (no metrics.json or run.rrd)")
         target = target / "run.rrd"
-    log = read_run(target)
-    if log.recorded_metrics is None:
-        faults = [e[2] for e in log.events if e[1] == "ERROR"]
-        raise RunFault(f"the run in {target} did not complete: {faults[0] if faults else '?'}", 0.0)
-    return metrics_from_log(log)
+    metrics = metrics_from_log(read_run(target))
+    if "fault" in metrics:
+        raise IncompleteRun(f"{target}: the run did not complete ({metrics['fault']})")
+    return metrics
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
@@ -136,6 +135,9 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         print(json.dumps(metrics, indent=2))
     else:
         print(report(log, metrics))
+    if "fault" in metrics:
+        print(f"coopcarry: the run faulted: {metrics['fault']}", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 
@@ -234,6 +236,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BAD_INPUT
     except RunFault as exc:
         print(f"coopcarry: run failed: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except IncompleteRun as exc:
+        print(f"coopcarry: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except CoopCarryError as exc:  # SceneError and other input problems
         print(f"coopcarry: {exc}", file=sys.stderr)

@@ -125,5 +125,6 @@ class FollowerController:
         else:
             law = (self.rest if self.law.uses_rest_state else self.law).damping_stiffness
             t_law = 0.0
+        # The values in force at t_s (the step's first RK4 stage): logged with the tick at t_s.
+        self.damping_nspm, self.stiffness_npm = law(t_law)
         adm.step(force_n, law, t_law)
-        self.damping_nspm, self.stiffness_npm = law(t_law + adm.dt_s)

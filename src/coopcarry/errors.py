@@ -42,3 +42,7 @@ class RunFault(CoopCarryError):
     def __init__(self, message: str, sim_time_s: float) -> None:
         self.sim_time_s = sim_time_s
         super().__init__(f"run fault at sim_time {sim_time_s:.3f} s: {message}")
+
+
+class IncompleteRun(CoopCarryError):
+    """A run log or folder of a run that faulted: there are no complete metrics to use."""

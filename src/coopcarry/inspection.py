@@ -51,13 +51,25 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
         plan=build_plan(sc),
     )
     props = log.properties
-    return metrics_document(
+    doc = metrics_document(
         scenario=sc,
         scenario_sha256=str(props["scenario"].get("sha256", "")),
         subject=str(props.get("subject", {}).get("name", "")),
         versions={k: str(v) for k, v in props.get("versions", {}).items()},
         body=body,
     )
+    fault = fault_message(log)
+    if fault is not None:  # a faulted run has no metrics.json: say so in the document
+        doc["fault"] = fault
+    return doc
+
+
+def fault_message(log: RunLog) -> str | None:
+    """The fault that ended the run, or ``None`` for a run that completed."""
+    faults = [e[2] for e in log.events if e[1] == "ERROR"]
+    if faults:
+        return faults[0]
+    return None if log.recorded_metrics is not None else "the run did not complete"
 
 
 def _fmt(x: Any, spec: str) -> str:
@@ -73,11 +85,10 @@ def report(log: RunLog, metrics: dict[str, Any]) -> str:
         f"             {sc['leader']} leads; robot law {sc['law']}; subject {sc['subject']}",
         "versions     " + ", ".join(f"{k} {v}" for k, v in metrics["versions"].items()),
     ]
-    faults = [e for e in log.events if e[1] == "ERROR"]
     t = log.signals["signals/object/velocity"][0]
     lines.append(f"samples      {t.size} over {t[-1]:.3f} s of sim_time")
-    if faults:
-        lines.append(f"FAULT        {faults[0][2]}")
+    if "fault" in metrics:
+        lines.append(f"FAULT        {metrics['fault']}")
     lines.append("")
     lines.append(
         " #  planned        measured onset  duration  amplitude  err(intended)  err(fitted)"
@@ -109,7 +120,7 @@ def write_csv(log: RunLog, path: Path) -> int:
     t = sig["signals/object/velocity"][0]
     header, cols = ["time_s"], [t]
     axes = ("fx", "fy", "fz", "tx", "ty", "tz")
-    for entity in ch.SIGNALS:
+    for entity in (e for e in ch.SIGNALS if e in sig):
         te, v = sig[entity]
         if te.size != t.size:
             raise InputFileError(str(log.path), f"{entity} has {te.size} samples, not {t.size}")

@@ -8,12 +8,12 @@ Definitions (public contract, DESIGN.md section 7):
 * Per movement ``k`` (window: from the planned start to the next planned start, or the end of
   the record): measured onset and offset where the object's speed crosses 5 % of its own peak
   speed in the movement's direction, extrapolated to the start/end of a minimum-jerk profile
-  (a minimum-jerk movement is at 5 % of its peak speed at ``tau = 0.0597`` and
-  ``1 - 0.0597``); amplitude (displacement between onset and offset), duration, RMS velocity
-  error normalised by the planned peak speed against (a) the intended movement and (b) the
+  (a minimum-jerk movement is at 5 % of its peak speed at ``tau = 0.0594`` and
+  ``1 - 0.0594``); amplitude (displacement between onset and offset), duration; RMS velocity
+  error against (a) the intended movement, normalised by the planned peak speed, and (b) the
   minimum-jerk profile fitted to the measured amplitude, onset and duration (the paper's
-  comparison of shapes), peak-velocity ratio, the human's work on the object and the peak
-  human force.
+  comparison of shapes), normalised by that profile's peak speed ``1.875 |A| / D``;
+  peak-velocity ratio, the human's work on the object and the peak human force.
 """
 
 from __future__ import annotations

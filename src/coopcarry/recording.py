@@ -148,6 +148,7 @@ class Recorder:
         self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(human_leads=human_leads))
         self.rec.send_recording_name(recording_name)
         self.world_every = max(1, int(world_every))
+        self.signals = ch.signals_for(human_leads=human_leads)
         self.sent = 0
         #: False when a live viewer could not take everything before :meth:`close` returned.
         self.live_complete = self.live
@@ -160,6 +161,8 @@ class Recorder:
     def _log_static(self) -> None:
         log = self.rec.log
         for path, (names, color) in _SERIES.items():
+            if path not in self.signals:
+                continue
             kw: dict[str, Any] = {"names": names}
             if color is not None:
                 kw["colors"] = [color]
@@ -220,7 +223,7 @@ class Recorder:
         times = rr.TimeColumn(
             ch.TIMELINE, duration=ch.time_ns(block[:, ch.T]).astype("timedelta64[ns]")
         )
-        for path, (col, n) in ch.SIGNALS.items():
+        for path, (col, n) in self.signals.items():
             data = block[:, col] if n == 1 else block[:, col : col + n]
             self.rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=data))
         # 3D poses at a reduced rate, on the global tick grid so chunks join seamlessly.

@@ -119,7 +119,7 @@ def read_run(path: str | Path, *, require_footer: bool = True) -> RunLog:
         v = np.concatenate([q[1] for q in pieces])
         order = np.argsort(t, kind="stable")
         signals[entity] = (t[order], v[order])
-    missing = [e for e in ch.SIGNALS if e not in signals]
+    missing = [e for e in ch.CONTRACT_SIGNALS if e not in signals]
     if missing:
         raise InputFileError(str(p), f"coopcarry log without signal {missing[0]!r}")
     return RunLog(p, signals, props, sorted(events))

@@ -62,7 +62,8 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
     from .simulation import Simulation
 
     sc = loaded.scenario
-    sim = Simulation(sc, scenario_dir=loaded.path.parent)  # may raise ScenarioError/SceneError
+    source = str(loaded.path) + (" (with --set)" if loaded.overrides else "")
+    sim = Simulation(sc, scenario_dir=loaded.path.parent, source=source)  # may raise
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics_path = out_dir / "metrics.json"
     metrics_path.unlink(missing_ok=True)  # never leave an older run's metrics beside a new log

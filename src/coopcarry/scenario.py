@@ -169,7 +169,10 @@ SCHEMA: dict[str, Any] = {
     },
     "human": {
         "subject": Field("str", "s1", choices=("s1", "s2", "s3", "random")),
-        "arm": {name: _f(None, 0.0) for name in _SUBJECT_FIELDS},
+        "arm": {
+            **{name: _f(None, 0.0) for name in _SUBJECT_FIELDS},
+            "hand_mass_kg": _f(None, 0.1, 10.0),  # [L] 0.5-2.5 kg; MuJoCo needs a real mass
+        },
         "follower": {
             "onset_velocity_mps": _f(0.005, 0.0, open_lo=True),
             "end_hold_s": _f(0.2, 0.0),

@@ -51,6 +51,9 @@ class Scene:
         rail_range_m: Travel limits of the carriage [m].
         motor_force_limit_n: Motor force limit [N].
         site_rotation: Rotation of ``ft_site`` in the world, shape ``(3, 3)`` (site -> world).
+        robot_mass_kg: Mass moved by the motor: carriage, object and handle [kg].
+        motor_kp_npm / motor_kv_nspm: The position servo's stiffness [N/m] and damping
+            [N s/m] (the robot's impedance while it leads).
     """
 
     model: mujoco.MjModel
@@ -70,6 +73,9 @@ class Scene:
     rail_range_m: tuple[float, float]
     motor_force_limit_n: float
     site_rotation: np.ndarray
+    robot_mass_kg: float
+    motor_kp_npm: float
+    motor_kv_nspm: float
 
     @property
     def timestep_s(self) -> float:
@@ -169,6 +175,10 @@ def load_scene(
         rail_range_m=(float(rng[0]), float(rng[1])),
         motor_force_limit_n=float(np.max(np.abs(model.actuator_forcerange[motor]))),
         site_rotation=data.site_xmat[ids["site", "ft_site"]].reshape(3, 3).copy(),
+        robot_mass_kg=float(model.body_subtreemass[ids["body", "carriage"]]),
+        # pid actuator: force = kp (x_des - x) + kv (v_des - v), stored as -biasprm[1:3].
+        motor_kp_npm=float(-model.actuator_biasprm[motor, 1]),
+        motor_kv_nspm=float(-model.actuator_biasprm[motor, 2]),
     )
 
 

@@ -76,9 +76,12 @@ class Simulation:
     Args:
         scenario: A resolved scenario (:func:`coopcarry.scenario.load`).
         scenario_dir: Folder of the scenario file (relative MJCF paths resolve there first).
+        source: Name of the scenario's source for error messages (its file).
     """
 
-    def __init__(self, scenario: Scenario, *, scenario_dir: Path | None = None) -> None:
+    def __init__(
+        self, scenario: Scenario, *, scenario_dir: Path | None = None, source: str = "scenario"
+    ) -> None:
         self.sc = sc = scenario
         seeds = np.random.SeedSequence(sc["seed"]).spawn(4)
         # One generator per random source, always spawned in this order so that, e.g., changing
@@ -104,7 +107,7 @@ class Simulation:
             from .errors import ScenarioError
 
             raise ScenarioError(
-                "scenario",
+                source,
                 "robot.control_period_s",
                 f"must be a whole multiple of the model time step {self.scene.timestep_s:g} s",
             )
@@ -252,30 +255,33 @@ class Simulation:
         warn0 = warning_count(d)
         i_done = 0
         sd_raw = np.zeros((n, m.nsensordata))
+        half_dt = 0.5 * dt
         ft_cols = [*range(fa, fa + 3), *range(ta, ta + 3)]
 
+        # Sensor data after mj_step belong to the state the step started from (tick i's row);
+        # the controller uses that reading one tick later: a natural 1 ms sensor delay.
+        fx_w = r00 * float(sd[fa]) + r01 * float(sd[fa + 1]) + r02 * float(sd[fa + 2])
+        f_meas = fx_w + bias  # measured reading of the initial state (before any noise sample)
+        if not human_leads:  # a stiff position source: its servo is the robot's impedance
+            imp_m, imp_c, imp_k = sce.robot_mass_kg, sce.motor_kv_nspm, sce.motor_kp_npm
         try:
             for i in range(n):
                 t = t_list[i]
-                # ---- sense (sensor data of the pre-step state: one-tick delay) -------------
-                fx_w = r00 * float(sd[fa]) + r01 * float(sd[fa + 1]) + r02 * float(sd[fa + 2])
-                sd_raw[i] = sd  # one copy of all sensor data; F/T columns are filled per chunk
-                f_lp += alpha * (fx_w + bias + noise_xw[i] - f_lp)
+                # ---- sense: the reading of the previous tick's state ------------------------
+                f_lp += alpha * (f_meas - f_lp)
                 x_obj = float(qpos[rq])
                 v_obj = float(qvel[rv])
+                f_h = -f_lp + m_comp * a_cmd
                 if human_leads:
                     # ---- law + admittance -> motor set-points --------------------------------
-                    f_h = -f_lp + m_comp * a_cmd
                     ctrl.step(t, f_h)
                     x_cmd, v_cmd = adm.position_m, adm.v_mps
                     a_cmd = adm.a_mps2
                     imp_m, imp_c, imp_k = m_virtual, ctrl.damping_nspm, ctrl.stiffness_npm
                     state = ctrl.state
                 else:
-                    f_h = -f_lp + m_comp * a_cmd
                     x_cmd, v_cmd = x_lead[i], v_lead[i]
                     a_cmd = a_lead[i]
-                    imp_m = imp_c = imp_k = nan
                     state = 2
                 ctrlv[mc] = x_cmd
                 ctrlv[mc + 1] = v_cmd
@@ -294,10 +300,17 @@ class Simulation:
                 # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that.
                 if not abs(x_cmd) + abs(v_cmd) + abs(f_m) < 1e9:  # also catches NaN
                     raise FloatingPointError("non-finite or huge motor set-point or muscle force")
+                if abs(x_obj) > 10.0 or abs(x_hand) > 10.0:  # far beyond the +-0.4 m rail
+                    raise FloatingPointError("the simulation diverged (carriage or hand > 10 m)")
                 ctrlv[mu] = f_m
                 # ---- physics ----------------------------------------------------------------
                 step(m, d, nsub)
-                # ---- record (state at t; force/acceleration of the step just taken) ---------
+                if d.time < t + half_dt:  # MuJoCo reset the state (bad qacc): stop here
+                    raise FloatingPointError(f"MuJoCo reset the simulation ({_warned(d)})")
+                # ---- record: row i is the state at t, with its sensor data and acceleration -
+                sd_raw[i] = sd  # one copy of all sensor data; F/T columns are filled per chunk
+                fx_w = r00 * float(sd[fa]) + r01 * float(sd[fa + 1]) + r02 * float(sd[fa + 2])
+                f_meas = fx_w + bias + noise_xw[i]
                 a_obj = float(qacc[rv])
                 enc = round(x_obj / res) * res if res > 0 else x_obj
                 buf[i] = (
@@ -317,7 +330,7 @@ class Simulation:
                     0.0,
                     0.0,
                     f_h,
-                    -fx_w + m_handle * a_obj,
+                    -fx_w + m_handle * a_obj,  # exact: the grip's force on the handle
                     imp_m,
                     imp_c,
                     imp_k,
@@ -415,3 +428,9 @@ class Simulation:
 
 
 _WARNINGS = [w for w in mujoco.mjtWarning.__members__ if w != "mjNWARNING"]
+
+
+def _warned(d: mujoco.MjData) -> str:
+    """Names of the MuJoCo warnings raised so far (for fault messages)."""
+    names = [w for w, wd in zip(_WARNINGS, d.warning, strict=False) if wd.number > 0]
+    return ", ".join(names) if names else "no warning recorded"

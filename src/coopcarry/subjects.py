@@ -27,8 +27,9 @@ class Subject:
         activation_tau_s: First-order muscle activation time constant [s].
         max_force_n: Saturation of the net muscle force [N].
         motor_noise_n: Standard deviation of white motor noise added to the force command [N].
-        reaction_delay_s: Delay of the force command (leader) / of the schedule start after the
-            felt onset (follower) [s].
+        reaction_delay_s: Follower: delay of the impedance schedule's start after the felt
+            onset [s]. (The leader's spring-damper is intrinsic muscle impedance and acts
+            without delay, see :mod:`coopcarry.human`.)
         follower_c0_nspm: Follower: damping at movement onset [N s/m].
         follower_c_inf_nspm: Follower: damping late in the movement [N s/m].
         follower_k0_npm: Follower: stiffness at movement onset [N/m].

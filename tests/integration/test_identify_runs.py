@@ -18,6 +18,7 @@ import pytest
 
 from coopcarry import channels as ch
 from coopcarry.identification import Trial
+from coopcarry.identification.io import observed_trial
 from coopcarry.identification.pipeline import identify_ensemble, identify_samples
 from coopcarry.scenario import load
 from coopcarry.simulation import Simulation
@@ -56,7 +57,7 @@ def perturbed_runs():
 def _observed(record: np.ndarray) -> Trial:
     """What a lab has: encoder position and the force on the arm (minus the human force)."""
     x = record[:, ch.ENC_X]
-    return Trial(record[:, ch.T], x - x[0], -record[:, ch.F_HUMAN])
+    return observed_trial(record[:, ch.T], x, record[:, ch.F_HUMAN])
 
 
 def _truth_profile(runs, grid: np.ndarray) -> np.ndarray:

@@ -48,7 +48,8 @@ def test_csv_export_holds_every_signal(run_dir, tmp_path):
     t, v = log.signals["signals/object/velocity"]
     assert data.shape[0] == t.size and header[0] == "time_s"
     assert np.array_equal(data[:, header.index("object/velocity")], v)
-    assert "force/sensor/fx" in header and "human/truth/damping" in header
+    assert "force/sensor/fx" in header and "human/equilibrium_position" in header
+    assert "human/truth/damping" not in header  # the robot follows here: no arm ground truth
 
 
 def test_blueprint_3d_scene_properties_and_events_are_in_the_file(run_dir):

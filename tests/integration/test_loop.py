@@ -53,15 +53,22 @@ def test_follower_ground_truth_equals_what_the_arm_applies():
         s.follower_c_inf_nspm
     )
     assert k.max() == pytest.approx(s.follower_k0_npm)
-    # 2. The muscle force handed to MuJoCo is exactly -(c v + k (x - x0)) with the logged values.
-    assert np.max(np.abs(rec[:, ch.MUSCLE_F] + c * vh + k * (xh - x0))) < 1e-12
-    # 3. Physics: the force acting on the arm (measured through the grip, independent of the
-    #    arm code) obeys eq. 9, m a + c v + k x = f, up to the palm's small compliance.
+    # 2. Physics: the force acting on the arm, measured by MuJoCo through the grip (F/T sensor
+    #    and handle inertia, independent of the arm code), obeys eq. 9 with the logged truth:
+    #    m a + c v + k (x - x0) = f.  The hand's acceleration comes from differentiating its
+    #    logged velocity, which smears the two force steps where the schedule clock starts
+    #    (c jumps from rest to c0); those 60 ms windows are left out.
     a_h = np.gradient(vh, r.dt_s)
     f_on_arm = -rec[:, ch.F_HUMAN_TRUE]
     resid = f_on_arm - (m * a_h + c * vh + k * (xh - x0))
-    assert np.sqrt(np.mean(resid**2)) < 0.01 * np.max(np.abs(f_on_arm))
-    assert np.max(np.abs(f_on_arm)) > 5.0
+    keep = np.ones(len(c), bool)
+    for j in np.flatnonzero(np.abs(np.diff(c)) > 0.5):
+        keep[max(0, j - 20) : j + 40] = False
+    peak = np.max(np.abs(f_on_arm))
+    assert peak > 5.0 and keep.mean() > 0.95
+    # Measured: RMS 0.012 N, max 0.21 N (the palm's compliance) against a 17 N peak.
+    assert np.sqrt(np.mean(resid[keep] ** 2)) < 0.002 * peak
+    assert np.max(np.abs(resid[keep])) < 0.03 * peak
 
 
 def test_leader_tracks_its_plan_and_the_robot_follows():
@@ -74,6 +81,43 @@ def test_leader_tracks_its_plan_and_the_robot_follows():
     assert np.max(np.abs(rec[:, ch.CMD_X] - rec[:, ch.OBJ_X])) < 1e-3
     kinds = [e[2].split(" at ")[0] for e in r.events if e[1] == "INFO"]
     assert kinds == ["onset", "rest"] * 4
+
+
+def test_physics_blow_up_is_a_fault_at_the_right_time(tmp_path):
+    # A palm spring of 4e5 N/m on 0.05 kg is beyond the explicit spring's stability at 1 ms:
+    # the state diverges (MuJoCo would reset it a few ticks later); the run must end there.
+    over = ["scene.grip_stiffness_npm=4e5", "scene.grip_damping_nspm=100"]
+    out = execute(load(SCENARIOS / "exp1_follower.toml", overrides=over), tmp_path / "run")
+    assert out.fault is not None and "diverged" in out.fault
+    from coopcarry.rrd import read_run
+
+    log = read_run(tmp_path / "run" / "run.rrd")
+    t, x = log.signals["signals/object/position"]
+    t_fault = float(out.fault.split("sim_time ")[1].split(" s")[0])
+    assert t[-1] == pytest.approx(t_fault - 1e-3)  # every row before the faulting tick
+    assert np.all(np.abs(x) <= 10.0)  # stopped when the state left the rail, before the reset
+    assert not (tmp_path / "run" / "metrics.json").exists()
+    assert any(e[1] == "ERROR" for e in log.events)
+
+
+def test_mujoco_auto_reset_is_caught_on_the_tick(monkeypatch):
+    """MuJoCo resets the state on a bad acceleration and carries on; the loop must notice."""
+    import mujoco
+
+    real_step = mujoco.mj_step
+    calls = {"n": 0}
+
+    def step_that_resets_at_tick_300(m, d, nstep=1):
+        real_step(m, d, nstep)
+        calls["n"] += 1
+        if calls["n"] == 301:  # what mj_step does after mjWARN_BADQACC
+            mujoco.mj_resetData(m, d)
+
+    monkeypatch.setattr(mujoco, "mj_step", step_that_resets_at_tick_300)
+    r = _run("exp2_proposed")
+    assert r.fault is not None and "MuJoCo reset the simulation" in str(r.fault)
+    assert r.record.shape[0] == 300  # rows 0..299; tick 300 is where it happened
+    assert r.fault.sim_time_s == pytest.approx(0.3)
 
 
 def test_fault_leaves_a_log_and_no_metrics(tmp_path):

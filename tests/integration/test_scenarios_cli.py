@@ -11,6 +11,7 @@ import pytest
 
 from coopcarry.metrics import rms
 from coopcarry.rrd import read_properties, read_signals
+from coopcarry.scenario import load, scenario_hash
 
 from ..conftest import SCENARIOS, run_cli
 
@@ -78,6 +79,26 @@ def test_bundled_run_writes_a_verifiable_log(runs, name):
     # The resolved scenario written next to the run validates and reproduces the run's hash.
     res = run_cli("validate", str(d / "scenario.toml"))
     assert res.returncode == 0, res.stderr
+    assert scenario_hash(load(d / "scenario.toml").scenario) == metrics["scenario"]["sha256"]
+
+
+@pytest.mark.parametrize("name", ["exp2_proposed", "exp1_follower_perturbed"])
+def test_two_identical_runs_give_equal_logs(runs, tmp_path, name):
+    again = run_cli("run", name, "--out", str(tmp_path / "again"))
+    assert again.returncode == 0, again.stderr
+    res = subprocess.run(
+        [
+            _rerun_cli(),
+            "rrd",
+            "compare",
+            str(runs[name] / "run.rrd"),
+            str(tmp_path / "again" / "run.rrd"),
+        ],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert res.returncode == 0, res.stdout + res.stderr
 
 
 def test_the_three_models_give_different_results(runs):

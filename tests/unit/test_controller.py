@@ -1,5 +1,6 @@
 """The Fig. 15 state machine: rest -> onset -> schedule -> end -> rest."""
 
+import numpy as np
 import pytest
 
 from coopcarry.admittance import Admittance
@@ -46,10 +47,11 @@ def test_rest_move_rest_cycle():
     assert kinds == ["onset", "rest"]
     t_onset, t_rest = ctl.events[0][0], ctl.events[1][0]
     assert t_onset == pytest.approx(0.5)
-    # The schedule's clock starts at onset: c = 16 + 84 e^{-t/0.09} one period later.
-    law = ctl.law
-    assert dampings[500] == pytest.approx(law.damping_stiffness(DT)[0])
-    assert dampings[500 + 400] == pytest.approx(law.damping_stiffness(0.4 + DT)[0])
+    # The schedule's clock starts at onset: c(0) = 100 (continuous with rest), then
+    # c = 16 + 84 e^{-t/0.09} with t the time since onset.
+    assert dampings[500] == 100.0
+    assert dampings[500 + 90] == pytest.approx(16.0 + 84.0 / np.e)
+    assert dampings[500 + 400] == pytest.approx(16.0 + 84.0 * np.exp(-0.4 / 0.09))
     # After the force ends the object slows down; rest returns once |v| < 5 mm/s for 0.1 s.
     assert 1.0 < t_rest < 3.0
     assert dampings[-1] == 100.0 and states[-1] == ctl.REST

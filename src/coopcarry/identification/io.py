@@ -150,7 +150,28 @@ def read_run(path: str | Path) -> Record:
         vals = {k: np.asarray(sig[e][1], dtype=float) for k, e in TRUTH.items()}
         if all(v.shape == t.shape and np.isfinite(v).all() for v in vals.values()):
             truth = vals
-    return Record(source, Trial(t, x - x[0], -np.asarray(fh, dtype=float)), truth)
+    return Record(source, observed_trial(t, x, fh), truth)
+
+
+def observed_trial(
+    time_s: np.ndarray, encoder_position_m: np.ndarray, human_force_n: np.ndarray
+) -> Trial:
+    """What a lab sees of a testbed run: encoder position and the force acting on the arm.
+
+    Args:
+        time_s: ``sim_time`` [s], shape ``(N,)``.
+        encoder_position_m: ``signals/robot/encoder_position`` [m] (made relative to its first
+            sample).
+        human_force_n: ``signals/force/human`` [N]: the hand's force on the handle that the
+            controller used at each tick, i.e. the sensor reading of the *previous* tick's state
+            (a 1 ms sensor delay). It is shifted back by one sample, so that force and position
+            belong to the same instant as a lab's simultaneous samples would, and negated: eq. 9
+            wants the force acting on the arm.
+    """
+    fh = np.asarray(human_force_n, dtype=float)
+    f_state = np.concatenate([fh[1:], fh[-1:]])
+    x = np.asarray(encoder_position_m, dtype=float)
+    return Trial(np.asarray(time_s, dtype=float), x - x[0], -f_state)
 
 
 def read_input(path: str | Path) -> Record:
