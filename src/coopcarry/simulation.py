@@ -30,7 +30,8 @@ import numpy as np
 from . import channels as ch
 from .admittance import Admittance
 from .controller import FollowerController, OnsetRule
-from .errors import RunFault
+from .errors import RunFault, ScenarioError
+from .filters import lowpass_alpha
 from .human import FollowerArm, LeaderArm
 from .impedance import ConstantLaw, ImpedanceLaw, make_law
 from .perturbation import perturbation
@@ -104,8 +105,6 @@ class Simulation:
         ratio = dt / self.scene.timestep_s
         self.substeps = round(ratio)
         if self.substeps < 1 or abs(ratio - self.substeps) > 1e-9:
-            from .errors import ScenarioError
-
             raise ScenarioError(
                 source,
                 "robot.control_period_s",
@@ -232,8 +231,6 @@ class Simulation:
         m_handle = sce.handle_mass_kg
         m_comp = sen["handle_mass_compensation_kg"]
         bias = sen["force_bias_n"]
-        from .filters import lowpass_alpha
-
         alpha = lowpass_alpha(cutoff_hz=sen["lowpass_hz"], dt_s=dt)
         res = sen["position_resolution_m"]
         noise6 = pre["ft_noise"]
@@ -249,7 +246,6 @@ class Simulation:
         m_virtual = adm.mass_kg
         truth_m = sce.hand_mass_kg if not human_leads else np.nan
         nan = np.nan
-        f_lp = 0.0
         a_cmd = 0.0
         fault: RunFault | None = None
         warn0 = warning_count(d)
@@ -262,6 +258,7 @@ class Simulation:
         # the controller uses that reading one tick later: a natural 1 ms sensor delay.
         fx_w = r00 * float(sd[fa]) + r01 * float(sd[fa + 1]) + r02 * float(sd[fa + 2])
         f_meas = fx_w + bias  # measured reading of the initial state (before any noise sample)
+        f_lp = f_meas  # the low-pass starts settled on it
         if not human_leads:  # a stiff position source: its servo is the robot's impedance
             imp_m, imp_c, imp_k = sce.robot_mass_kg, sce.motor_kv_nspm, sce.motor_kp_npm
         try:
