@@ -63,6 +63,12 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--horizon-s", type=float, default=1.0, help="ensemble: time after onset (default 1 s)"
     )
+    p.add_argument(
+        "--fit-proposed",
+        metavar="FILE.toml",
+        help="ensemble: also fit the paper's proposed model (m, c0, c_inf, k0, k_inf, tau) and "
+        "write it as a [robot.impedance.proposed] table for an Experiment 2 scenario",
+    )
     p.set_defaults(func=_cmd_identify)
 
 
@@ -89,6 +95,8 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ScenarioError(
             src, "--regressor", "ensemble works on the physical regressor only (no ARX memory)"
         )
+    if args.fit_proposed and args.method != "ensemble":
+        raise ScenarioError(src, "--fit-proposed", "needs --method ensemble")
     if not args.horizon_s > 0.0:
         raise ScenarioError("--horizon-s", "horizon", f"must be > 0, got {args.horizon_s}")
 
@@ -135,6 +143,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
                 horizon_s=args.horizon_s,
             )
             _write_ensemble(args, records, est, write_csv)
+            if args.fit_proposed:
+                _write_proposed(args, est)
         else:
             _run_samples(args, records, identify_samples, write_csv)
     except IdentificationError as exc:
@@ -242,3 +252,41 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
     err = np.sqrt(np.nanmean((est_arr[w] - truth[w]) ** 2, axis=0))
     peak = np.nanmax(truth[g <= TRUTH_WINDOW_S[1], 1:], axis=0)
     _print_errors("ensemble", err, np.array([np.nanmean(truth[w, 0]), *peak]))
+
+
+def _write_proposed(args: argparse.Namespace, est: Any) -> None:
+    """Fit the proposed model to the ensemble's trials; print it and write the TOML table."""
+    from pathlib import Path
+
+    import tomli_w
+
+    from .identification.parametric import PARAMETER_NAMES
+    from .identification.pipeline import fit_proposed
+
+    fit = fit_proposed(est, fit_window_s=(0.04, args.horizon_s))
+    print(f"proposed model fitted on {est.onsets_s.size} movements (95 % intervals, statistical):")
+    for name in PARAMETER_NAMES:
+        lo, hi = fit.ci95(name)
+        print(f"  {name:20s} {getattr(fit, name):10.4g}  [{lo:.4g}, {hi:.4g}]")
+    # The scenario schema wants c, k >= 0 and tau > 0: clip what noise may push below.
+    table = {
+        "shape": "exponential",
+        "c0_nspm": max(fit.damping0_nspm, 0.0),
+        "c_inf_nspm": max(fit.damping_inf_nspm, 0.0),
+        "k0_npm": max(fit.stiffness0_npm, 0.0),
+        "k_inf_npm": max(fit.stiffness_inf_npm, 0.0),
+        "tau_s": fit.tau_s,
+    }
+    header = (
+        f"# The paper's proposed model fitted by `coopcarry identify --fit-proposed` on "
+        f"{est.onsets_s.size} movements\n# of {', '.join(args.inputs)}.\n"
+        f"# Arm mass {fit.mass_kg:.4g} kg (not used by the robot: see "
+        "robot.impedance.virtual_mass_kg).\n"
+        '# Paste into an Experiment 2 scenario (and set robot.impedance.law = "proposed").\n'
+    )
+    text = header + tomli_w.dumps({"robot": {"impedance": {"proposed": table}}})
+    out = Path(args.fit_proposed)
+    tmp = out.with_name(out.name + ".tmp")
+    tmp.write_text(text)
+    tmp.replace(out)
+    print(f"wrote {out}")

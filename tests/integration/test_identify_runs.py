@@ -44,8 +44,11 @@ def perturbed_runs():
     out = []
     for i, amp in enumerate(AMPLITUDES_M):
         for j, dur in enumerate(DURATIONS_S):
-            sc = load(SCENARIOS / "exp1_follower_perturbed.toml", overrides=_overrides(amp, dur),
-                      seed=2000 + 6 * i + j)  # fmt: skip
+            sc = load(
+                SCENARIOS / "exp1_follower_perturbed.toml",
+                overrides=_overrides(amp, dur),
+                seed=2000 + 6 * i + j,
+            )
             res = Simulation(sc.scenario).run()
             assert res.fault is None
             onsets = [t for t, _, text in res.events if text.startswith(CLOCK)]
@@ -154,3 +157,67 @@ def test_cli_on_run_folders_prints_truth_error(run_folders, tmp_path):
         n = sum(1 for _ in fh) - 1
     sc = load(SCENARIOS / "exp1_follower_perturbed.toml", overrides=_overrides(0.15, 0.8))
     assert n == round(sc.scenario["duration_s"] / 1e-3) + 1  # one row per logged sample (t = 0..T)
+
+
+def test_proposed_model_fit_recovers_the_arm_schedule(ensemble):
+    """Parametric fit of the proposed model on the 18 perturbed runs vs subject s2's truth.
+
+    Measured on these seeds: m +9 %, c0 +6 %, c_inf +11 %, k0 +21 %, k_inf +5 %, tau -10 %;
+    the bias comes from the ensemble's 6 Hz filter (see pipeline.fit_proposed).
+    """
+    from coopcarry.identification.pipeline import fit_proposed
+    from coopcarry.subjects import BUNDLED
+
+    s = BUNDLED["s2"]
+    fit = fit_proposed(ensemble)
+    truth = {
+        "mass_kg": (s.hand_mass_kg + 0.05, 0.15),  # hand + palm
+        "damping0_nspm": (s.follower_c0_nspm, 0.15),
+        "damping_inf_nspm": (s.follower_c_inf_nspm, 0.25),
+        "stiffness0_npm": (s.follower_k0_npm, 0.30),
+        "stiffness_inf_npm": (s.follower_k_inf_npm, 0.15),
+        "tau_s": (s.follower_tau_s, 0.20),
+    }
+    for name, (value, rel) in truth.items():
+        assert getattr(fit, name) == pytest.approx(value, rel=rel), name
+
+
+def test_cli_fit_proposed_writes_a_schedule_an_experiment_2_scenario_runs(run_folders, tmp_path):
+    import tomllib
+
+    from coopcarry.scenario import read_toml, validate
+
+    sched = tmp_path / "proposed.toml"
+    res = run_cli(
+        "identify",
+        *map(str, run_folders),
+        "--out",
+        str(tmp_path / "e.csv"),
+        "--fit-proposed",
+        str(sched),
+    )
+    assert res.returncode == 0, res.stderr
+    assert "proposed model fitted on 8 movements" in res.stdout
+    table = tomllib.loads(sched.read_text())["robot"]["impedance"]["proposed"]
+    assert table["shape"] == "exponential" and table["c0_nspm"] > table["c_inf_nspm"]
+    # The table drops into an Experiment 2 scenario, which validates and runs.
+    data = read_toml(SCENARIOS / "exp2_proposed.toml")
+    data["robot"]["impedance"]["proposed"] = table
+    sc = validate(data, source="merged")
+    r = Simulation(sc).run()
+    assert r.fault is None
+    assert np.max(r.record[:, ch.OBJ_X]) > 0.12 and np.min(r.record[:, ch.OBJ_X]) < -0.12
+    # (With the arm's own k_inf of ~30 N/m the robot keeps pushing back during the holds, so
+    # it stays in the movement state between a movement and the return: the human's values are
+    # not the paper's robot model, whose stiffness decays to 0.)
+    res = run_cli(
+        "identify",
+        str(run_folders[0]),
+        "--method",
+        "ff",
+        "--out",
+        str(tmp_path / "f"),
+        "--fit-proposed",
+        str(sched),
+    )
+    assert res.returncode == 2 and "--fit-proposed: needs --method ensemble" in res.stderr

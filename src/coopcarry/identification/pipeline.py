@@ -32,7 +32,7 @@ which keeps the equation exact.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -41,6 +41,7 @@ from numpy.typing import NDArray
 from .batch import batch_least_squares
 from .errors import IdentificationError
 from .origin import OriginFit, ensemble_with_origins
+from .parametric import ProposedModelFit, fit_proposed_model_aligned
 from .recursive import make_estimator, running_condition
 from .regressor import (
     arx_to_physical,
@@ -50,7 +51,7 @@ from .regressor import (
     physical_regressor,
 )
 from .segmentation import Movement, movement_onsets, segment_movements
-from .trials import Trial, align_trials
+from .trials import AlignedTrials, Trial, align_trials
 
 FloatArray = NDArray[np.float64]
 
@@ -97,11 +98,39 @@ class EnsembleEstimates:
         fit: Ensemble result and fitted origins.
         onsets_s: Onset of each trial in its record's time base [s].
         record_index: Record of each trial.
+        aligned: The trials as the final ensemble used them (aligned at ``onsets_s``,
+            filtered; positions relative to each trial's position at onset).
+        cutoff_hz: Low-pass cutoff that was used [Hz].
     """
 
     fit: OriginFit
     onsets_s: FloatArray
     record_index: NDArray[np.int64]
+    aligned: AlignedTrials
+    cutoff_hz: float
+
+
+def fit_proposed(
+    est: EnsembleEstimates, *, fit_window_s: tuple[float, float] = (0.04, 1.0)
+) -> ProposedModelFit:
+    """Fit the paper's "proposed model" (constant m, exponentially decaying c and k with one
+    time constant) to the trials of an ensemble estimate, with each trial's fitted stiffness
+    origin applied (:func:`coopcarry.identification.parametric.fit_proposed_model_aligned`).
+
+    The window starts at 40 ms: the ensemble's low-pass filter (6 Hz by default) smears the
+    force step where the arm's schedule starts over about that long, and the exponential model
+    cannot follow the smear (on the 18-run acceptance set, a window from 0 returns c0 = 1.5
+    N s/m for a true 35; from 40 ms, 37). The 95 % intervals are statistical only: the filter's
+    bias is larger (k0 +21 %, tau -10 % on that set).
+
+    Returns:
+        :class:`coopcarry.identification.parametric.ProposedModelFit` with 95 % intervals.
+    """
+    al = est.aligned
+    shifted = replace(al, position_m=al.position_m - est.fit.origins_m[:, None])
+    # Correlation time of the filtered residual ~ fs / cutoff samples: cover 3 of them.
+    lag = int(np.ceil(3.0 / (est.cutoff_hz * al.sample_time_s)))
+    return fit_proposed_model_aligned(shifted, fit_window_s=fit_window_s, hac_lag_samples=lag)
 
 
 def _segments(record: Trial, onset_s: float | None) -> tuple[list[Movement], FloatArray]:
@@ -244,7 +273,7 @@ def identify_ensemble(
                 trials, onsets_s=ons, cutoff_hz=cut, horizon_s=min(horizon_s, longest)
             )
             fit = ensemble_with_origins(aligned, fit_window_s=origin_window_s, window=window)
-    return EnsembleEstimates(fit, ons, np.array(owner, dtype=np.int64))
+    return EnsembleEstimates(fit, ons, np.array(owner, dtype=np.int64), aligned, float(cut))
 
 
 def refine_onsets(
