@@ -396,8 +396,7 @@ class Simulation:
             j = int(np.argmax(bad))
             return RunFault("non-finite state or command (unstable?)", float(block[j, ch.T]))
         if warning_count(d) > warn0:
-            names = [w for w, wd in zip(_WARNINGS, d.warning, strict=False) if wd.number > 0]
-            return RunFault(f"MuJoCo warning: {', '.join(names)}", float(block[-1, ch.T]))
+            return RunFault(f"MuJoCo warning: {_warned(d)}", float(block[-1, ch.T]))
         return None
 
     @staticmethod

@@ -286,6 +286,14 @@ def fit_proposed_model(
         filter_force=filter_force,
         threshold_mps=threshold_mps,
     )
-    # Correlation time of a low-pass filtered residual ~ fs / cutoff samples: cover 3 of them.
-    lag = 100 if cutoff_hz is None else int(np.ceil(3.0 / (cutoff_hz * aligned.sample_time_s)))
+    lag = hac_lag_samples(cutoff_hz, aligned.sample_time_s)
     return fit_proposed_model_aligned(aligned, fit_window_s=fit_window_s, hac_lag_samples=lag)
+
+
+def hac_lag_samples(cutoff_hz: float | None, sample_time_s: float) -> int:
+    """Newey-West window for a residual low-pass filtered at ``cutoff_hz`` [Hz].
+
+    Its correlation time is about ``fs / cutoff`` samples; the window covers 3 of them
+    (100 samples without a filter).
+    """
+    return 100 if cutoff_hz is None else int(np.ceil(3.0 / (cutoff_hz * sample_time_s)))

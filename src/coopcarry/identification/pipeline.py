@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 from .batch import batch_least_squares
 from .errors import IdentificationError
 from .origin import OriginFit, ensemble_with_origins
-from .parametric import ProposedModelFit, fit_proposed_model_aligned
+from .parametric import ProposedModelFit, fit_proposed_model_aligned, hac_lag_samples
 from .recursive import make_estimator, running_condition
 from .regressor import (
     arx_to_physical,
@@ -128,8 +128,7 @@ def fit_proposed(
     """
     al = est.aligned
     shifted = replace(al, position_m=al.position_m - est.fit.origins_m[:, None])
-    # Correlation time of the filtered residual ~ fs / cutoff samples: cover 3 of them.
-    lag = int(np.ceil(3.0 / (est.cutoff_hz * al.sample_time_s)))
+    lag = hac_lag_samples(est.cutoff_hz, al.sample_time_s)
     return fit_proposed_model_aligned(shifted, fit_window_s=fit_window_s, hac_lag_samples=lag)
 
 
