@@ -31,7 +31,7 @@ from coopcarry.identification import Trial
 from coopcarry.identification.io import observed_trial
 from coopcarry.identification.pipeline import identify_ensemble, identify_samples
 from coopcarry.scenario import load
-from coopcarry.simulation import Simulation
+from coopcarry.simulation import simulate as simulate_run
 
 ROOT = Path(__file__).resolve().parent.parent
 AMPLITUDES_M = (0.11, 0.15, 0.19)
@@ -54,7 +54,7 @@ def simulate(scenario: str, seed0: int) -> list[tuple[np.ndarray, np.ndarray]]:
             ]
             sc = load(ROOT / "scenarios" / f"{scenario}.toml", overrides=overrides,
                       seed=seed0 + 6 * i + j)  # fmt: skip
-            res = Simulation(sc.scenario).run()
+            res = simulate_run(sc)
             onsets = np.array([t for t, _, text in res.events if text.startswith(CLOCK)])
             runs.append((res.record, onsets))
     return runs

@@ -25,7 +25,7 @@ from coopcarry import channels as ch
 from coopcarry._resources import bundled_scenarios
 from coopcarry.metrics import rms
 from coopcarry.scenario import load
-from coopcarry.simulation import Simulation
+from coopcarry.simulation import simulate as simulate_run
 
 LAWS = ("proposed", "arbitrary", "constant")
 STYLE = {"proposed": ":", "arbitrary": "-.", "constant": "--"}
@@ -33,7 +33,7 @@ STYLE = {"proposed": ":", "arbitrary": "-.", "constant": "--"}
 
 def simulate(law: str, overrides: list[str]) -> np.ndarray:
     path = bundled_scenarios()[f"exp2_{law}"]
-    return Simulation(load(path, overrides=overrides).scenario).run().record
+    return simulate_run(load(path, overrides=overrides)).record
 
 
 def main() -> None:

@@ -1,15 +1,49 @@
 """coopcarry: a MuJoCo testbed for one-degree-of-freedom human-robot cooperative carrying.
 
+Python API (``docs/api.md``): :func:`run`, :func:`load_scenario`, :func:`register_law`.
+
 Pure cores (no MuJoCo): :mod:`~coopcarry.trajectory`, :mod:`~coopcarry.impedance`,
 :mod:`~coopcarry.admittance`, :mod:`~coopcarry.controller`, :mod:`~coopcarry.human`,
-:mod:`~coopcarry.filters`, :mod:`~coopcarry.metrics`, :mod:`~coopcarry.scenario`.
-MuJoCo/Rerun shell: :mod:`~coopcarry.scene`, :mod:`~coopcarry.simulation`,
-:mod:`~coopcarry.recording`, :mod:`~coopcarry.rrd`, :mod:`~coopcarry.runner`.
+:mod:`~coopcarry.roles`, :mod:`~coopcarry.sensor`, :mod:`~coopcarry.filters`,
+:mod:`~coopcarry.metrics`, :mod:`~coopcarry.scenario`.  The one assembly step:
+:mod:`~coopcarry.assembly`.  MuJoCo/Rerun shell: :mod:`~coopcarry.scene`,
+:mod:`~coopcarry.simulation`, :mod:`~coopcarry.recording`, :mod:`~coopcarry.rrd`,
+:mod:`~coopcarry.runner`.
+
+The API names are imported on first use, so ``coopcarry --help`` and ``validate`` stay fast.
 """
 
+from __future__ import annotations
+
 from importlib.metadata import PackageNotFoundError, version
+from typing import TYPE_CHECKING, Any
 
 try:
     __version__ = version("coopcarry")
 except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.1.0+src"
+    __version__ = "0.2.0+src"
+
+if TYPE_CHECKING:
+    from .api import RunResult as RunResult
+    from .api import load_scenario as load_scenario
+    from .api import run as run
+    from .impedance import register_law as register_law
+
+_LAZY = {
+    "run": "api",
+    "load_scenario": "api",
+    "RunResult": "api",
+    "register_law": "impedance",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module 'coopcarry' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_LAZY])

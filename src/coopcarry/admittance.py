@@ -7,16 +7,20 @@ with ``x`` [m] measured from where the current movement started, ``f`` [N] the h
 period ``dt_s`` (the paper: 1 ms).  ``m = 0`` gives the first-order form ``c(t) x' + k(t) x = f``
 (then ``c(t)`` must stay > 0).
 
+The law is evaluated at the three RK4 stage times ``t, t + dt/2, t + dt``; its state arguments
+(position, velocity, force) are those at the start of the period, held over it like the force.
+For a time-only schedule this is the exact RK4 of the time-varying ODE.
+
 Everything is plain Python floats: a numpy-array RK4 of this 2-state ODE costs ~10x more per tick
-(DESIGN.md section 4).
+(``docs/design.md``, section 4).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-DampingStiffness = Callable[[float], tuple[float, float]]
-"""``t_s -> (damping [N s/m], stiffness [N/m])``, e.g. :meth:`ImpedanceLaw.damping_stiffness`."""
+DampingStiffness = Callable[[float, float, float, float], tuple[float, float]]
+"""``(t_s, x_m, v_mps, f_n) -> (c [N s/m], k [N/m])``: a law's ``damping_stiffness``."""
 
 
 class Admittance:
@@ -58,13 +62,14 @@ class Admittance:
     def step(self, force_n: float, law: DampingStiffness, t_s: float) -> None:
         """Advance one period under ``force_n`` [N] with the law evaluated from ``t_s`` [s].
 
-        ``law`` is evaluated at ``t_s``, ``t_s + dt/2`` and ``t_s + dt`` (the RK4 stages).
+        ``law`` is evaluated at ``t_s``, ``t_s + dt/2`` and ``t_s + dt`` (the RK4 stages) with
+        the position, velocity and force of the period's start.
         """
         h = self.dt_s
-        c0, k0 = law(t_s)
-        c1, k1 = law(t_s + 0.5 * h)
-        c2, k2 = law(t_s + h)
         x, v, m, f = self.x_m, self.v_mps, self.mass_kg, force_n
+        c0, k0 = law(t_s, x, v, f)
+        c1, k1 = law(t_s + 0.5 * h, x, v, f)
+        c2, k2 = law(t_s + h, x, v, f)
         if m > 0.0:
             # y = (x, v):  x' = v,  v' = (f - c v - k x) / m
             a1 = (f - c0 * v - k0 * x) / m

@@ -1,8 +1,9 @@
-"""Command line: ``coopcarry run | validate | list | inspect | check | identify``.
+"""Command line: ``coopcarry run | show | validate | list | inspect | check | identify``.
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, the key and the rule; no
 traceback); 1 a run that failed (a clear message; the run folder keeps a verifiable ``run.rrd``
-of everything up to the fault).  ``validate`` and ``list`` import neither mujoco nor rerun.
+of everything up to the fault).  ``validate``, ``show`` and ``list`` import neither mujoco nor
+rerun.  ``run`` is a thin wrapper over :func:`coopcarry.run`.
 """
 
 from __future__ import annotations
@@ -28,51 +29,34 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"coopcarry: error: {message} (see --help)\n")
 
 
-def _resolve_scenario(arg: str | None) -> Path:
-    """A scenario path, or the name of a bundled scenario (no argument: the default)."""
-    if arg is None:
-        return bundled_scenarios()[DEFAULT_SCENARIO]
-    p = Path(arg)
-    if p.exists() or p.suffix == ".toml" or "/" in arg:
-        return p
-    bundled = bundled_scenarios()
-    if arg in bundled:
-        return bundled[arg]
-    raise ScenarioError(
-        arg, "", f"no such file or bundled scenario (bundled: {', '.join(bundled)})"
-    )
-
-
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .scenario import load
+    from .api import run
 
-    loaded = load(_resolve_scenario(args.scenario), overrides=args.set, seed=args.seed)
-    from .runner import execute
-
-    outcome = execute(loaded, Path(args.out), connect_url=args.connect)
-    rrd = outcome.out_dir / "run.rrd"
-    if args.connect is not None and not outcome.streamed:
+    r = run(args.scenario, overrides=args.set, seed=args.seed, out=args.out, connect=args.connect)
+    rrd = r.rrd_path
+    if args.connect is not None and not r.streamed:
         print(
             f"coopcarry: no viewer listening at {args.connect}: wrote the file only",
             file=sys.stderr,
         )
-    elif outcome.streamed and not outcome.stream_complete:
+    elif r.streamed and not r.stream_complete:
         print(
             "coopcarry: the live viewer did not take everything; run.rrd is whole", file=sys.stderr
         )
-    if outcome.fault is not None:
-        print(f"coopcarry: run failed: {outcome.fault}", file=sys.stderr)
+    if r.fault is not None:
+        print(f"coopcarry: run failed: {r.fault}", file=sys.stderr)
         print(f"coopcarry: the log up to the fault is in {rrd} (no metrics.json)", file=sys.stderr)
         return EXIT_FAILED
-    assert outcome.metrics is not None
-    s = outcome.metrics["summary"]
-    sc = loaded.scenario
+    assert r.metrics is not None
+    s = r.metrics["summary"]
+    info = r.info
     print(
-        f"{sc['name']} (seed {sc['seed']}, law {sc['robot']['impedance']['law']}, "
-        f"{sc['plan']['leader']} leads): velocity_rmse_mps={s['velocity_rmse_mps']:.5f} "
-        f"position_rmse_m={s['position_rmse_m']:.5f} in {outcome.wall_time_s:.2f} s wall"
+        f"{info.name} (seed {info.seed}, law {info.law}, {info.leader} leads): "
+        f"velocity_rmse_mps={s['velocity_rmse_mps']:.5f} "
+        f"position_rmse_m={s['position_rmse_m']:.5f} in {r.wall_time_s:.2f} s wall "
+        f"({r.sim_wall_time_s:.2f} s simulating)"
     )
-    print(f"wrote {rrd}, {outcome.out_dir / 'metrics.json'}, {outcome.out_dir / 'scenario.toml'}")
+    print(f"wrote {rrd}, {r.out_dir / 'metrics.json'}, {r.out_dir / 'scenario.toml'}")
     return EXIT_OK
 
 
@@ -82,13 +66,21 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     status = EXIT_OK
     for f in args.files:
         try:
-            ls = load(f)
+            ls = load(Path(f))
         except ScenarioError as exc:
             print(f"coopcarry: {exc}", file=sys.stderr)
             status = EXIT_BAD_INPUT
         else:
-            print(f"{f}: ok ({ls.scenario['name']})")
+            print(f"{f}: ok ({ls.scenario.name})")
     return status
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    from .api import load_scenario
+
+    loaded = load_scenario(args.scenario, overrides=args.set, seed=args.seed)
+    sys.stdout.write(loaded.to_toml())
+    return EXIT_OK
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
@@ -201,6 +193,18 @@ def build_parser() -> argparse.ArgumentParser:
         "cost when nothing listens",
     )
     r.set_defaults(func=_cmd_run)
+    sh = sub.add_parser(
+        "show",
+        help="print the resolved TOML of a scenario (every key, defaults filled in): a starting "
+        "point for your own",
+    )
+    sh.add_argument(
+        "scenario", nargs="?", help=f"TOML file or bundled name (default: {DEFAULT_SCENARIO})"
+    )
+    sh.add_argument("--seed", type=int, help="replace the scenario's seed")
+    sh.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario key (as for run)")  # fmt: skip
+    sh.set_defaults(func=_cmd_show)
     v = sub.add_parser("validate", help="check scenario files against the schema")
     v.add_argument("files", nargs="+")
     v.set_defaults(func=_cmd_validate)

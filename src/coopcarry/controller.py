@@ -13,10 +13,22 @@ Thresholds are documented defaults of ours [I]; the paper does not publish them.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass
 
 from .admittance import Admittance
-from .impedance import ConstantLaw, ImpedanceLaw
+from .impedance import ImpedanceLaw, uses_rest_state
+
+
+class ControllerState(enum.IntEnum):
+    """Values of ``signals/controller/state``."""
+
+    REST = 0
+    """Between movements: the rest impedance (Fig. 15's ``c(t) = 100 & k = 0``)."""
+    MOVE = 1
+    """A movement is on: the law, on its clock from the detected onset."""
+    ROBOT_LEADS = 2
+    """The robot leads (Experiment 1): its position servo, no admittance."""
 
 
 @dataclass(frozen=True)
@@ -48,29 +60,32 @@ class OnsetRule:
             )
 
 
+_REST, _MOVE = int(ControllerState.REST), int(ControllerState.MOVE)
+
+
 class FollowerController:
     """Variable-impedance follower: state machine + law + RK4 admittance.
 
     Args:
-        law: Impedance law used during movements.
-        rest: Rest impedance (Fig. 15's ``c(t) = 100 & k = 0``).
+        law: Impedance law used during movements (:class:`~coopcarry.impedance.ImpedanceLaw`).
+        rest: Rest impedance (Fig. 15's ``c(t) = 100 & k = 0``), a law as well.
         admittance: The admittance integrator (holds the virtual mass and period).
         rule: Onset and end detection.
 
     Attributes:
-        state: ``REST`` (0) or ``MOVE`` (1).
+        state: :class:`ControllerState` value (``REST`` or ``MOVE``) as an int.
         onset_time_s: Time of the last detected onset [s].
-        damping_nspm / stiffness_npm: The values used in the last step.
+        damping_nspm / stiffness_npm: The values in force at the start of the last step.
         events: ``(time_s, "onset" | "rest", position_m)`` of every transition.
     """
 
-    REST, MOVE = 0, 1
+    REST, MOVE = _REST, _MOVE
 
     def __init__(
         self,
         *,
         law: ImpedanceLaw,
-        rest: ConstantLaw,
+        rest: ImpedanceLaw,
         admittance: Admittance,
         rule: OnsetRule,
     ) -> None:
@@ -78,7 +93,7 @@ class FollowerController:
         self.rest = rest
         self.adm = admittance
         self.rule = rule
-        self.state = self.REST
+        self.state = _REST
         self.onset_time_s = 0.0
         self._quiet_ticks = 0
         self._end_ticks = max(1, round(rule.end_hold_s / admittance.dt_s))
@@ -86,7 +101,9 @@ class FollowerController:
         self._use_f = r.mode in ("force", "either", "both")
         self._use_v = r.mode in ("velocity", "either", "both")
         self._need_both = r.mode == "both"
-        c, k = (rest if law.uses_rest_state else law).damping_stiffness(0.0)
+        self._move_law = law.damping_stiffness
+        self._rest_law = (rest if uses_rest_state(law) else law).damping_stiffness
+        c, k = self._rest_law(0.0, 0.0, 0.0, 0.0)
         self.damping_nspm, self.stiffness_npm = c, k
         self.events: list[tuple[float, str, float]] = []
 
@@ -98,15 +115,17 @@ class FollowerController:
             return f_hit and v_hit
         return (self._use_f and f_hit) or (self._use_v and v_hit)
 
-    def step(self, t_s: float, force_n: float) -> None:
+    def step(self, t_s: float, force_n: float) -> tuple[float, float, float]:
         """One control period at time ``t_s`` [s] with the human force ``force_n`` [N].
 
-        Afterwards ``adm.position_m`` / ``adm.v_mps`` are the motor set-points.
+        Returns:
+            The motor set-point: absolute position [m], velocity [m/s] and the admittance's
+            acceleration [m/s^2] at the end of the period.
         """
         adm = self.adm
-        if self.state == self.REST:
+        if self.state == _REST:
             if self._onset(force_n):
-                self.state = self.MOVE
+                self.state = _MOVE
                 self.onset_time_s = t_s
                 self._quiet_ticks = 0
                 adm.rebase(adm.position_m)  # x measured from where this movement starts
@@ -116,15 +135,16 @@ class FollowerController:
             quiet = abs(adm.v_mps) < r.end_velocity_mps and abs(force_n) < r.end_force_n
             self._quiet_ticks = self._quiet_ticks + 1 if quiet else 0
             if self._quiet_ticks >= self._end_ticks and t_s - self.onset_time_s >= r.min_duration_s:
-                self.state = self.REST
+                self.state = _REST
                 adm.rebase(adm.position_m)
                 self.events.append((t_s, "rest", adm.position_m))
-        if self.state == self.MOVE:
-            law = self.law.damping_stiffness
+        if self.state == _MOVE:
+            law = self._move_law
             t_law = t_s - self.onset_time_s
         else:
-            law = (self.rest if self.law.uses_rest_state else self.law).damping_stiffness
+            law = self._rest_law
             t_law = 0.0
         # The values in force at t_s (the step's first RK4 stage): logged with the tick at t_s.
-        self.damping_nspm, self.stiffness_npm = law(t_law)
+        self.damping_nspm, self.stiffness_npm = law(t_law, adm.x_m, adm.v_mps, force_n)
         adm.step(force_n, law, t_law)
+        return adm.origin_m + adm.x_m, adm.v_mps, adm.a_mps2

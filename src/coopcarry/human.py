@@ -32,12 +32,12 @@ from __future__ import annotations
 import numpy as np
 
 from .filters import first_order_alpha, lowpass_alpha
-from .impedance import ExponentialLaw, ImpedanceLaw
+from .impedance import ScheduleLaw
 from .subjects import Subject
 
 
 class LeaderArm:
-    """Equilibrium-point arm following precomputed equilibrium samples.
+    """Equilibrium-point arm following equilibrium samples given per block of ticks.
 
     Args:
         subject: Subject parameters.
@@ -46,28 +46,43 @@ class LeaderArm:
         f_ff_n: Feedforward force per tick [N], shape ``(nstep,)``.
         noise_n: Motor noise per tick [N], shape ``(nstep,)`` (already scaled).
         dt_s: Control period [s].
+
+    The inputs may also be given block by block with :meth:`set_inputs` (tick indices of
+    :meth:`step` then count from the block's first tick).
     """
 
     def __init__(
         self,
         *,
         subject: Subject,
-        x_eq_m: np.ndarray,
-        v_eq_mps: np.ndarray,
-        f_ff_n: np.ndarray,
-        noise_n: np.ndarray,
         dt_s: float,
+        x_eq_m: np.ndarray | None = None,
+        v_eq_mps: np.ndarray | None = None,
+        f_ff_n: np.ndarray | None = None,
+        noise_n: np.ndarray | None = None,
     ) -> None:
         self.k = subject.stiffness_npm
         self.c = subject.damping_nspm
         self.f_max = subject.max_force_n
         self.alpha = first_order_alpha(time_constant_s=subject.activation_tau_s, dt_s=dt_s)
+        self.force_n = 0.0
+        self.command_n = 0.0
+        empty = np.zeros(0)
+        self.set_inputs(
+            empty if x_eq_m is None else x_eq_m,
+            empty if v_eq_mps is None else v_eq_mps,
+            empty if f_ff_n is None else f_ff_n,
+            empty if noise_n is None else noise_n,
+        )
+
+    def set_inputs(
+        self, x_eq_m: np.ndarray, v_eq_mps: np.ndarray, f_ff_n: np.ndarray, noise_n: np.ndarray
+    ) -> None:
+        """Equilibrium, feedforward and noise of the next block of ticks (equal shapes)."""
         self.x_eq = x_eq_m.tolist()  # lists: per-tick indexing of floats is faster than numpy
         self.v_eq = v_eq_mps.tolist()
         self.f_ff = f_ff_n.tolist()
         self.noise = noise_n.tolist()
-        self.force_n = 0.0
-        self.command_n = 0.0
 
     def step(self, i: int, x_m: float, v_mps: float) -> float:
         """Force on the hand [N] for tick ``i`` given hand position [m] and velocity [m/s]."""
@@ -109,15 +124,16 @@ class FollowerArm:
         self,
         *,
         subject: Subject,
-        noise_n: np.ndarray,
         dt_s: float,
         onset_velocity_mps: float,
         end_hold_s: float,
         rest_origin_tau_s: float,
         start_m: float,
         felt_lowpass_hz: float = 0.0,
+        noise_n: np.ndarray | None = None,
     ) -> None:
-        self.schedule: ImpedanceLaw = ExponentialLaw(
+        self.schedule = ScheduleLaw(
+            shape="exponential",
             c0_nspm=subject.follower_c0_nspm,
             c_inf_nspm=subject.follower_c_inf_nspm,
             k0_npm=subject.follower_k0_npm,
@@ -125,7 +141,7 @@ class FollowerArm:
             tau_s=subject.follower_tau_s,
         )
         self.mass_kg = subject.hand_mass_kg
-        self.noise = noise_n.tolist()
+        self.noise: list[float] = [] if noise_n is None else noise_n.tolist()
         self.dt_s = dt_s
         self.delay_s = subject.reaction_delay_s
         self.v_on = onset_velocity_mps
@@ -146,6 +162,10 @@ class FollowerArm:
         self.force_n = 0.0
         #: ``(time_s, kind, position_m)``: movement felt, schedule clock started, back at rest.
         self.events: list[tuple[float, str, float]] = []
+
+    def set_inputs(self, noise_n: np.ndarray) -> None:
+        """Motor noise of the next block of ticks [N]."""
+        self.noise = noise_n.tolist()
 
     def step(self, i: int, t_s: float, x_m: float, v_mps: float) -> float:
         """Muscle force on the hand [N] at tick ``i``, time ``t_s`` and hand state (x, v)."""
@@ -174,7 +194,7 @@ class FollowerArm:
         self.state = state
         if state == self.MOVE:
             self.clock_s = t_s - self.t_mark_s
-            c, k = self.schedule.damping_stiffness(self.clock_s)
+            c, k = self.schedule.damping_stiffness(self.clock_s, x_m, v_mps, 0.0)
         else:
             self.clock_s = 0.0
             c, k = self.rest_c, self.rest_k

@@ -268,15 +268,17 @@ def _write_proposed(args: argparse.Namespace, est: Any) -> None:
     for name in PARAMETER_NAMES:
         lo, hi = fit.ci95(name)
         print(f"  {name:20s} {getattr(fit, name):10.4g}  [{lo:.4g}, {hi:.4g}]")
-    # The scenario schema wants c, k >= 0 and tau > 0: clip what noise may push below.
-    table = {
-        "shape": "exponential",
-        "c0_nspm": max(fit.damping0_nspm, 0.0),
-        "c_inf_nspm": max(fit.damping_inf_nspm, 0.0),
-        "k0_npm": max(fit.stiffness0_npm, 0.0),
-        "k_inf_npm": max(fit.stiffness_inf_npm, 0.0),
-        "tau_s": fit.tau_s,
-    }
+    # The fit as the robot's law; its sub-table is the law's own parameter model, validated like
+    # a scenario's (c, k >= 0, tau > 0), so what is written always loads.
+    from .impedance import law_entry
+
+    params = law_entry("proposed").params
+    law = fit.law()
+    values = {k: getattr(law, k) for k in params.model_fields}
+    values = {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
+    table = params.model_validate(values).model_dump(
+        include={"shape", "c0_nspm", "c_inf_nspm", "k0_npm", "k_inf_npm", "tau_s"}
+    )
     header = (
         f"# The paper's proposed model fitted by `coopcarry identify --fit-proposed` on "
         f"{est.onsets_s.size} movements\n# of {', '.join(args.inputs)}.\n"

@@ -1,55 +1,96 @@
-"""Robot impedance laws: damping c(t) [N s/m] and stiffness k(t) [N/m] against time since onset.
+"""Robot impedance laws and their registry: damping c [N s/m] and stiffness k [N/m] of eq. 12.
 
-Eq. 12 of Rahman et al. (1999): ``f = m x'' + c(t) x' + k(t) x``.  A law maps the time since the
-detected movement onset ``t`` [s] to ``(c, k)``; the virtual mass ``m`` [kg] is constant and lives
-in the admittance.  Laws are selected by name from :data:`LAWS` (scenario key
-``robot.impedance.law``), each reading its own parameter sub-table, so an unselected law's
-parameters never get in the way.
+Eq. 12 of Rahman et al. (1999): ``f = m x'' + c x' + k x``.  A law maps
+
+* ``t_s``: time on the law's clock [s] (0 at the detected movement onset),
+* ``x_m``: position from the onset origin [m],
+* ``v_mps``: velocity [m/s],
+* ``f_n``: the controller's human-force estimate [N],
+
+to ``(c_nspm, k_npm)``.  Each argument is a float, or an array of shape ``(N,)`` for N carries
+evaluated together; the result has the same form.  The virtual mass ``m`` [kg] is constant and
+lives in the admittance.  Time-only schedules ignore ``x_m``, ``v_mps`` and ``f_n``; state-dependent
+laws (velocity-switched damping, force-rate laws) use them.
+
+**Registry.**  Laws are selected by name (scenario key ``robot.impedance.law``) from one registry
+that holds the built-in laws and plug-ins alike: :func:`register_law` in-process, or the
+entry-point group ``coopcarry.laws`` for installed packages.  A law class is constructed with the
+keyword arguments of its sub-table ``[robot.impedance.NAME]``, validated as strictly as every other
+scenario key: the parameters are read from the class's signature (type annotations, defaults,
+and ``typing.Annotated[float, pydantic.Field(ge=..., description=...)]`` constraints) or from a
+pydantic model given as ``params=``.  ``ValueError`` raised by the constructor becomes a scenario
+error naming the sub-table.
 
 The paper publishes only: constant model c = 16 N s/m, k = 0; rest state c = 100 N s/m, k = 0
 (Fig. 15); the proposed model is high at onset and ~0 (its lowest values, c = 16) after 0.4 s
-(Fig. 12); the arbitrary model goes from high to low within 0.2 s (Fig. 13).  Decay laws and peak
-stiffness are illustrative (DESIGN.md section 2).
-
-Laws are evaluated three times per 1 ms RK4 step, so ``damping_stiffness`` works on plain floats;
-``evaluate`` is the vectorised twin for plots and logs.
+(Fig. 12); the arbitrary model goes from high to low within 0.2 s (Fig. 13).  The decay law and
+the peak stiffness are illustrative [I] (``docs/design.md``, section 2).
 """
 
 from __future__ import annotations
 
 import bisect
+import inspect
 import math
-from abc import ABC, abstractmethod
+import typing
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Annotated, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, create_model
+
+FloatOrArray = Any
+"""A float, or a float64 array of shape ``(N,)``."""
+
+NonNeg = Annotated[float, Field(ge=0.0)]
+#: A list of non-negative numbers from TOML, stored as a tuple.
+NonNegList = Annotated[Sequence[NonNeg], AfterValidator(tuple)]
 
 
-class ImpedanceLaw(ABC):
-    """A schedule ``t -> (c(t), k(t))`` with ``t`` the time since movement onset [s]."""
+@runtime_checkable
+class ImpedanceLaw(Protocol):
+    """What the controller needs of a law (see the module docstring for the arguments)."""
 
-    #: Whether the controller's rest state (Fig. 15) applies between movements.  ``False`` for
-    #: laws that are constant by definition.
-    uses_rest_state: bool = True
+    def damping_stiffness(
+        self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray
+    ) -> tuple[FloatOrArray, FloatOrArray]:
+        """Damping [N s/m] and stiffness [N/m]."""
+        ...
 
-    @abstractmethod
-    def damping_stiffness(self, t_s: float) -> tuple[float, float]:
-        """Damping [N s/m] and stiffness [N/m] at ``t_s`` seconds after onset (plain floats)."""
 
-    def evaluate(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Vectorised :meth:`damping_stiffness`: arrays of damping [N s/m], stiffness [N/m]."""
-        t = np.asarray(t_s, dtype=float)
-        out = np.array([self.damping_stiffness(float(ti)) for ti in t.ravel()]).reshape(
-            (*t.shape, 2)
-        )
-        return out[..., 0], out[..., 1]
+def uses_rest_state(law: object) -> bool:
+    """Whether the controller's rest state (Fig. 15) applies between a law's movements.
+
+    A law opts out with a class attribute ``uses_rest_state = False`` (the constant law, which is
+    constant by definition).
+    """
+    return bool(getattr(law, "uses_rest_state", True))
+
+
+def exponential_decay(t_s: ArrayLike, tau_s: float) -> NDArray[np.float64]:
+    """``e^(-t/tau)`` for ``t >= 0`` and 1 before: the shape of the proposed model [-]."""
+    t = np.asarray(t_s, dtype=float)
+    return np.exp(-np.maximum(t, 0.0) / tau_s)
+
+
+def exponential_schedule(
+    t_s: FloatOrArray, start: float, final: float, tau_s: float
+) -> FloatOrArray:
+    """``final + (start - final) e^(-t/tau)`` (``start`` before ``t = 0``): the one formula.
+
+    Plain floats take a ``math`` path (the 1 kHz loop evaluates it three times per tick); arrays
+    broadcast.
+    """
+    if isinstance(t_s, float | int):
+        e = math.exp(-t_s / tau_s) if t_s > 0.0 else 1.0
+        return final + (start - final) * e
+    return final + (start - final) * exponential_decay(t_s, tau_s)
 
 
 @dataclass(frozen=True)
-class ConstantLaw(ImpedanceLaw):
+class ConstantLaw:
     """Constant impedance (paper: c = 16 N s/m, k = 0, the lowest values of the proposed model).
 
     Attributes:
@@ -57,166 +98,288 @@ class ConstantLaw(ImpedanceLaw):
         stiffness_npm: Stiffness [N/m].
     """
 
-    damping_nspm: float = 16.0
-    stiffness_npm: float = 0.0
-    uses_rest_state = False
+    damping_nspm: Annotated[float, Field(ge=0.0, description="damping [P: 16]")] = 16.0
+    stiffness_npm: Annotated[float, Field(ge=0.0, description="stiffness [P: 0]")] = 0.0
+    uses_rest_state: typing.ClassVar[bool] = False
 
-    def damping_stiffness(self, t_s: float) -> tuple[float, float]:
-        return self.damping_nspm, self.stiffness_npm
+    def damping_stiffness(
+        self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray
+    ) -> tuple[FloatOrArray, FloatOrArray]:
+        if isinstance(t_s, float | int):
+            return self.damping_nspm, self.stiffness_npm
+        ones = np.ones(np.shape(t_s))
+        return self.damping_nspm * ones, self.stiffness_npm * ones
+
+    @property
+    def damping_floor_nspm(self) -> float:
+        """Lowest damping the law ever gives [N s/m]."""
+        return self.damping_nspm
+
+
+Shape = Literal["exponential", "linear", "table"]
 
 
 @dataclass(frozen=True)
-class ExponentialLaw(ImpedanceLaw):
-    """Exponential decay from onset values to final values with time constant ``tau_s``.
+class ScheduleLaw:
+    """A time-only schedule from onset values to final values: the proposed and arbitrary models.
 
-    .. math:: c(t) = c_\\infty + (c_0 - c_\\infty) e^{-t/\\tau}, \\;
-              k(t) = k_\\infty + (k_0 - k_\\infty) e^{-t/\\tau}
+    ``shape``:
+
+    * ``exponential``: ``c(t) = c_inf + (c0 - c_inf) e^(-t/tau)``, the same for ``k``;
+    * ``linear``: a ramp from the onset values to the final values, reached at ``ramp_s``
+      (Fig. 13's shape);
+    * ``table``: piecewise linear through ``(time_s, damping_nspm, stiffness_npm)``, held
+      constant outside the table.
 
     Attributes:
+        shape: ``exponential``, ``linear`` or ``table``.
         c0_nspm: Damping at onset [N s/m].
         c_inf_nspm: Final damping [N s/m].
         k0_npm: Stiffness at onset [N/m].
         k_inf_npm: Final stiffness [N/m].
-        tau_s: Time constant [s].
+        tau_s: Time constant of ``exponential`` [s].
+        ramp_s: Duration of ``linear`` [s].
+        time_s: Times since onset of ``table`` [s], strictly increasing, >= 2 points.
+        damping_nspm: Damping at each ``time_s`` [N s/m].
+        stiffness_npm: Stiffness at each ``time_s`` [N/m].
     """
 
-    c0_nspm: float = 100.0
-    c_inf_nspm: float = 16.0
-    k0_npm: float = 0.0
-    k_inf_npm: float = 0.0
-    tau_s: float = 0.09
+    shape: Annotated[Shape, Field(description="schedule form")] = "exponential"
+    c0_nspm: Annotated[float, Field(ge=0.0, description="damping at onset [P: 100]")] = 100.0
+    c_inf_nspm: Annotated[float, Field(ge=0.0, description="final damping [P: 16]")] = 16.0
+    k0_npm: Annotated[float, Field(ge=0.0, description="stiffness at onset [I]")] = 50.0
+    k_inf_npm: Annotated[float, Field(ge=0.0, description="final stiffness [P: ~0]")] = 0.0
+    tau_s: Annotated[
+        float, Field(gt=0.0, description="exponential: time constant [I]; < 2 % left at 0.4 s")
+    ] = 0.09
+    ramp_s: Annotated[float, Field(gt=0.0, description="linear: ramp duration [P: 0.2]")] = 0.2
+    time_s: Annotated[NonNegList, Field(description="table: times since onset")] = ()
+    damping_nspm: Annotated[NonNegList, Field(description="table: damping")] = ()
+    stiffness_npm: Annotated[NonNegList, Field(description="table: stiffness")] = ()
+    _fn: Callable[..., tuple[Any, Any]] = field(init=False, repr=False, compare=False)
 
-    def damping_stiffness(self, t_s: float) -> tuple[float, float]:
-        e = math.exp(-t_s / self.tau_s) if t_s > 0.0 else 1.0
+    def __post_init__(self) -> None:
+        for name in ("time_s", "damping_nspm", "stiffness_npm"):  # lists from TOML -> tuples
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
+        if self.shape == "table":
+            n = len(self.time_s)
+            if n < 2:
+                raise ValueError("shape = 'table' needs >= 2 points in time_s")
+            if len(self.damping_nspm) != n or len(self.stiffness_npm) != n:
+                raise ValueError("time_s, damping_nspm and stiffness_npm must have the same length")
+            if any(b <= a for a, b in zip(self.time_s, self.time_s[1:], strict=False)):
+                raise ValueError("time_s must be strictly increasing")
+        fns = {"exponential": self._exponential, "linear": self._linear, "table": self._table}
+        if self.shape not in fns:
+            raise ValueError(f"unknown shape {self.shape!r}; valid: {', '.join(fns)}")
+        object.__setattr__(self, "_fn", fns[self.shape])
+
+    def damping_stiffness(
+        self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray
+    ) -> tuple[FloatOrArray, FloatOrArray]:
+        return self._fn(t_s)
+
+    @property
+    def damping_floor_nspm(self) -> float:
+        """Lowest damping the schedule ever gives [N s/m]."""
+        if self.shape == "table":
+            return min(self.damping_nspm)
+        return min(self.c0_nspm, self.c_inf_nspm)
+
+    def _exponential(self, t: FloatOrArray) -> tuple[FloatOrArray, FloatOrArray]:
         return (
-            self.c_inf_nspm + (self.c0_nspm - self.c_inf_nspm) * e,
-            self.k_inf_npm + (self.k0_npm - self.k_inf_npm) * e,
+            exponential_schedule(t, self.c0_nspm, self.c_inf_nspm, self.tau_s),
+            exponential_schedule(t, self.k0_npm, self.k_inf_npm, self.tau_s),
         )
 
-
-@dataclass(frozen=True)
-class LinearRampLaw(ImpedanceLaw):
-    """Linear ramp from onset values to final values, reached at ``ramp_s`` (Fig. 13 shape).
-
-    Attributes:
-        c0_nspm: Damping at onset [N s/m].
-        c_inf_nspm: Damping from ``ramp_s`` on [N s/m].
-        k0_npm: Stiffness at onset [N/m].
-        k_inf_npm: Stiffness from ``ramp_s`` on [N/m].
-        ramp_s: Ramp duration [s].
-    """
-
-    c0_nspm: float = 100.0
-    c_inf_nspm: float = 16.0
-    k0_npm: float = 0.0
-    k_inf_npm: float = 0.0
-    ramp_s: float = 0.2
-
-    def damping_stiffness(self, t_s: float) -> tuple[float, float]:
-        s = min(max(t_s / self.ramp_s, 0.0), 1.0)
+    def _linear(self, t: FloatOrArray) -> tuple[FloatOrArray, FloatOrArray]:
+        s: Any = (
+            min(max(t / self.ramp_s, 0.0), 1.0)
+            if isinstance(t, float | int)
+            else np.clip(np.asarray(t, dtype=float) / self.ramp_s, 0.0, 1.0)
+        )
         return (
             self.c0_nspm + (self.c_inf_nspm - self.c0_nspm) * s,
             self.k0_npm + (self.k_inf_npm - self.k0_npm) * s,
         )
 
+    def _table(self, t: FloatOrArray) -> tuple[FloatOrArray, FloatOrArray]:
+        ts, cs, ks = self.time_s, self.damping_nspm, self.stiffness_npm
+        if not isinstance(t, float | int):
+            tt = np.asarray(t, dtype=float)
+            return np.interp(tt, ts, cs), np.interp(tt, ts, ks)
+        if t <= ts[0]:
+            return cs[0], ks[0]
+        if t >= ts[-1]:
+            return cs[-1], ks[-1]
+        i = bisect.bisect_right(ts, t) - 1
+        w = (t - ts[i]) / (ts[i + 1] - ts[i])
+        return cs[i] + w * (cs[i + 1] - cs[i]), ks[i] + w * (ks[i + 1] - ks[i])
+
+
+def evaluate(law: ImpedanceLaw, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """A law's ``(c, k)`` over times since onset ``t_s`` [s], at rest (``x = v = f = 0``).
+
+    For plots, logs and the leader's internal model; goes through the array path of the law.
+    """
+    t = np.asarray(t_s, dtype=float).ravel()
+    zeros = np.zeros_like(t)
+    c, k = law.damping_stiffness(t, zeros, zeros, zeros)
+    return np.broadcast_to(np.asarray(c, float), t.shape), np.broadcast_to(
+        np.asarray(k, float), t.shape
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Registry
+# ---------------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
-class TabulatedLaw(ImpedanceLaw):
-    """Piecewise-linear schedule through tabulated points, held constant outside the table.
+class LawEntry:
+    """A registered law: its class and the validated model of its scenario sub-table.
 
     Attributes:
-        time_s: Strictly increasing times since onset [s], first >= 0.
-        damping_nspm: Damping at each time [N s/m].
-        stiffness_npm: Stiffness at each time [N/m].
+        name: Registry name (``robot.impedance.law``).
+        cls: The class, constructed with the sub-table's keys as keyword arguments.
+        params: pydantic model of the sub-table (strict, frozen, no unknown keys, finite).
+        doc: One line shown in docs and errors.
     """
 
-    time_s: tuple[float, ...]
-    damping_nspm: tuple[float, ...]
-    stiffness_npm: tuple[float, ...]
+    name: str
+    cls: type
+    params: type[BaseModel]
+    doc: str = ""
 
-    def __post_init__(self) -> None:
-        n = len(self.time_s)
-        if n < 2 or len(self.damping_nspm) != n or len(self.stiffness_npm) != n:
-            raise ValueError("a tabulated schedule needs >= 2 points and equal-length columns")
-        if any(b <= a for a, b in zip(self.time_s, self.time_s[1:], strict=False)):
-            raise ValueError("time_s must be strictly increasing")
+    def build(self, values: Mapping[str, Any] | BaseModel | None = None) -> Any:
+        """Construct the law from a sub-table (validated here if it is a plain mapping).
 
-    def damping_stiffness(self, t_s: float) -> tuple[float, float]:
-        ts = self.time_s
-        if t_s <= ts[0]:
-            return self.damping_nspm[0], self.stiffness_npm[0]
-        if t_s >= ts[-1]:
-            return self.damping_nspm[-1], self.stiffness_npm[-1]
-        i = bisect.bisect_right(ts, t_s) - 1
-        w = (t_s - ts[i]) / (ts[i + 1] - ts[i])
-        c = self.damping_nspm[i] + w * (self.damping_nspm[i + 1] - self.damping_nspm[i])
-        k = self.stiffness_npm[i] + w * (self.stiffness_npm[i + 1] - self.stiffness_npm[i])
-        return c, k
-
-    def evaluate(self, t_s: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        t = np.asarray(t_s, dtype=float)
-        return (
-            np.interp(t, self.time_s, self.damping_nspm),
-            np.interp(t, self.time_s, self.stiffness_npm),
+        Raises:
+            pydantic.ValidationError: The sub-table breaks a parameter rule.
+            ValueError: The constructor rejected the combination of values.
+        """
+        model = (
+            values if isinstance(values, BaseModel) else self.params.model_validate(values or {})
         )
+        return self.cls(**{k: getattr(model, k) for k in type(model).model_fields})
 
 
-def _schedule_from_params(params: Mapping[str, Any]) -> ImpedanceLaw:
-    """Build the schedule of a ``proposed``/``arbitrary`` sub-table (see scenarios/README.md)."""
-    shape = params["shape"]
-    if shape == "exponential":
-        return ExponentialLaw(
-            c0_nspm=params["c0_nspm"],
-            c_inf_nspm=params["c_inf_nspm"],
-            k0_npm=params["k0_npm"],
-            k_inf_npm=params["k_inf_npm"],
-            tau_s=params["tau_s"],
-        )
-    if shape == "linear":
-        return LinearRampLaw(
-            c0_nspm=params["c0_nspm"],
-            c_inf_nspm=params["c_inf_nspm"],
-            k0_npm=params["k0_npm"],
-            k_inf_npm=params["k_inf_npm"],
-            ramp_s=params["ramp_s"],
-        )
-    if shape == "table":
-        return TabulatedLaw(
-            time_s=tuple(params["time_s"]),
-            damping_nspm=tuple(params["damping_nspm"]),
-            stiffness_npm=tuple(params["stiffness_npm"]),
-        )
-    raise ValueError(f"unknown schedule shape {shape!r}; valid: exponential, linear, table")
+_PARAMS_CONFIG = ConfigDict(
+    extra="forbid", frozen=True, strict=True, allow_inf_nan=False, validate_default=True
+)
 
 
-def _constant_from_params(params: Mapping[str, Any]) -> ImpedanceLaw:
-    return ConstantLaw(damping_nspm=params["damping_nspm"], stiffness_npm=params["stiffness_npm"])
+def params_model(
+    cls: type, *, name: str, defaults: Mapping[str, Any] | None = None
+) -> type[BaseModel]:
+    """The pydantic model of a law class's constructor (annotations, defaults, constraints)."""
+    defaults = dict(defaults or {})
+    try:
+        hints = typing.get_type_hints(getattr(cls, "__init__"), include_extras=True)  # noqa: B009
+    except Exception as exc:  # unresolvable annotations
+        raise TypeError(f"law {name!r}: cannot read the parameter annotations: {exc}") from None
+    fields: dict[str, Any] = {}
+    for pname, p in inspect.signature(cls).parameters.items():
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+            raise TypeError(f"law {name!r}: *args/**kwargs cannot be declared as scenario keys")
+        if pname not in hints:
+            raise TypeError(
+                f"law {name!r}: parameter {pname!r} needs a type annotation (the scenario "
+                "sub-table is validated against it)"
+            )
+        default = defaults.pop(pname, p.default)
+        fields[pname] = (hints[pname], ... if default is inspect.Parameter.empty else default)
+    if defaults:
+        raise TypeError(f"law {name!r}: defaults for unknown parameters {sorted(defaults)}")
+    model = create_model(f"{cls.__name__}Params_{name}", __config__=_PARAMS_CONFIG, **fields)
+    return typing.cast(type[BaseModel], model)
 
 
-#: Law name -> builder from that law's parameter sub-table.  A new law is a class plus a line here
-#: (and its sub-table in :mod:`coopcarry.scenario`).
-LAWS: dict[str, Callable[[Mapping[str, Any]], ImpedanceLaw]] = {
-    "constant": _constant_from_params,
-    "proposed": _schedule_from_params,
-    "arbitrary": _schedule_from_params,
-}
+_REGISTRY: dict[str, LawEntry] = {}
+_ENTRY_POINTS_LOADED = False
+ENTRY_POINT_GROUP = "coopcarry.laws"
 
 
-def make_law(name: str, params: Mapping[str, Any]) -> ImpedanceLaw:
-    """Build the law ``name`` from its parameter sub-table.
+def register_law(
+    name: str,
+    cls: type,
+    *,
+    params: type[BaseModel] | None = None,
+    defaults: Mapping[str, Any] | None = None,
+    doc: str | None = None,
+    replace: bool = False,
+) -> LawEntry:
+    """Register a law class under ``name`` (``robot.impedance.law = NAME``).
+
+    Args:
+        name: Law name; also the sub-table ``[robot.impedance.NAME]`` of its parameters.
+        cls: A class whose instances provide ``damping_stiffness(t_s, x_m, v_mps, f_n)``.
+        params: pydantic model of the sub-table; by default built from ``cls``'s signature.
+        defaults: Defaults that replace those of the signature (one class, several laws).
+        doc: One-line description (default: the first line of the class docstring).
+        replace: Allow replacing an existing registration.
 
     Raises:
-        KeyError: ``name`` is not in :data:`LAWS` (the message lists the valid names).
+        ValueError: ``name`` is taken or not a valid TOML bare key.
+        TypeError: ``cls`` lacks ``damping_stiffness`` or an annotation.
     """
-    try:
-        builder = LAWS[name]
-    except KeyError:
-        raise KeyError(
-            f"unknown impedance law {name!r}; valid: {', '.join(sorted(LAWS))}"
-        ) from None
-    return builder(params)
+    if not name.isidentifier() or name in ("law", "virtual_mass_kg", "rest"):
+        raise ValueError(f"invalid law name {name!r} (a Python identifier, not law/rest/...)")
+    if name in _REGISTRY and not replace:
+        raise ValueError(f"law {name!r} is already registered (pass replace=True)")
+    if not callable(getattr(cls, "damping_stiffness", None)):
+        raise TypeError(f"law {name!r}: {cls!r} has no damping_stiffness(t_s, x_m, v_mps, f_n)")
+    model = params or params_model(cls, name=name, defaults=defaults)
+    text = doc if doc is not None else (inspect.getdoc(cls) or "").split("\n", 1)[0]
+    entry = LawEntry(name, cls, model, text)
+    _REGISTRY[name] = entry
+    return entry
 
 
-def law_names() -> Sequence[str]:
-    """Registered law names, sorted."""
-    return sorted(LAWS)
+def _load_entry_points() -> None:
+    """Register the laws of installed packages (entry-point group ``coopcarry.laws``), once."""
+    global _ENTRY_POINTS_LOADED
+    if _ENTRY_POINTS_LOADED:
+        return
+    _ENTRY_POINTS_LOADED = True
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY:
+            continue
+        register_law(ep.name, ep.load())
+
+
+def registered_laws() -> dict[str, LawEntry]:
+    """Every registered law (built-in, in-process and installed plug-ins), by name."""
+    _load_entry_points()
+    return dict(_REGISTRY)
+
+
+def law_entry(name: str) -> LawEntry:
+    """The registered law ``name``.
+
+    Raises:
+        KeyError: Not registered (the message lists the valid names).
+    """
+    laws = registered_laws()
+    if name not in laws:
+        raise KeyError(f"unknown impedance law {name!r}; valid: {', '.join(sorted(laws))}")
+    return laws[name]
+
+
+def make_law(name: str, params: Mapping[str, Any] | None = None) -> Any:
+    """Build the registered law ``name`` from a parameter mapping (validated)."""
+    return law_entry(name).build(params)
+
+
+#: The built-in laws, registered like plug-ins.
+BUILTIN_LAWS = ("constant", "proposed", "arbitrary")
+register_law("constant", ConstantLaw, doc="constant impedance: the paper's constant model")
+register_law("proposed", ScheduleLaw, doc="the paper's proposed time-varying model (Fig. 12)")
+register_law(
+    "arbitrary",
+    ScheduleLaw,
+    defaults={"shape": "linear"},
+    doc="the paper's arbitrary model: high to low within 0.2 s (Fig. 13)",
+)

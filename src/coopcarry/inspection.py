@@ -8,7 +8,6 @@ nanosecond time stamps), so ``inspect --json`` equals ``metrics.json``.
 from __future__ import annotations
 
 import csv
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -18,21 +17,13 @@ from . import channels as ch
 from .errors import InputFileError
 from .metrics import compute_metrics, metrics_document
 from .rrd import RunLog
-from .scenario import build_plan, validate
-
-
-def log_scenario(log: RunLog) -> dict[str, Any]:
-    """The resolved scenario stored in a run log, validated."""
-    try:
-        data = tomllib.loads(log.scenario_toml)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputFileError(str(log.path), f"scenario property is not valid TOML: {exc}") from None
-    return validate(data, source=f"{log.path} (scenario property)")
 
 
 def metrics_from_log(log: RunLog) -> dict[str, Any]:
     """Recompute the ``metrics.json`` document from a run log's signals."""
-    sc = log_scenario(log)
+    from .assembly import logged_run
+
+    run = logged_run(log.scenario_toml, source=str(log.path))
     sig = log.signals
     t, x = sig["signals/object/position"]
     _, v = sig["signals/object/velocity"]
@@ -48,11 +39,14 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
         ref_x_m=xr,
         ref_v_mps=vr,
         human_force_n=f,
-        plan=build_plan(sc),
+        plan=run.plan,
     )
     props = log.properties
     doc = metrics_document(
-        scenario=sc,
+        name=run.name,
+        seed=run.seed,
+        leader=run.leader,
+        law=run.law,
         scenario_sha256=str(props["scenario"].get("sha256", "")),
         subject=str(props.get("subject", {}).get("name", "")),
         versions={k: str(v) for k, v in props.get("versions", {}).items()},

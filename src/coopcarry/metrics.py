@@ -1,6 +1,6 @@
 """Trajectory metrics against minimum jerk (pure numpy; works on any logged run).
 
-Definitions (public contract, DESIGN.md section 7):
+Definitions (public contract, ``docs/design.md``, section 7):
 
 * ``summary.velocity_rmse_mps``: RMS over all samples of (object velocity - reference velocity),
   the reference being the leader's intended minimum-jerk plan; ``summary.position_rmse_m`` the
@@ -160,8 +160,11 @@ def _finite(obj: Any) -> Any:
 
 def metrics_document(
     *,
-    scenario: dict[str, Any],
+    name: str,
     scenario_sha256: str,
+    seed: int,
+    leader: str,
+    law: str,
     subject: str,
     versions: dict[str, str],
     body: dict[str, Any],
@@ -171,11 +174,11 @@ def metrics_document(
         {
             "schema": METRICS_SCHEMA,
             "scenario": {
-                "name": scenario["name"],
+                "name": name,
                 "sha256": scenario_sha256,
-                "seed": scenario["seed"],
-                "leader": scenario["plan"]["leader"],
-                "law": scenario["robot"]["impedance"]["law"],
+                "seed": seed,
+                "leader": leader,
+                "law": law,
                 "subject": subject,
             },
             "versions": dict(versions),

@@ -1,7 +1,7 @@
 """Rerun logging: column-wise chunks of the per-tick record, properties, events, 3D scene,
 embedded blueprint and an optional live stream to a viewer.
 
-Per-step ``rr.log`` costs ~60x the physics (DESIGN.md section 5), so the loop fills a
+Per-step ``rr.log`` costs ~60x the physics (``docs/design.md``, section 5), so the loop fills a
 preallocated array and :class:`Recorder` sends it every ``chunk_steps`` ticks with
 ``send_columns``.  A fault therefore leaves a valid ``.rrd`` of everything up to it.
 
@@ -214,23 +214,23 @@ class Recorder:
             static=True,
         )
 
-    def send(self, buf: np.ndarray, end: int) -> None:
-        """Send rows ``[sent, end)`` of the per-tick record ``buf``."""
+    def send(self, block: np.ndarray) -> None:
+        """Send the next block of the per-tick record, shape ``(n, channels.NCHAN)``."""
         start = self.sent
+        end = start + block.shape[0]
         if end <= start:
             return
-        block = buf[start:end]
         times = rr.TimeColumn(
             ch.TIMELINE, duration=ch.time_ns(block[:, ch.T]).astype("timedelta64[ns]")
         )
         for path, (col, n) in self.signals.items():
             data = block[:, col] if n == 1 else block[:, col : col + n]
             self.rec.send_columns(path, indexes=[times], columns=rr.Scalars.columns(scalars=data))
-        # 3D poses at a reduced rate, on the global tick grid so chunks join seamlessly.
-        first = start + (-start) % self.world_every
-        rows = np.arange(first, end, self.world_every)
+        # 3D poses at a reduced rate, on the global tick grid so blocks join seamlessly.
+        first = (-start) % self.world_every
+        rows = np.arange(first, end - start, self.world_every)
         if rows.size:
-            sub = buf[rows]
+            sub = block[rows]
             t_world = rr.TimeColumn(
                 ch.TIMELINE, duration=ch.time_ns(sub[:, ch.T]).astype("timedelta64[ns]")
             )

@@ -10,13 +10,14 @@ from __future__ import annotations
 import json
 import os
 import platform
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from . import channels as ch
+from .assembly import RunInfo, assemble
 from .metrics import compute_metrics, metrics_document
-from .scenario import LoadedScenario, to_toml
+from .scenario import LoadedScenario
 
 
 def versions() -> dict[str, str]:
@@ -38,12 +39,26 @@ def versions() -> dict[str, str]:
 
 @dataclass
 class RunOutcome:
-    """Where a run went and how it ended."""
+    """Where a run went and how it ended.
+
+    Attributes:
+        out_dir: The run folder.
+        info: What the run was (scenario identity, period, ...).
+        metrics: The ``metrics.json`` document, ``None`` for a run that faulted.
+        fault: The fault message, ``None`` for a complete run.
+        events: ``(time_s, level, text)`` events of the run.
+        wall_time_s: Wall-clock time of the whole run: assembly, simulation, log and metrics [s].
+        sim_wall_time_s: Wall-clock time of the simulation loop alone [s].
+        streamed / stream_complete: Live viewer status (``--connect``).
+    """
 
     out_dir: Path
+    info: RunInfo
     metrics: dict[str, Any] | None
     fault: str | None
+    events: list[tuple[float, str, str]]
     wall_time_s: float
+    sim_wall_time_s: float
     streamed: bool = False
     stream_complete: bool = False
 
@@ -55,73 +70,80 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
         loaded: The validated scenario.
         out_dir: Run folder.
         connect_url: Also stream to the Rerun viewer at this gRPC URL, if one listens there.
-    """
-    import time
 
+    Raises:
+        ScenarioError, SceneError: The scenario cannot be built (nothing is written then).
+    """
     from .recording import Recorder
     from .simulation import Simulation
 
-    sc = loaded.scenario
-    source = str(loaded.path) + (" (with --set)" if loaded.overrides else "")
-    sim = Simulation(sc, scenario_dir=loaded.path.parent, source=source)  # may raise
+    t0 = time.perf_counter()
+    parts = assemble(loaded)  # may raise before anything is written
+    info = parts.info
     out_dir.mkdir(parents=True, exist_ok=True)
     metrics_path = out_dir / "metrics.json"
     metrics_path.unlink(missing_ok=True)  # never leave an older run's metrics beside a new log
-    (out_dir / "scenario.toml").write_text(
-        f"# Resolved scenario of this run (source: {loaded.path}"
-        + (f"; --set {' '.join(loaded.overrides)}" if loaded.overrides else "")
-        + ")\n"
-        + to_toml(sc)
-    )
+    (out_dir / "scenario.toml").write_text(info.resolved_toml)
     vers = versions()
-    digest = loaded.sha256
     recorder = Recorder(
         out_dir / "run.rrd",
-        recording_name=f"{sc['name']} (seed {sc['seed']})",
-        recording_id=f"{digest}:{sc['seed']}",
-        world_every=round(1.0 / (sc["log"]["world_rate_hz"] * sim.dt_s)),
+        recording_name=f"{info.name} (seed {info.seed})",
+        recording_id=f"{info.sha256}:{info.seed}",
+        world_every=round(1.0 / (info.world_rate_hz * info.control_period_s)),
         connect_url=connect_url,
-        human_leads=sc["plan"]["leader"] == "human",
+        human_leads=info.human_leads,
     )
     recorder.property(
         "scenario",
-        name=sc["name"],
-        seed=sc["seed"],
-        sha256=digest,
-        toml=to_toml(sc),
-        source=str(loaded.path),
+        name=info.name,
+        seed=info.seed,
+        sha256=info.sha256,
+        toml=info.toml,
+        source=info.source,
     )
     recorder.property("versions", **vers)
-    recorder.property("subject", **sim.subject.as_dict())
+    recorder.property("subject", **parts.subject.as_dict())
     recorder.property(
-        "run",
-        control_period_s=sim.dt_s,
-        leader=sc["plan"]["leader"],
-        law=sc["robot"]["impedance"]["law"],
+        "run", control_period_s=info.control_period_s, leader=info.leader, law=info.law
     )
-    t0 = time.perf_counter()
+    t_sim = time.perf_counter()
     try:
-        result = sim.run(recorder)
+        result = Simulation(parts).run([recorder.send])
     finally:
-        wall = time.perf_counter() - t0
+        sim_wall = time.perf_counter() - t_sim
     recorder.events(result.events)
     if result.fault is not None:
         recorder.close()
         return RunOutcome(
-            out_dir, None, str(result.fault), wall, recorder.live, recorder.live_complete
+            out_dir,
+            info,
+            None,
+            str(result.fault),
+            result.events,
+            time.perf_counter() - t0,
+            sim_wall,
+            recorder.live,
+            recorder.live_complete,
         )
-    rec = result.record
+    c = result.columns
     body = compute_metrics(
-        time_s=ch.seconds(ch.time_ns(rec[:, ch.T])),  # exactly the times stored in run.rrd
-        object_x_m=rec[:, ch.OBJ_X],
-        object_v_mps=rec[:, ch.OBJ_V],
-        ref_x_m=rec[:, ch.REF_X],
-        ref_v_mps=rec[:, ch.REF_V],
-        human_force_n=rec[:, ch.F_HUMAN_TRUE],
-        plan=result.plan,
+        time_s=c["time_s"],
+        object_x_m=c["object_x_m"],
+        object_v_mps=c["object_v_mps"],
+        ref_x_m=c["ref_x_m"],
+        ref_v_mps=c["ref_v_mps"],
+        human_force_n=c["human_force_true_n"],
+        plan=parts.plan,
     )
     metrics = metrics_document(
-        scenario=sc, scenario_sha256=digest, subject=sim.subject.name, versions=vers, body=body
+        name=info.name,
+        scenario_sha256=info.sha256,
+        seed=info.seed,
+        leader=info.leader,
+        law=info.law,
+        subject=info.subject,
+        versions=vers,
+        body=body,
     )
     text = json.dumps(metrics, indent=2, sort_keys=False)
     recorder.property("metrics", json=text)
@@ -129,4 +151,14 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
     tmp = metrics_path.with_suffix(".json.tmp")
     tmp.write_text(text + "\n")
     os.replace(tmp, metrics_path)
-    return RunOutcome(out_dir, metrics, None, wall, recorder.live, recorder.live_complete)
+    return RunOutcome(
+        out_dir,
+        info,
+        metrics,
+        None,
+        result.events,
+        time.perf_counter() - t0,
+        sim_wall,
+        recorder.live,
+        recorder.live_complete,
+    )

@@ -1,345 +1,509 @@
-"""Scenario files: strict, typed TOML schema with defaults, ``--set`` overrides, resolution.
+"""Scenario files: typed, frozen, strictly validated TOML with defaults and ``--set`` overrides.
 
-A scenario holds one experiment (MJCF holds the physical world, Python the laws).  Loading is
-strict: unknown keys, wrong types, NaN/inf and out-of-range values are rejected with
-``FILE: key.path: rule`` (:class:`~coopcarry.errors.ScenarioError`).  The schema is
-:data:`SCHEMA`; scenarios/README.md documents every key.
+A scenario holds one experiment (MJCF holds the physical world, Python the laws).  The schema is
+the pydantic model :class:`Scenario` below and nothing else: every key's type, default, unit,
+range and documentation live in its ``Field``; ``scenarios/README.md``'s key table is generated
+from it (:mod:`coopcarry.scenario_docs`).  Defaults equal the bundled default scenario
+(``exp2_proposed``), so a file with only ``name`` behaves like it.
 
-This module imports neither mujoco nor rerun, so ``coopcarry validate`` and ``list`` are fast.
+Loading is strict: unknown keys, wrong types (``true`` for a number, ``1.5`` for an integer),
+NaN/inf (also inside lists) and out-of-range values are rejected with one line
+``FILE: key.path: rule`` (:class:`~coopcarry.errors.ScenarioError`).  The sub-table of each
+impedance law ``[robot.impedance.NAME]`` is validated against that law's parameter model from
+the law registry (:mod:`coopcarry.impedance`), so plug-in laws are checked like built-in ones.
+
+Only :mod:`coopcarry.assembly` reads the fields of a resolved scenario; everything else gets
+typed parts from it.  This module imports neither mujoco nor rerun (``validate``, ``list`` and
+``show`` stay fast).
 """
 
 from __future__ import annotations
 
 import copy
 import hashlib
-import math
 import re
 import tomllib
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import ScenarioError
-from .trajectory import MovementPlan
+from .impedance import BUILTIN_LAWS, law_entry, registered_laws
 
-Scenario = dict[str, Any]
-"""A resolved scenario: nested dicts of validated values with every default filled in."""
-
-
-@dataclass(frozen=True)
-class Field:
-    """One scalar or list key of the schema.
-
-    Attributes:
-        kind: ``"float"``, ``"int"``, ``"str"``, ``"bool"`` or ``"floats"`` (list of numbers).
-        default: Default value; ``REQUIRED`` when the key must be given.
-        choices: Allowed values for strings.
-        check: ``(value) -> error message or None`` for range rules.
-    """
-
-    kind: str
-    default: Any
-    choices: tuple[str, ...] = ()
-    check: Callable[[Any], str | None] | None = None
-    doc: str = ""
-
-
-@dataclass(frozen=True)
-class TableList:
-    """An array of tables (``[[...]]`` or a list of inline tables), each following ``schema``."""
-
-    schema: Mapping[str, Any]
-    min_len: int = 0
-    doc: str = ""
-
-
-REQUIRED = object()
-
-
-def _range(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False) -> Any:
-    def check(v: Any) -> str | None:
-        values = v if isinstance(v, list) else [v]
-        for x in values:
-            if lo is not None and (x <= lo if lo_open else x < lo):
-                return f"must be {'>' if lo_open else '>='} {lo:g}, got {x!r}"
-            if hi is not None and x > hi:
-                return f"must be <= {hi:g}, got {x!r}"
-        return None
-
-    return check
+_CONFIG = ConfigDict(
+    extra="forbid", frozen=True, strict=True, allow_inf_nan=False, validate_default=True
+)
 
 
 def _f(
     default: Any,
-    lo: float | None = None,
-    hi: float | None = None,
+    unit: str,
+    doc: str,
     *,
-    open_lo: bool = False,
-    doc: str = "",
-) -> Field:
-    return Field("float", default, check=_range(lo, hi, lo_open=open_lo), doc=doc)
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+) -> Any:
+    """A number field with its default, unit [SI], bounds and one-line documentation."""
+    return Field(default, ge=ge, gt=gt, le=le, description=doc, json_schema_extra={"unit": unit})
 
 
-_SCHEDULE = {
-    "shape": Field("str", "exponential", choices=("exponential", "linear", "table")),
-    "c0_nspm": _f(100.0, 0.0),
-    "c_inf_nspm": _f(16.0, 0.0),
-    "k0_npm": _f(0.0, 0.0),
-    "k_inf_npm": _f(0.0, 0.0),
-    "tau_s": _f(0.09, 0.0, open_lo=True),
-    "ramp_s": _f(0.2, 0.0, open_lo=True),
-    "time_s": Field("floats", [], check=_range(0.0)),
-    "damping_nspm": Field("floats", [], check=_range(0.0)),
-    "stiffness_npm": Field("floats", [], check=_range(0.0)),
-}
-
-_SUBJECT_FIELDS = (
-    "hand_mass_kg",
-    "stiffness_npm",
-    "damping_nspm",
-    "activation_tau_s",
-    "max_force_n",
-    "motor_noise_n",
-    "reaction_delay_s",
-    "follower_c0_nspm",
-    "follower_c_inf_nspm",
-    "follower_k0_npm",
-    "follower_k_inf_npm",
-    "follower_tau_s",
-)
-
-SCHEMA: dict[str, Any] = {
-    "name": Field("str", REQUIRED),
-    "description": Field("str", ""),
-    "seed": Field("int", REQUIRED, check=_range(0, 2**63 - 1)),
-    "duration_s": _f(REQUIRED, 0.0, 600.0, open_lo=True),
-    "scene": {
-        "model": Field("str", "carry.xml"),
-        "object_mass_kg": _f(2.0, 0.0, 50.0),
-        "grip_stiffness_npm": _f(3000.0, 0.0, 1e6, open_lo=True),
-        "grip_damping_nspm": _f(30.0, 0.0, 1e4),
-    },
-    "plan": {
-        "leader": Field("str", REQUIRED, choices=("human", "robot")),
-        "start_s": _f(1.0, 0.0),
-        "start_m": _f(0.0, -0.3, 0.3),
-        "movements": TableList(
-            {
-                "to_m": _f(REQUIRED, -0.35, 0.35),
-                "duration_s": _f(REQUIRED, 0.05, 10.0),
-                "hold_s": _f(1.5, 0.0, 60.0),
-            },
-            min_len=1,
-        ),
-        "perturbation": {
-            "kind": Field("str", "none", choices=("none", "multisine", "prbs")),
-            "rms_m": _f(0.001, 0.0, 0.01),
-            "band_hz": Field("floats", [2.0, 15.0], check=_range(0.0, 200.0, lo_open=True)),
-            "n_components": Field("int", 8, check=_range(1, 200)),
-        },
-    },
-    "robot": {
-        "control_period_s": _f(0.001, 0.0, 0.1, open_lo=True),
-        "impedance": {
-            "law": Field("str", "proposed", choices=("constant", "proposed", "arbitrary")),
-            "virtual_mass_kg": _f(1.0, 0.0, 100.0),
-            "rest": {"damping_nspm": _f(100.0, 0.0, open_lo=True), "stiffness_npm": _f(0.0, 0.0)},
-            "constant": {
-                "damping_nspm": _f(16.0, 0.0, open_lo=True),
-                "stiffness_npm": _f(0.0, 0.0),
-            },
-            "proposed": dict(_SCHEDULE),
-            "arbitrary": {
-                **_SCHEDULE,
-                "shape": Field("str", "linear", choices=("exponential", "linear", "table")),
-            },
-        },
-        "onset": {
-            "mode": Field("str", "either", choices=("force", "velocity", "either", "both")),
-            "force_threshold_n": _f(1.0, 0.0, open_lo=True),
-            "velocity_threshold_mps": _f(0.01, 0.0, open_lo=True),
-        },
-        "end": {
-            "velocity_threshold_mps": _f(0.005, 0.0, open_lo=True),
-            "force_threshold_n": _f(0.5, 0.0, open_lo=True),
-            "hold_s": _f(0.1, 0.0),
-            "min_duration_s": _f(0.2, 0.0),
-        },
-    },
-    "human": {
-        "subject": Field("str", "s1", choices=("s1", "s2", "s3", "random")),
-        "arm": {
-            **{name: _f(None, 0.0) for name in _SUBJECT_FIELDS},
-            "hand_mass_kg": _f(None, 0.1, 10.0),  # [L] 0.5-2.5 kg; MuJoCo needs a real mass
-        },
-        "follower": {
-            "onset_velocity_mps": _f(0.005, 0.0, open_lo=True),
-            "end_hold_s": _f(0.2, 0.0),
-            "rest_origin_tau_s": _f(0.2, 0.0),
-            "felt_lowpass_hz": _f(0.0, 0.0, 500.0),
-        },
-        "feedforward": {
-            "model": Field("str", "none", choices=("none", "constant", "robot_law")),
-            "mass_kg": _f(0.0, 0.0),
-            "damping_nspm": _f(0.0, 0.0),
-        },
-    },
-    "sensor": {
-        "force_noise_n": _f(0.0, 0.0, 100.0),
-        "force_bias_n": _f(0.0, -100.0, 100.0),
-        "lowpass_hz": _f(0.0, 0.0, 500.0),
-        "handle_mass_compensation_kg": _f(0.3, 0.0, 10.0),
-        "position_resolution_m": _f(0.0, 0.0, 0.01),
-    },
-    "log": {
-        "chunk_steps": Field("int", 1000, check=_range(1, 1_000_000)),
-        "world_rate_hz": _f(50.0, 0.0, 1000.0, open_lo=True),
-    },
-}
+def _table(model: type[BaseModel]) -> Any:
+    """A sub-table field whose default is the sub-table with all its defaults."""
+    return Field(default_factory=model)
 
 
-def _type_name(kind: str) -> str:
-    return {
-        "float": "a number",
-        "int": "an integer",
-        "str": "a string",
-        "bool": "true or false",
-        "floats": "a list of numbers",
-    }[kind]
+def _opt(unit: str, doc: str, *, ge: float = 0.0, le: float | None = None) -> Any:
+    """An optional override (``None``: keep the subject's value)."""
+    return Field(None, ge=ge, le=le, description=doc, json_schema_extra={"unit": unit})
 
 
-def _coerce(src: str, key: str, spec: Field, value: Any) -> Any:
-    kind = spec.kind
-    if kind == "float":
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ScenarioError(src, key, f"must be {_type_name(kind)}, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ScenarioError(src, key, f"must be finite, got {value!r}")
-    elif kind == "int":
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(src, key, f"must be {_type_name(kind)}, got {value!r}")
-    elif kind == "str":
-        if not isinstance(value, str):
-            raise ScenarioError(src, key, f"must be {_type_name(kind)}, got {value!r}")
-        if spec.choices and value not in spec.choices:
-            raise ScenarioError(
-                src, key, f"must be one of {', '.join(spec.choices)}; got {value!r}"
-            )
-    elif kind == "bool":
-        if not isinstance(value, bool):
-            raise ScenarioError(src, key, f"must be {_type_name(kind)}, got {value!r}")
-    elif kind == "floats":
-        if not isinstance(value, list) or any(
-            isinstance(x, bool) or not isinstance(x, int | float) for x in value
-        ):
-            raise ScenarioError(src, key, f"must be {_type_name(kind)}, got {value!r}")
-        value = [float(x) for x in value]
-        if not all(math.isfinite(x) for x in value):
-            raise ScenarioError(src, key, "must contain only finite numbers")
-    if spec.check is not None and value is not None:
-        msg = spec.check(value)
-        if msg:
-            raise ScenarioError(src, key, msg)
-    return value
+class _Model(BaseModel):
+    model_config = _CONFIG
 
 
-def _validate_table(src: str, prefix: str, schema: Mapping[str, Any], data: Any) -> dict[str, Any]:
-    if not isinstance(data, dict):
-        raise ScenarioError(src, prefix, f"must be a table, got {data!r}")
-    for k in data:
-        if k not in schema:
-            valid = ", ".join(sorted(schema))
-            raise ScenarioError(src, _join(prefix, k), f"unknown key (valid here: {valid})")
-    out: dict[str, Any] = {}
-    for k, spec in schema.items():
-        key = _join(prefix, k)
-        if isinstance(spec, dict):
-            out[k] = _validate_table(src, key, spec, data.get(k, {}))
-        elif isinstance(spec, TableList):
-            items = data.get(k, [])
-            if not isinstance(items, list):
-                raise ScenarioError(src, key, "must be a list of tables")
-            if len(items) < spec.min_len:
-                raise ScenarioError(src, key, f"needs at least {spec.min_len} entries")
-            out[k] = [
-                _validate_table(src, f"{key}[{i}]", spec.schema, item)
-                for i, item in enumerate(items)
-            ]
-        elif k in data:
-            out[k] = _coerce(src, key, spec, data[k])
-        elif spec.default is REQUIRED:
-            raise ScenarioError(src, key, "is required")
-        else:
-            out[k] = copy.deepcopy(spec.default)
+class SceneSpec(_Model):
+    """``[scene]``: the MJCF world and the values the scenario sets in it."""
+
+    model: str = Field(
+        "carry.xml", description="MJCF file: absolute, next to the scenario, or bundled"
+    )
+    object_mass_kg: float = _f(2.0, "kg", "carried object on the carriage [I]", ge=0.0, le=50.0)
+    grip_stiffness_npm: float = _f(
+        3000.0, "N/m", "palm compliance between hand and handle [I]", gt=0.0, le=1e6
+    )
+    grip_damping_nspm: float = _f(30.0, "N s/m", "palm damping [I]", ge=0.0, le=1e4)
+
+
+class MovementSpec(_Model):
+    """One entry of ``plan.movements``: an absolute target reached along minimum jerk."""
+
+    to_m: float = _f(..., "m", "absolute target", ge=-0.35, le=0.35)
+    duration_s: float = _f(..., "s", "movement duration", ge=0.05, le=10.0)
+    hold_s: float = _f(1.5, "s", "hold after the movement [P: 1-2 s]", ge=0.0, le=60.0)
+
+
+def _default_movements() -> list[MovementSpec]:
+    # The paper's Experiment 2 protocol: pull 0.15 m, hold, back; push 0.15 m, hold, back [P].
+    return [
+        MovementSpec(to_m=0.15, duration_s=1.0, hold_s=1.5),
+        MovementSpec(to_m=0.0, duration_s=1.0, hold_s=1.5),
+        MovementSpec(to_m=-0.15, duration_s=1.0, hold_s=1.5),
+        MovementSpec(to_m=0.0, duration_s=1.0, hold_s=1.0),
+    ]
+
+
+class PerturbationSpec(_Model):
+    """``[plan.perturbation]``: a small zero-mean signal on the leading robot's set-point."""
+
+    kind: Literal["none", "multisine", "prbs"] = Field(
+        "none", description="none, multisine (random-phase sines) or prbs (smoothed binary)"
+    )
+    rms_m: float = _f(0.001, "m", "RMS amplitude inside the perturbed window", ge=0.0, le=0.01)
+    band_hz: list[Annotated[float, Field(gt=0.0, le=200.0)]] = Field(
+        [2.0, 15.0],
+        min_length=2,
+        max_length=2,
+        description="[low, high] frequency band",
+        json_schema_extra={"unit": "Hz"},
+    )
+    n_components: int = Field(8, ge=1, le=200, description="number of sines (multisine)")
+
+
+class PlanSpec(_Model):
+    """``[plan]``: who leads and the leader's intended minimum-jerk movements."""
+
+    leader: Literal["human", "robot"] = Field(
+        "human",
+        description="human: Experiment 2 (the robot follows with its law); robot: Experiment 1 "
+        "(the motor follows the plan, a passive arm follows the robot)",
+    )
+    start_s: float = _f(1.0, "s", "start of the first movement [I]", ge=0.0)
+    start_m: float = _f(0.0, "m", "initial position of carriage and hand", ge=-0.3, le=0.3)
+    movements: list[MovementSpec] = Field(
+        default_factory=_default_movements,
+        min_length=1,
+        description="list of { to_m, duration_s, hold_s }; default: the paper's four movements",
+    )
+    perturbation: PerturbationSpec = _table(PerturbationSpec)
+
+
+class RestSpec(_Model):
+    """``[robot.impedance.rest]``: Fig. 15's rest state ``c(t) = 100 & k = 0`` [P]."""
+
+    damping_nspm: float = _f(100.0, "N s/m", "rest damping [P]", gt=0.0)
+    stiffness_npm: float = _f(0.0, "N/m", "rest stiffness [P]", ge=0.0)
+
+
+class ImpedanceSpec(_Model):
+    """``[robot.impedance]``: the selected law, the virtual mass, the rest state, law tables.
+
+    ``laws`` holds the validated sub-table ``[robot.impedance.NAME]`` of every built-in law, of
+    every law given in the file and of the selected law; in TOML they sit directly under
+    ``[robot.impedance]``.
+    """
+
+    law: str = Field(
+        "proposed", description="registered law: constant, proposed, arbitrary or a plug-in"
+    )
+    virtual_mass_kg: float = _f(
+        1.0,
+        "kg",
+        "m of eq. 12, not published [I]; 0 gives the first-order form (damping > 0 throughout)",
+        ge=0.0,
+        le=100.0,
+    )
+    rest: RestSpec = _table(RestSpec)
+    laws: dict[str, Any] = Field(default_factory=dict, exclude=True)
+
+    @property
+    def selected(self) -> BaseModel:
+        """The validated sub-table of the selected law."""
+        selected: BaseModel = self.laws[self.law]
+        return selected
+
+
+class OnsetSpec(_Model):
+    """``[robot.onset]``: movement onset (Fig. 15), not published [I]."""
+
+    mode: Literal["force", "velocity", "either", "both"] = Field(
+        "either", description="which threshold starts a movement"
+    )
+    force_threshold_n: float = _f(1.0, "N", "|human force| above which a movement starts", gt=0.0)
+    velocity_threshold_mps: float = _f(
+        0.01, "m/s", "|admittance velocity| above which a movement starts", gt=0.0
+    )
+
+
+class EndSpec(_Model):
+    """``[robot.end]``: the movement ends when speed and force stay low, not published [I]."""
+
+    velocity_threshold_mps: float = _f(0.005, "m/s", "|velocity| below which it may end", gt=0.0)
+    force_threshold_n: float = _f(0.5, "N", "|force| below which it may end", gt=0.0)
+    hold_s: float = _f(0.1, "s", "time both stay below their thresholds", ge=0.0)
+    min_duration_s: float = _f(0.2, "s", "shortest movement", ge=0.0)
+
+
+class RobotSpec(_Model):
+    """``[robot]``: the follower controller."""
+
+    control_period_s: float = _f(
+        0.001, "s", "control period, a whole multiple of the model time step [P: 1 ms]", gt=0.0,
+        le=0.1,
+    )  # fmt: skip
+    impedance: ImpedanceSpec = _table(ImpedanceSpec)
+    onset: OnsetSpec = _table(OnsetSpec)
+    end: EndSpec = _table(EndSpec)
+
+
+class ArmOverrides(_Model):
+    """``[human.arm]``: per-field overrides of the subject (absent: the subject's value)."""
+
+    hand_mass_kg: float | None = _opt("kg", "effective hand mass [L: 0.5-2.5]", ge=0.1, le=10.0)
+    stiffness_npm: float | None = _opt("N/m", "leader stiffness about its plan [L: 100-800]")
+    damping_nspm: float | None = _opt("N s/m", "leader damping [L: 5-40]")
+    activation_tau_s: float | None = _opt("s", "muscle activation time constant [L: 0.03-0.05]")
+    max_force_n: float | None = _opt("N", "saturation of the muscle force")
+    motor_noise_n: float | None = _opt("N", "std of white motor noise")
+    reaction_delay_s: float | None = _opt("s", "follower reaction delay [L: 0.1-0.2]")
+    follower_c0_nspm: float | None = _opt("N s/m", "follower damping at onset")
+    follower_c_inf_nspm: float | None = _opt("N s/m", "follower damping late in the movement")
+    follower_k0_npm: float | None = _opt("N/m", "follower stiffness at onset")
+    follower_k_inf_npm: float | None = _opt("N/m", "follower stiffness late in the movement")
+    follower_tau_s: float | None = _opt("s", "follower decay time constant", ge=1e-4)
+
+
+class FollowerSpec(_Model):
+    """``[human.follower]``: how the Experiment 1 follower feels a movement."""
+
+    onset_velocity_mps: float = _f(0.005, "m/s", "hand speed at which it feels a movement", gt=0.0)
+    end_hold_s: float = _f(0.2, "s", "time below half that speed until back at rest", ge=0.0)
+    rest_origin_tau_s: float = _f(
+        0.2, "s", "time constant of the stiffness origin following the hand at rest", ge=0.0
+    )
+    felt_lowpass_hz: float = _f(0.0, "Hz", "low-pass of the felt speed (0 = off)", ge=0.0, le=500.0)
+
+
+class FeedforwardSpec(_Model):
+    """``[human.feedforward]``: the leader's internal model of the load it moves."""
+
+    model: Literal["none", "constant", "robot_law"] = Field(
+        "none",
+        description="none (equilibrium-point arm), constant (mass a + damping v of the plan), "
+        "robot_law (the robot's own law, clocked from each planned movement)",
+    )
+    mass_kg: float = _f(0.0, "kg", "constant model: expected mass", ge=0.0)
+    damping_nspm: float = _f(0.0, "N s/m", "constant model: expected damping", ge=0.0)
+
+
+class HumanSpec(_Model):
+    """``[human]``: the simulated human."""
+
+    subject: Literal["s1", "s2", "s3", "random"] = Field(
+        "s2", description="bundled subject s1, s2, s3, or random (drawn with the seed)"
+    )
+    arm: ArmOverrides = _table(ArmOverrides)
+    follower: FollowerSpec = _table(FollowerSpec)
+    feedforward: FeedforwardSpec = _table(FeedforwardSpec)
+
+
+class SensorSpec(_Model):
+    """``[sensor]``: what the F/T sensor and the encoder add to the truth."""
+
+    force_noise_n: float = _f(
+        0.05, "N", "white noise per F/T axis (std) [L: F/T resolution]", ge=0.0, le=100.0
+    )
+    force_bias_n: float = _f(0.0, "N", "constant bias along the motion axis", ge=-100.0, le=100.0)
+    lowpass_hz: float = _f(
+        0.0, "Hz", "first-order low-pass of the controller's force (0 = off)", ge=0.0, le=500.0
+    )
+    handle_mass_compensation_kg: float = _f(
+        0.3, "kg", "handle inertia added back: f_h = -F_x + m a_cmd (the handle's mass)", ge=0.0,
+        le=10.0,
+    )  # fmt: skip
+    position_resolution_m: float = _f(
+        1e-6, "m", "encoder quantisation (0 = exact) [L: linear encoder]", ge=0.0, le=0.01
+    )
+
+
+class LogSpec(_Model):
+    """``[log]``: how the run is written to ``run.rrd``."""
+
+    chunk_steps: int = Field(
+        1000,
+        ge=1,
+        le=1_000_000,
+        description="ticks per chunk sent to Rerun (a fault keeps everything up to it)",
+    )
+    world_rate_hz: float = _f(50.0, "Hz", "rate of the 3D poses under world/", gt=0.0, le=1000.0)
+
+
+class Scenario(_Model):
+    """A resolved scenario: every key validated, every default filled in."""
+
+    name: str = Field(..., description="run name (recording name, baseline name)")
+    description: str = Field("", description="one line shown by coopcarry list")
+    seed: int = Field(
+        1, ge=0, le=2**63 - 1, description="root of every random source (SeedSequence.spawn)"
+    )
+    duration_s: float = _f(14.0, "s", "simulated time, at least to the end of the plan", gt=0.0,
+                           le=600.0)  # fmt: skip
+    scene: SceneSpec = _table(SceneSpec)
+    plan: PlanSpec = _table(PlanSpec)
+    robot: RobotSpec = _table(RobotSpec)
+    human: HumanSpec = _table(HumanSpec)
+    sensor: SensorSpec = _table(SensorSpec)
+    log: LogSpec = _table(LogSpec)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain nested dict in TOML layout (law tables under ``robot.impedance``; no ``None``)."""
+        out = self.model_dump(mode="python", exclude_none=True)
+        imp = out["robot"]["impedance"]
+        for name, params in self.robot.impedance.laws.items():
+            imp[name] = params.model_dump(mode="python", exclude_none=True)
+        return _lists(out)
+
+
+def _lists(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {k: _lists(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_lists(v) for v in obj]
+    return obj
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation with one-line errors
+# ---------------------------------------------------------------------------------------------
+
+_IMPEDANCE_FIXED = ("law", "virtual_mass_kg", "rest")
+
+
+def _loc(loc: tuple[Any, ...]) -> str:
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
     return out
 
 
-def _join(prefix: str, key: str) -> str:
-    return f"{prefix}.{key}" if prefix else key
+def _model_at(root: type[BaseModel], loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    """The model class of the table at ``loc`` (for the list of valid keys)."""
+    model: Any = root
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fields = getattr(model, "model_fields", {}) if isinstance(model, type) else {}
+        info = fields.get(part)
+        if info is None:
+            return None
+        ann = info.annotation
+        args = getattr(ann, "__args__", ())
+        ann = next((a for a in (ann, *args) if isinstance(a, type) and issubclass(a, BaseModel)),
+                   None)  # fmt: skip
+        if ann is None:
+            return None
+        model = ann
+    return model if isinstance(model, type) else None
 
 
-def _check_cross_fields(src: str, sc: Scenario) -> None:
-    plan = sc["plan"]
-    t = plan["start_s"]
-    for mv in plan["movements"]:
-        t += mv["duration_s"] + mv["hold_s"]
-    last = plan["movements"][-1]
-    end = t - last["hold_s"]
-    if end > sc["duration_s"]:
-        raise ScenarioError(
-            src,
-            "duration_s",
-            f"must cover the plan, which ends at {end:g} s (got {sc['duration_s']:g})",
-        )
-    pert = plan["perturbation"]
-    if pert["kind"] != "none":
-        if plan["leader"] != "robot":
-            raise ScenarioError(src, "plan.perturbation.kind", "needs plan.leader = 'robot'")
-        band = pert["band_hz"]
-        if len(band) != 2 or not band[0] < band[1]:
-            raise ScenarioError(src, "plan.perturbation.band_hz", "must be [low, high], low < high")
-    imp = sc["robot"]["impedance"]
-    for law in ("proposed", "arbitrary"):
-        p = imp[law]
-        if p["shape"] == "table":
-            key = f"robot.impedance.{law}"
-            n = len(p["time_s"])
-            if n < 2:
-                raise ScenarioError(src, f"{key}.time_s", "shape = 'table' needs >= 2 points")
-            if len(p["damping_nspm"]) != n or len(p["stiffness_npm"]) != n:
-                raise ScenarioError(
-                    src, key, "time_s, damping_nspm and stiffness_npm must have the same length"
-                )
-            if any(b <= a for a, b in zip(p["time_s"], p["time_s"][1:], strict=False)):
-                raise ScenarioError(src, f"{key}.time_s", "must be strictly increasing")
-            if law == imp["law"] and min(p["damping_nspm"]) <= 0 and imp["virtual_mass_kg"] == 0:
-                raise ScenarioError(
-                    src, f"{key}.damping_nspm", "must stay > 0 when virtual_mass_kg = 0"
-                )
-    if imp["virtual_mass_kg"] == 0:
-        law = imp["law"]
-        damping_floor = (
-            imp["constant"]["damping_nspm"]
-            if law == "constant"
-            else min(imp[law]["c0_nspm"], imp[law]["c_inf_nspm"])
-        )
-        if damping_floor <= 0:
-            raise ScenarioError(
-                src, f"robot.impedance.{law}", "damping must stay > 0 when virtual_mass_kg = 0"
-            )
+def _valid_keys(root: type[BaseModel], loc: tuple[Any, ...]) -> list[str]:
+    model = _model_at(root, loc)
+    keys = [k for k, v in model.model_fields.items() if not v.exclude] if model else []
+    if model is ImpedanceSpec:
+        keys += list(registered_laws())
+    return sorted(keys)
+
+
+_TYPE_WORDS = {
+    "float_type": "a number",
+    "int_type": "an integer",
+    "string_type": "a string",
+    "bool_type": "true or false",
+    "list_type": "a list",
+    "dict_type": "a table",
+    "model_type": "a table",
+    "model_attributes_type": "a table",
+    "tuple_type": "a list",
+}
+
+
+def _rule(err: Mapping[str, Any], root: type[BaseModel]) -> str:
+    kind, ctx, value = err["type"], err.get("ctx") or {}, err.get("input")
+    if kind == "missing":
+        return "is required"
+    if kind == "extra_forbidden":
+        valid = ", ".join(_valid_keys(root, tuple(err["loc"][:-1])))
+        return f"unknown key (valid here: {valid})"
+    if kind in _TYPE_WORDS:
+        return f"must be {_TYPE_WORDS[kind]}, got {value!r}"
+    if kind == "finite_number":
+        return f"must be finite, got {value!r}"
+    bounds = {
+        "greater_than_equal": (">=", "ge"),
+        "greater_than": (">", "gt"),
+        "less_than_equal": ("<=", "le"),
+        "less_than": ("<", "lt"),
+    }
+    if kind in bounds:
+        op, key = bounds[kind]
+        return f"must be {op} {ctx[key]:g}, got {value!r}"
+    if kind == "literal_error":
+        choices = str(ctx.get("expected", "")).replace(" or ", ", ").replace("'", "")
+        return f"must be one of {choices}; got {value!r}"
+    if kind == "too_short":
+        return f"needs at least {ctx.get('min_length')} entries"
+    if kind == "too_long":
+        return f"takes at most {ctx.get('max_length')} entries"
+    if kind == "value_error":
+        return str(ctx.get("error", err["msg"]))
+    return str(err["msg"]).lower()
+
+
+def _raise_first(
+    src: str, exc: ValidationError, root: type[BaseModel], prefix: tuple[Any, ...] = ()
+) -> None:
+    err = exc.errors(include_url=False)[0]
+    loc = tuple(err["loc"])
+    raise ScenarioError(src, _loc(prefix + loc), _rule(err, root)) from None
+
+
+def _as_table(src: str, key: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise ScenarioError(src, key, f"must be a table, got {value!r}")
+    return value
 
 
 def validate(data: Mapping[str, Any], *, source: str = "<scenario>") -> Scenario:
-    """Validate raw TOML data against :data:`SCHEMA` and fill in defaults.
+    """Validate raw TOML data and fill in defaults.
 
     Raises:
         ScenarioError: The first rule broken, naming ``source``, the key path and the rule.
     """
-    sc = _validate_table(source, "", SCHEMA, dict(data))
+    raw = copy.deepcopy(dict(data))
+    robot = _as_table(source, "robot", raw.get("robot", {}))
+    imp = _as_table(source, "robot.impedance", robot.get("impedance", {}))
+    tables = {k: imp.pop(k) for k in list(imp) if k not in _IMPEDANCE_FIXED}
+    laws = registered_laws()
+    for name in tables:
+        if name not in laws:
+            valid = ", ".join(sorted([*_IMPEDANCE_FIXED, *laws]))
+            raise ScenarioError(
+                source, f"robot.impedance.{name}", f"unknown key (valid here: {valid})"
+            )
+    if "robot" in raw:
+        robot["impedance"] = imp
+    try:
+        sc = Scenario.model_validate(raw)
+    except ValidationError as exc:
+        _raise_first(source, exc, Scenario)
+    imp_spec = sc.robot.impedance
+    if imp_spec.law not in laws:
+        raise ScenarioError(
+            source,
+            "robot.impedance.law",
+            f"must be one of {', '.join(sorted(laws))}; got {imp_spec.law!r}",
+        )
+    wanted = [*BUILTIN_LAWS, *(n for n in tables if n not in BUILTIN_LAWS)]
+    if imp_spec.law not in wanted:
+        wanted.append(imp_spec.law)
+    validated: dict[str, Any] = {}
+    for name in wanted:
+        entry = law_entry(name)
+        key = f"robot.impedance.{name}"
+        value = _as_table(source, key, tables.get(name, {}))
+        try:
+            params = entry.params.model_validate(value)
+            entry.build(params)  # the constructor's own rules (e.g. a table's shape)
+        except ValidationError as exc:
+            _raise_first(source, exc, entry.params, ("robot", "impedance", name))
+        except (ValueError, TypeError) as exc:
+            raise ScenarioError(source, key, str(exc).splitlines()[0]) from None
+        validated[name] = params
+    sc = sc.model_copy(
+        update={
+            "robot": sc.robot.model_copy(
+                update={"impedance": imp_spec.model_copy(update={"laws": validated})}
+            )
+        }
+    )
     _check_cross_fields(source, sc)
     return sc
+
+
+def _check_cross_fields(src: str, sc: Scenario) -> None:
+    plan = sc.plan
+    t = plan.start_s
+    for mv in plan.movements:
+        t += mv.duration_s + mv.hold_s
+    end = t - plan.movements[-1].hold_s
+    if end > sc.duration_s:
+        raise ScenarioError(
+            src,
+            "duration_s",
+            f"must cover the plan, which ends at {end:g} s (got {sc.duration_s:g})",
+        )
+    pert = plan.perturbation
+    if pert.kind != "none":
+        if plan.leader != "robot":
+            raise ScenarioError(src, "plan.perturbation.kind", "needs plan.leader = 'robot'")
+        if not pert.band_hz[0] < pert.band_hz[1]:
+            raise ScenarioError(src, "plan.perturbation.band_hz", "must be [low, high], low < high")
+    imp = sc.robot.impedance
+    if imp.virtual_mass_kg == 0.0:
+        law = law_entry(imp.law).build(imp.selected)
+        floor = getattr(law, "damping_floor_nspm", None)
+        if floor is not None and floor <= 0.0:
+            raise ScenarioError(
+                src, f"robot.impedance.{imp.law}", "damping must stay > 0 when virtual_mass_kg = 0"
+            )
+
+
+# ---------------------------------------------------------------------------------------------
+# Files, overrides, TOML
+# ---------------------------------------------------------------------------------------------
 
 
 def read_toml(path: Path) -> dict[str, Any]:
@@ -349,6 +513,8 @@ def read_toml(path: Path) -> dict[str, Any]:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ScenarioError(str(path), "", "file not found") from None
+    except IsADirectoryError:
+        raise ScenarioError(str(path), "", "is a folder, not a scenario file") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(str(path), "", f"invalid TOML: {exc}") from None
     except (OSError, UnicodeDecodeError) as exc:
@@ -379,53 +545,92 @@ def parse_override(text: str, *, source: str = "--set") -> tuple[list[str], Any]
     return parts, value
 
 
+def _child(model: Any, part: str) -> Any:
+    """The schema node below ``model`` for key ``part``: a model class, 'leaf', 'list' or None."""
+    if model is ImpedanceSpec and part not in ImpedanceSpec.model_fields:
+        laws = registered_laws()
+        return laws[part].params if part in laws else None
+    info = model.model_fields.get(part)
+    if info is None or info.exclude:
+        return None
+    sub = _model_at(model, (part,))
+    if sub is not None:
+        ann = info.annotation
+        return "list" if getattr(ann, "__origin__", None) is list else sub
+    return "leaf"
+
+
 def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
     """Return a copy of raw scenario ``data`` with each ``KEY=VALUE`` override applied."""
     out = copy.deepcopy(data)
     for text in overrides:
         parts, value = parse_override(text)
         node: Any = out
-        schema: Any = SCHEMA
+        model: Any = Scenario
         for i, p in enumerate(parts):
             where = ".".join(parts[: i + 1])
-            if not isinstance(schema, dict) or p not in schema:
-                raise ScenarioError("--set", where, "unknown key")
-            schema = schema[p]
+            if not isinstance(model, type):
+                raise ScenarioError("--set", where, "unknown key (not a table above it)")
+            child = _child(model, p)
+            if child is None:
+                keys = [k for k, v in getattr(model, "model_fields", {}).items() if not v.exclude]
+                if model is ImpedanceSpec:
+                    keys += list(registered_laws())
+                raise ScenarioError(
+                    "--set", where, f"unknown key (valid here: {', '.join(sorted(keys))})"
+                )
             if i == len(parts) - 1:
-                if isinstance(schema, dict):
+                if isinstance(child, type):
                     raise ScenarioError("--set", where, "is a table; set one of its keys")
                 node[p] = value
             else:
-                if isinstance(schema, TableList):
+                if child == "list":
                     raise ScenarioError("--set", where, "lists of tables cannot be set with --set")
                 node = node.setdefault(p, {})
                 if not isinstance(node, dict):
                     raise ScenarioError("--set", where, "is not a table in the scenario file")
+                model = child
     return out
 
 
-@dataclass
+@dataclass(frozen=True)
 class LoadedScenario:
     """A validated scenario and where it came from.
 
     Attributes:
         scenario: The resolved scenario (all defaults filled in).
-        path: Source file.
+        path: Source file (``None`` for a scenario built in Python).
         overrides: The ``--set`` overrides applied, in order.
     """
 
     scenario: Scenario
-    path: Path
-    overrides: list[str] = field(default_factory=list)
+    path: Path | None
+    overrides: tuple[str, ...] = field(default_factory=tuple)
+
+    @property
+    def source(self) -> str:
+        """The source as error messages name it."""
+        base = str(self.path) if self.path is not None else "<python>"
+        return base + (" (with --set)" if self.overrides else "")
 
     @property
     def sha256(self) -> str:
         """Hash of the resolved scenario (stable key order), identifying the experiment."""
         return scenario_hash(self.scenario)
 
+    def to_toml(self) -> str:
+        """The resolved scenario as TOML, with a header naming its source."""
+        head = f"# Resolved scenario (source: {self.path or '<python>'}"
+        if self.overrides:
+            head += f"; --set {' '.join(self.overrides)}"
+        return head + ")\n" + to_toml(self.scenario)
+
 
 def load(
-    path: str | Path, *, overrides: list[str] | None = None, seed: int | None = None
+    path: str | Path,
+    *,
+    overrides: list[str] | tuple[str, ...] | None = None,
+    seed: int | None = None,
 ) -> LoadedScenario:
     """Read, override and validate a scenario file.
 
@@ -439,45 +644,35 @@ def load(
     """
     p = Path(path)
     data = read_toml(p)
-    overrides = list(overrides or [])
-    if overrides:
-        data = apply_overrides(data, overrides)
+    return from_data(data, path=p, overrides=overrides, seed=seed)
+
+
+def from_data(
+    data: Mapping[str, Any],
+    *,
+    path: Path | None = None,
+    overrides: list[str] | tuple[str, ...] | None = None,
+    seed: int | None = None,
+) -> LoadedScenario:
+    """Validate raw scenario data (a parsed TOML file or a dict built in Python)."""
+    ovr = tuple(overrides or ())
+    raw = apply_overrides(dict(data), list(ovr)) if ovr else copy.deepcopy(dict(data))
     if seed is not None:
-        if seed < 0:
-            raise ScenarioError("--seed", "seed", f"must be >= 0, got {seed}")
-        data["seed"] = seed
-    source = str(p) if not overrides else f"{p} (with --set)"
-    return LoadedScenario(validate(data, source=source), p, overrides)
-
-
-def _strip_none(obj: Any) -> Any:
-    if isinstance(obj, dict):
-        return {k: _strip_none(v) for k, v in obj.items() if v is not None}
-    if isinstance(obj, list):
-        return [_strip_none(v) for v in obj]
-    return obj
+        if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+            raise ScenarioError("--seed", "seed", f"must be an integer >= 0, got {seed!r}")
+        raw["seed"] = seed
+    src = str(path) if path is not None else "<python>"
+    source = src if not ovr else f"{src} (with --set)"
+    return LoadedScenario(validate(raw, source=source), path, ovr)
 
 
 def to_toml(sc: Scenario) -> str:
     """Serialise a resolved scenario to TOML (unset optional keys are left out)."""
     import tomli_w
 
-    return tomli_w.dumps(_strip_none(sc))
+    return tomli_w.dumps(sc.as_dict())
 
 
 def scenario_hash(sc: Scenario) -> str:
     """SHA-256 of the canonical TOML of a resolved scenario."""
     return hashlib.sha256(to_toml(sc).encode()).hexdigest()
-
-
-def build_plan(sc: Scenario) -> MovementPlan:
-    """The leader's intended minimum-jerk plan of a resolved scenario."""
-    p = sc["plan"]
-    mvs = p["movements"]
-    return MovementPlan.from_segments(
-        start_s=p["start_s"],
-        start_m=p["start_m"],
-        targets_m=[m["to_m"] for m in mvs],
-        durations_s=[m["duration_s"] for m in mvs],
-        holds_s=[m["hold_s"] for m in mvs],
-    )

@@ -185,3 +185,12 @@ def load_scene(
 def warning_count(data: mujoco.MjData) -> int:
     """Total number of MuJoCo warnings raised so far in ``data``."""
     return int(sum(w.number for w in data.warning))
+
+
+_WARNINGS = [w for w in mujoco.mjtWarning.__members__ if w != "mjNWARNING"]
+
+
+def warned_names(data: mujoco.MjData) -> str:
+    """Names of the MuJoCo warnings raised so far in ``data`` (for fault messages)."""
+    names = [w for w, wd in zip(_WARNINGS, data.warning, strict=False) if wd.number > 0]
+    return ", ".join(names) if names else "no warning recorded"

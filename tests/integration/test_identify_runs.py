@@ -21,7 +21,7 @@ from coopcarry.identification import Trial
 from coopcarry.identification.io import observed_trial
 from coopcarry.identification.pipeline import identify_ensemble, identify_samples
 from coopcarry.scenario import load
-from coopcarry.simulation import Simulation
+from coopcarry.simulation import simulate
 
 from ..conftest import SCENARIOS, run_cli
 
@@ -49,7 +49,7 @@ def perturbed_runs():
                 overrides=_overrides(amp, dur),
                 seed=2000 + 6 * i + j,
             )
-            res = Simulation(sc.scenario).run()
+            res = simulate(sc)
             assert res.fault is None
             onsets = [t for t, _, text in res.events if text.startswith(CLOCK)]
             assert len(onsets) == 2
@@ -156,7 +156,7 @@ def test_cli_on_run_folders_prints_truth_error(run_folders, tmp_path):
     with open(out2, newline="") as fh:
         n = sum(1 for _ in fh) - 1
     sc = load(SCENARIOS / "exp1_follower_perturbed.toml", overrides=_overrides(0.15, 0.8))
-    assert n == round(sc.scenario["duration_s"] / 1e-3) + 1  # one row per logged sample (t = 0..T)
+    assert n == round(sc.scenario.duration_s / 1e-3) + 1  # one row per logged sample (t = 0..T)
 
 
 def test_proposed_model_fit_recovers_the_arm_schedule(ensemble):
@@ -204,7 +204,7 @@ def test_cli_fit_proposed_writes_a_schedule_an_experiment_2_scenario_runs(run_fo
     data = read_toml(SCENARIOS / "exp2_proposed.toml")
     data["robot"]["impedance"]["proposed"] = table
     sc = validate(data, source="merged")
-    r = Simulation(sc).run()
+    r = simulate(sc)
     assert r.fault is None
     assert np.max(r.record[:, ch.OBJ_X]) > 0.12 and np.min(r.record[:, ch.OBJ_X]) < -0.12
     # (With the arm's own k_inf of ~30 N/m the robot keeps pushing back during the holds, so

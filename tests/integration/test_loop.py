@@ -8,14 +8,14 @@ import pytest
 from coopcarry import channels as ch
 from coopcarry.runner import execute
 from coopcarry.scenario import load
-from coopcarry.simulation import Simulation
+from coopcarry.simulation import simulate
 
 from ..conftest import SCENARIOS
 
 
 def _run(name, overrides=(), seed=None):
     sc = load(SCENARIOS / f"{name}.toml", overrides=list(overrides), seed=seed).scenario
-    return Simulation(sc).run()
+    return simulate(sc)
 
 
 def test_same_seed_is_bit_identical_and_another_seed_differs(tmp_path):

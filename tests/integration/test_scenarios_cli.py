@@ -141,7 +141,7 @@ def test_default_run_from_an_empty_folder(tmp_path):
         ),
         (["run", "no_such_scenario", "--out", "x"], "no such file or bundled scenario"),
         (["run", "missing.toml", "--out", "x"], "missing.toml: <top level>: file not found"),
-        (["run", "--out", "x", "--seed", "-1"], "seed: must be >= 0"),
+        (["run", "--out", "x", "--seed", "-1"], "seed: must be an integer >= 0"),
         (["run"], "--out"),
         (["frobnicate"], "invalid choice"),
     ],

@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from coopcarry.admittance import Admittance
-from coopcarry.impedance import ConstantLaw, ExponentialLaw
+from coopcarry.impedance import ConstantLaw, ScheduleLaw
 
 
 def _damped_step_response(t, m, c, k, f):
@@ -55,7 +55,7 @@ def test_first_order_form_matches_exponential():
 
 @pytest.mark.parametrize("mass_kg", [1.0, 0.0])
 def test_time_varying_law_against_solve_ivp(mass_kg):
-    law = ExponentialLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
+    law = ScheduleLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
     dt, n = 1e-3, 800
 
     def force(t):  # smooth human-like force pulse [N]
@@ -70,7 +70,7 @@ def test_time_varying_law_against_solve_ivp(mass_kg):
 
     def rhs(t, y):
         f = force(math.floor(t / dt + 1e-9) * dt)
-        c, k = law.damping_stiffness(t)
+        c, k = law.damping_stiffness(t, 0.0, 0.0, 0.0)
         if mass_kg > 0:
             return [y[1], (f - c * y[1] - k * y[0]) / mass_kg]
         return [(f - k * y[0]) / c]

@@ -5,15 +5,13 @@ import pytest
 
 from coopcarry.admittance import Admittance
 from coopcarry.controller import FollowerController, OnsetRule
-from coopcarry.impedance import ConstantLaw, ExponentialLaw
+from coopcarry.impedance import ConstantLaw, ScheduleLaw
 
 DT = 1e-3
 
 
 def _controller(mode="force", law=None):
-    law = law or ExponentialLaw(
-        c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09
-    )
+    law = law or ScheduleLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
     adm = Admittance(mass_kg=1.0, dt_s=DT)
     rule = OnsetRule(
         mode=mode,

@@ -1,13 +1,27 @@
 """Strict scenario schema: bundled files validate; bad input names file, key and rule."""
 
+import math
+import typing
 from pathlib import Path
 
 import pytest
+from pydantic import BaseModel
 
 from coopcarry.errors import ScenarioError
-from coopcarry.scenario import apply_overrides, load, parse_override, read_toml, validate
+from coopcarry.scenario import (
+    Scenario,
+    apply_overrides,
+    from_data,
+    load,
+    parse_override,
+    read_toml,
+    scenario_hash,
+    to_toml,
+    validate,
+)
+from coopcarry.scenario_docs import END, key_table
 
-from ..conftest import SCENARIOS
+from ..conftest import ROOT, SCENARIOS
 
 BUNDLED = sorted(SCENARIOS.glob("*.toml"))
 
@@ -22,14 +36,34 @@ def test_bundled_set_is_complete():
 @pytest.mark.parametrize("path", BUNDLED, ids=lambda p: p.stem)
 def test_bundled_scenarios_validate(path):
     sc = load(path).scenario
-    assert sc["name"] == path.stem
+    assert sc.name == path.stem
+    with pytest.raises(Exception, match="frozen"):
+        sc.seed = 3  # typed, frozen objects
 
 
 @pytest.mark.parametrize("path", BUNDLED, ids=lambda p: p.stem)
 @pytest.mark.parametrize("law", ["constant", "proposed", "arbitrary"])
 def test_switching_the_law_gives_a_valid_scenario(path, law):
     sc = load(path, overrides=[f'robot.impedance.law="{law}"']).scenario
-    assert sc["robot"]["impedance"]["law"] == law
+    assert sc.robot.impedance.law == law
+
+
+def test_a_minimal_file_is_the_default_scenario(tmp_path):
+    """Schema defaults equal the bundled default, so `name` alone gives exp2_proposed."""
+    default = load(SCENARIOS / "exp2_proposed.toml").scenario
+    p = tmp_path / "mini.toml"
+    p.write_text(f'name = "exp2_proposed"\ndescription = "{default.description}"\n')
+    mini = load(p).scenario
+    assert mini == default
+    assert scenario_hash(mini) == scenario_hash(default)
+
+
+def test_the_resolved_toml_round_trips(tmp_path):
+    for path in BUNDLED:
+        sc = load(path).scenario
+        p = tmp_path / f"{path.stem}.toml"
+        p.write_text(to_toml(sc))
+        assert load(p).scenario == sc
 
 
 MINIMAL = """
@@ -50,34 +84,136 @@ def _write(tmp_path: Path, text: str) -> Path:
 
 def test_minimal_scenario_gets_defaults(tmp_path):
     sc = load(_write(tmp_path, MINIMAL)).scenario
-    assert sc["robot"]["impedance"]["rest"]["damping_nspm"] == 100.0
-    assert sc["robot"]["impedance"]["constant"]["damping_nspm"] == 16.0
-    assert sc["plan"]["movements"][0]["hold_s"] == 1.5
+    assert sc.robot.impedance.rest.damping_nspm == 100.0
+    assert sc.robot.impedance.laws["constant"].damping_nspm == 16.0
+    assert sc.plan.movements[0].hold_s == 1.5
 
 
 @pytest.mark.parametrize(
     ("edit", "key", "rule"),
     [
-        ("\n[robot]\nspeed = 1", "robot.speed", "unknown key"),
+        ("\n[robot]\nspeed = 1", "robot.speed", "unknown key (valid here: control_period_s, end,"),
         ('\n[sensor]\nforce_noise_n = "a lot"', "sensor.force_noise_n", "must be a number"),
         ("\n[sensor]\nforce_noise_n = nan", "sensor.force_noise_n", "must be finite"),
         ("\n[sensor]\nforce_noise_n = -1.0", "sensor.force_noise_n", "must be >= 0"),
+        ("\n[sensor]\nforce_noise_n = 101.0", "sensor.force_noise_n", "must be <= 100"),
         ('\n[robot.impedance]\nlaw = "spring"', "robot.impedance.law", "must be one of"),
+        ("\n[robot.impedance.sprung]\nc = 1", "robot.impedance.sprung", "unknown key"),
+        ("\n[robot.impedance.proposed]\nc0 = 1", "robot.impedance.proposed.c0", "unknown key"),
         ("\n[scene]\nobject_mass_kg = true", "scene.object_mass_kg", "must be a number"),
+        ("seed = 1.5", "seed", "must be an integer, got 1.5"),
+        (
+            "\n[robot.impedance.proposed]\ndamping_nspm = [1.0, nan]",
+            "robot.impedance.proposed.damping_nspm[1]",
+            "must be finite",
+        ),
+        (
+            "\n[robot.impedance.arbitrary]\ntime_s = [0.0, inf]",
+            "robot.impedance.arbitrary.time_s[1]",
+            "must be finite",
+        ),
     ],
 )
 def test_bad_values_are_rejected_with_file_key_rule(tmp_path, edit, key, rule):
-    p = _write(tmp_path, MINIMAL + edit)
+    text = MINIMAL.replace("seed = 0", edit) if edit.startswith("seed") else MINIMAL + edit
+    p = _write(tmp_path, text)
     with pytest.raises(ScenarioError) as info:
         load(p)
     msg = str(info.value)
-    assert str(p) in msg and key in msg and rule in msg
+    assert msg.startswith(f"{p}: {key}: ") and rule in msg, msg
     assert "\n" not in msg
 
 
+def test_nan_inside_the_perturbation_band_is_rejected():
+    data = {"name": "x", "plan": {"leader": "robot", "perturbation": {"band_hz": [2.0, math.nan]}}}
+    with pytest.raises(ScenarioError, match=r"plan\.perturbation\.band_hz\[1\]: must be finite"):
+        validate(data)
+
+
+# ---- every bound of every key, at the bound and just beyond it -----------------------------
+
+
+def _bounded_keys():
+    """(dotted key, bound kind, bound value) of every numeric key of the schema."""
+
+    def walk(model: type[BaseModel], prefix: list[str]):
+        for name, info in model.model_fields.items():
+            if info.exclude:
+                continue
+            ann = info.annotation
+            subs = [a for a in (ann, *typing.get_args(ann)) if isinstance(a, type)]
+            sub = next((a for a in subs if issubclass(a, BaseModel)), None)
+            if sub is not None and typing.get_origin(ann) is not list:
+                yield from walk(sub, [*prefix, name])
+                continue
+            for meta in info.metadata:
+                for kind in ("ge", "gt", "le", "lt"):
+                    value = getattr(meta, kind, None)
+                    if value is not None:
+                        yield ".".join([*prefix, name]), kind, value, ann
+
+    from coopcarry.impedance import law_entry
+
+    yield from walk(Scenario, [])
+    for law in ("constant", "proposed"):
+        yield from walk(law_entry(law).params, ["robot", "impedance", law])
+
+
+BOUNDS = [b for b in _bounded_keys() if not b[0].startswith("plan.movements")]
+
+
+def _with(key: str, value):
+    data = {"name": "x", "duration_s": 600.0}
+    node = data
+    parts = key.split(".")
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+    node[parts[-1]] = value
+    return data
+
+
+@pytest.mark.parametrize(("key", "kind", "bound", "ann"), BOUNDS, ids=lambda b: str(b))
+def test_every_range_is_enforced_at_its_bound(key, kind, bound, ann):
+    is_int = ann is int
+    step = 1 if is_int else max(abs(bound) * 1e-9, 1e-12)
+    outside = bound - step if kind in ("ge", "gt") else bound + step
+    data = _with(key, outside)
+    with pytest.raises(ScenarioError) as info:
+        validate(data)
+    assert key in str(info.value)
+    at = _with(key, int(bound) if is_int else float(bound))
+    if kind in ("ge", "le"):
+        try:
+            validate(at)
+        except ScenarioError as exc:  # a cross-field rule may still object, not the range
+            assert key not in str(exc) or "must cover" in str(exc), exc
+    else:
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            validate(at)
+
+
+def test_known_bounds_hold():
+    """A few bounds stated independently of the schema: if one is dropped, this fails."""
+    for key, bad in (
+        ("duration_s", 600.5),
+        ("sensor.force_noise_n", 100.5),
+        ("human.arm.hand_mass_kg", 10.5),
+        ("scene.object_mass_kg", 51.0),
+        ("robot.impedance.virtual_mass_kg", 101.0),
+        ("plan.start_m", 0.31),
+        ("plan.start_m", -0.31),
+        ("robot.impedance.proposed.tau_s", 0.0),
+        ("robot.impedance.rest.damping_nspm", 0.0),
+    ):
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            validate(_with(key, bad))
+    with pytest.raises(ScenarioError, match=r"plan\.movements\[0\]\.to_m: must be <= 0\.35"):
+        validate({"name": "x", "plan": {"movements": [{"to_m": 0.36, "duration_s": 1.0}]}})
+
+
 def test_missing_required_and_plan_longer_than_run(tmp_path):
-    with pytest.raises(ScenarioError, match="seed: is required"):
-        load(_write(tmp_path, MINIMAL.replace("seed = 0", "")))
+    with pytest.raises(ScenarioError, match="name: is required"):
+        load(_write(tmp_path, MINIMAL.replace('name = "t"', "")))
     with pytest.raises(ScenarioError, match="duration_s: must cover the plan"):
         load(_write(tmp_path, MINIMAL.replace("duration_s = 3.0", "duration_s = 1.5")))
 
@@ -85,8 +221,15 @@ def test_missing_required_and_plan_longer_than_run(tmp_path):
 def test_table_schedule_rules(tmp_path):
     bad = MINIMAL + '\n[robot.impedance.proposed]\nshape = "table"\ntime_s = [0.0, 0.1]\n'
     bad += "damping_nspm = [100.0]\nstiffness_npm = [0.0, 0.0]\n"
-    with pytest.raises(ScenarioError, match="same length"):
+    with pytest.raises(ScenarioError, match=r"robot\.impedance\.proposed: .*same length"):
         load(_write(tmp_path, bad))
+
+
+def test_zero_virtual_mass_needs_damping():
+    data = {"name": "x", "robot": {"impedance": {"law": "constant", "virtual_mass_kg": 0.0,
+                                                 "constant": {"damping_nspm": 0.0}}}}  # fmt: skip
+    with pytest.raises(ScenarioError, match="damping must stay > 0"):
+        validate(data)
 
 
 def test_override_parsing():
@@ -103,18 +246,42 @@ def test_override_parsing():
         parse_override("sensor.force_noise_n")
 
 
-def test_override_unknown_key_and_table():
+def test_override_unknown_key_lists_the_valid_names():
     data = read_toml(SCENARIOS / "exp2_proposed.toml")
-    with pytest.raises(ScenarioError, match=r"robot\.impedanse: unknown key"):
+    with pytest.raises(
+        ScenarioError, match=r"robot\.impedanse: unknown key \(valid here: control_period_s, end"
+    ):
         apply_overrides(data, ["robot.impedanse.law=constant"])
+    with pytest.raises(ScenarioError, match=r"valid here: .*arbitrary.*constant.*law.*proposed"):
+        apply_overrides(data, ["robot.impedance.sprung.c=1"])
     with pytest.raises(ScenarioError, match="is a table"):
         apply_overrides(data, ["robot.impedance=1"])
+    with pytest.raises(ScenarioError, match="lists of tables"):
+        apply_overrides(data, ["plan.movements.to_m=1"])
     out = apply_overrides(data, ["robot.impedance.constant.damping_nspm=20"])
-    assert validate(out)["robot"]["impedance"]["constant"]["damping_nspm"] == 20.0
+    assert validate(out).robot.impedance.laws["constant"].damping_nspm == 20.0
     assert data["robot"]["impedance"]["constant"]["damping_nspm"] == 16.0  # input untouched
+
+
+def test_seed_override_is_checked():
+    with pytest.raises(ScenarioError, match="seed: must be an integer >= 0"):
+        from_data({"name": "x"}, seed=-1)
+    assert from_data({"name": "x"}, seed=7).scenario.seed == 7
 
 
 def test_invalid_toml_is_one_line(tmp_path):
     with pytest.raises(ScenarioError) as info:
         load(_write(tmp_path, "name = \n"))
     assert "invalid TOML" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_readme_key_table_is_the_schema():
+    """scenarios/README.md's key table is generated from the schema: they never drift."""
+    readme = (ROOT / "scenarios" / "README.md").read_text()
+    assert END in readme
+    assert key_table() in readme, (
+        "scenarios/README.md is out of date: python -m coopcarry.scenario_docs --write "
+        "scenarios/README.md"
+    )
+    for key in ("`robot.impedance.proposed.tau_s`", "`sensor.force_noise_n`", "`log.chunk_steps`"):
+        assert key in readme

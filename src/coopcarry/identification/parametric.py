@@ -26,6 +26,7 @@ import scipy.optimize
 import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
+from ..impedance import ScheduleLaw, exponential_decay, exponential_schedule
 from .errors import IdentificationError
 from .trials import AlignedTrials, Trial, align_trials
 
@@ -116,15 +117,35 @@ class ProposedModelFit:
         half = float(widths[PARAMETER_NAMES.index(name)])
         return value - half, value + half
 
+    def law(self) -> ScheduleLaw:
+        """The fitted model as the robot's ``proposed`` law (exponential schedule).
+
+        Damping and stiffness are clipped at 0 (a law's values are non-negative; noise can push
+        a final value slightly below).  The arm mass is not part of the law: the robot's
+        virtual mass is ``robot.impedance.virtual_mass_kg``.
+        """
+        return ScheduleLaw(
+            shape="exponential",
+            c0_nspm=max(self.damping0_nspm, 0.0),
+            c_inf_nspm=max(self.damping_inf_nspm, 0.0),
+            k0_npm=max(self.stiffness0_npm, 0.0),
+            k_inf_npm=max(self.stiffness_inf_npm, 0.0),
+            tau_s=self.tau_s,
+        )
+
     def damping_nspm(self, time_s: ArrayLike) -> FloatArray:
-        """:math:`c(t)` at times since onset ``time_s`` [s] → [N s/m]."""
-        decay = np.exp(-np.asarray(time_s, dtype=float) / self.tau_s)
-        return self.damping_inf_nspm + (self.damping0_nspm - self.damping_inf_nspm) * decay
+        """:math:`c(t)` at times since onset ``time_s`` [s] → [N s/m] (unclipped)."""
+        t = np.asarray(time_s, dtype=float)
+        return np.asarray(
+            exponential_schedule(t, self.damping0_nspm, self.damping_inf_nspm, self.tau_s)
+        )
 
     def stiffness_npm(self, time_s: ArrayLike) -> FloatArray:
-        """:math:`k(t)` at times since onset ``time_s`` [s] → [N/m]."""
-        decay = np.exp(-np.asarray(time_s, dtype=float) / self.tau_s)
-        return self.stiffness_inf_npm + (self.stiffness0_npm - self.stiffness_inf_npm) * decay
+        """:math:`k(t)` at times since onset ``time_s`` [s] → [N/m] (unclipped)."""
+        t = np.asarray(time_s, dtype=float)
+        return np.asarray(
+            exponential_schedule(t, self.stiffness0_npm, self.stiffness_inf_npm, self.tau_s)
+        )
 
     def schedule(
         self, *, duration_s: float = 1.0, sample_time_s: float = 1e-3
@@ -189,7 +210,7 @@ def fit_proposed_model_aligned(
     # Variable projection start: for fixed tau, f = [acc, vel, e*vel, pos, e*pos] @ linear.
     best: tuple[float, float, FloatArray] | None = None
     for tau in grid:
-        e = np.exp(-t / tau)
+        e = exponential_decay(t, tau)
         A = np.column_stack([acc, vel, e * vel, pos, e * pos])
         scale = np.linalg.norm(A, axis=0)
         scale[scale == 0.0] = 1.0
@@ -205,12 +226,12 @@ def fit_proposed_model_aligned(
 
     def residual(p: FloatArray) -> FloatArray:
         m, c0, ci, k0, ki, tau = p
-        e = np.exp(-t / tau)
+        e = exponential_decay(t, tau)
         return np.asarray(f - m * acc - (ci + (c0 - ci) * e) * vel - (ki + (k0 - ki) * e) * pos)
 
     def jacobian(p: FloatArray) -> FloatArray:
         _, c0, ci, k0, ki, tau = p
-        e = np.exp(-t / tau)
+        e = exponential_decay(t, tau)
         dtau = -((c0 - ci) * vel + (k0 - ki) * pos) * e * t / tau**2
         return np.column_stack([-acc, -e * vel, -(1 - e) * vel, -e * pos, -(1 - e) * pos, dtau])
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..impedance import exponential_decay
 from .errors import IdentificationError
 from .regressor import central_derivatives, lowpass, sample_time
 from .trials import Trial
@@ -121,7 +122,7 @@ def _onset_cost(
 ) -> tuple[float, FloatArray]:
     """Residual sum of squares of the step-and-decay model for one (s, tau)."""
     a, v, x = cols
-    e = np.where(u_s >= 0.0, np.exp(-np.maximum(u_s, 0.0) / tau_s), 0.0)
+    e = np.where(u_s >= 0.0, exponential_decay(u_s, tau_s), 0.0)
     P = np.column_stack([a, v, e * v, x, e * x, np.ones_like(x), e])
     scale = np.linalg.norm(P, axis=0)
     scale[scale == 0.0] = 1.0

@@ -1,0 +1,320 @@
+"""The one assembly step: a resolved scenario becomes the parts of a run.
+
+This is the only module that reads the fields of a :class:`~coopcarry.scenario.Scenario`.  It
+builds, from one scenario:
+
+* the random generators, one per source, spawned from the scenario seed in a fixed order
+  (subject, sensor noise, motor noise, perturbation), so changing one source never changes
+  another;
+* the **scene** (MJCF with the scenario's masses and grip), the **subject**, the leader's
+  **plan**, the robot's **law**, the **sensor model**;
+* the **role** (:mod:`coopcarry.roles`): who leads, with its controller, its arm and the
+  per-block inputs they need (references, feedforward, noise, perturbation), generated block by
+  block so memory does not grow with the run's length;
+* :class:`RunInfo`, the plain facts the run folder, the log and the reports need.
+
+Everything downstream (the loop, the recorder, metrics, reports) takes these typed parts.  New
+human models, faults and batched runs plug in here.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .errors import InputFileError, ScenarioError
+from .impedance import ConstantLaw, evaluate, law_entry
+from .scenario import LoadedScenario, Scenario, to_toml, validate
+from .subjects import Subject, make_subject
+from .trajectory import MovementPlan
+
+#: Order in which the per-source generators are spawned from the scenario seed.
+RANDOM_SOURCES = ("subject", "sensor", "motor", "perturbation")
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """What the run folder, the log and the reports say about a run.
+
+    Attributes:
+        name: Scenario name.
+        seed: Root seed.
+        leader: ``"human"`` or ``"robot"``.
+        law: Registered name of the robot's law.
+        subject: Subject name.
+        sha256: Hash of the resolved scenario.
+        source: Where the scenario came from (for messages).
+        toml: The resolved scenario as TOML.
+        resolved_toml: ``toml`` with a header naming the source and overrides.
+        duration_s: Simulated time [s].
+        control_period_s: Control period [s].
+        chunk_steps: Ticks per block sent to the log.
+        world_rate_hz: Rate of the 3D poses in the log [Hz].
+    """
+
+    name: str
+    seed: int
+    leader: str
+    law: str
+    subject: str
+    sha256: str
+    source: str
+    toml: str
+    resolved_toml: str
+    duration_s: float
+    control_period_s: float
+    chunk_steps: int
+    world_rate_hz: float
+
+    @property
+    def human_leads(self) -> bool:
+        """Experiment 2 (the human leads) rather than Experiment 1."""
+        return self.leader == "human"
+
+
+def plan_of(sc: Scenario) -> MovementPlan:
+    """The leader's intended minimum-jerk plan."""
+    p = sc.plan
+    return MovementPlan.from_segments(
+        start_s=p.start_s,
+        start_m=p.start_m,
+        targets_m=[m.to_m for m in p.movements],
+        durations_s=[m.duration_s for m in p.movements],
+        holds_s=[m.hold_s for m in p.movements],
+    )
+
+
+def run_info(loaded: LoadedScenario, subject_name: str) -> RunInfo:
+    """The :class:`RunInfo` of a loaded scenario."""
+    sc = loaded.scenario
+    return RunInfo(
+        name=sc.name,
+        seed=sc.seed,
+        leader=sc.plan.leader,
+        law=sc.robot.impedance.law,
+        subject=subject_name,
+        sha256=loaded.sha256,
+        source=loaded.source,
+        toml=to_toml(sc),
+        resolved_toml=loaded.to_toml(),
+        duration_s=sc.duration_s,
+        control_period_s=sc.robot.control_period_s,
+        chunk_steps=sc.log.chunk_steps,
+        world_rate_hz=sc.log.world_rate_hz,
+    )
+
+
+@dataclass(frozen=True)
+class LoggedRun:
+    """What metrics need of a run whose log is read back: its plan and identity."""
+
+    plan: MovementPlan
+    name: str
+    seed: int
+    leader: str
+    law: str
+
+
+def logged_run(toml_text: str, *, source: str) -> LoggedRun:
+    """Validate the resolved scenario stored in a run log and return its plan and identity.
+
+    Raises:
+        InputFileError: The stored scenario is not valid TOML.
+        ScenarioError: It breaks a rule (e.g. written by another version).
+    """
+    try:
+        data = tomllib.loads(toml_text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputFileError(source, f"scenario property is not valid TOML: {exc}") from None
+    sc = validate(data, source=f"{source} (scenario property)")
+    return LoggedRun(plan_of(sc), sc.name, sc.seed, sc.plan.leader, sc.robot.impedance.law)
+
+
+@dataclass
+class RunParts:
+    """A scenario built into the parts of a run (see the module docstring)."""
+
+    info: RunInfo
+    scene: Any  # coopcarry.scene.Scene (MuJoCo), typed loosely to keep this import light
+    subject: Subject
+    plan: MovementPlan
+    law: Any
+    sensor: Any  # coopcarry.sensor.SensorModel
+    role: Any  # coopcarry.roles.Role
+    nstep: int
+    substeps: int
+    sensor_rng: np.random.Generator
+
+
+def assemble(loaded: LoadedScenario) -> RunParts:
+    """Build every part of a run from a loaded scenario.
+
+    Raises:
+        ScenarioError: A value that only the compiled model can check (the control period).
+        SceneError: The MJCF file does not load or lacks a required name.
+    """
+    from .admittance import Admittance
+    from .controller import FollowerController, OnsetRule
+    from .human import FollowerArm, LeaderArm
+    from .roles import HumanLeads, RobotLeads
+    from .scene import load_scene, resolve_model_path
+    from .sensor import SensorModel
+
+    sc = loaded.scenario
+    rngs = dict(
+        zip(
+            RANDOM_SOURCES,
+            (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(4)),
+            strict=True,
+        )
+    )
+    hum = sc.human
+    subject = make_subject(hum.subject, rngs["subject"], hum.arm.model_dump())
+    model_dir = loaded.path.parent if loaded.path is not None else None
+    scene = load_scene(
+        resolve_model_path(sc.scene.model, relative_to=model_dir),
+        object_mass_kg=sc.scene.object_mass_kg,
+        hand_mass_kg=subject.hand_mass_kg,
+        grip_stiffness_npm=sc.scene.grip_stiffness_npm,
+        grip_damping_nspm=sc.scene.grip_damping_nspm,
+    )
+    dt = sc.robot.control_period_s
+    ratio = dt / scene.timestep_s
+    substeps = round(ratio)
+    if substeps < 1 or abs(ratio - substeps) > 1e-9:
+        raise ScenarioError(
+            loaded.source,
+            "robot.control_period_s",
+            f"must be a whole multiple of the model time step {scene.timestep_s:g} s",
+        )
+    nstep = round(sc.duration_s / dt) + 1
+    plan = plan_of(sc)
+    imp = sc.robot.impedance
+    law = law_entry(imp.law).build(imp.selected)
+    sen = sc.sensor
+    r0 = scene.site_rotation[0]  # world-x row of site->world: the motion axis in the site frame
+    sensor = SensorModel(
+        noise_n=sen.force_noise_n,
+        bias_n=sen.force_bias_n,
+        lowpass_hz=sen.lowpass_hz,
+        handle_mass_compensation_kg=sen.handle_mass_compensation_kg,
+        position_resolution_m=sen.position_resolution_m,
+        axis_site=(float(r0[0]), float(r0[1]), float(r0[2])),
+        dt_s=dt,
+    )
+    motor_rng = rngs["motor"]
+    motor_noise_n = subject.motor_noise_n
+    x0 = plan.start_m
+
+    def times(i0: int, i1: int) -> np.ndarray:
+        return np.arange(i0, i1) * dt
+
+    if sc.plan.leader == "human":
+        ff = hum.feedforward
+        m_load = imp.virtual_mass_kg + scene.hand_mass_kg
+
+        def leader_inputs(i0: int, i1: int) -> dict[str, np.ndarray]:
+            t = times(i0, i1)
+            x_ref, v_ref, a_ref = plan.evaluate(t)
+            if ff.model == "constant":
+                f_ff = ff.mass_kg * a_ref + ff.damping_nspm * v_ref
+            elif ff.model == "robot_law":
+                # Internal model = the robot's own law, clocked from each planned movement's start.
+                f_ff = m_load * a_ref
+                for mv in plan.movements:
+                    w = (t >= mv.start_time_s) & (t < mv.end_time_s)
+                    if w.any():
+                        c, k = evaluate(law, t[w] - mv.start_time_s)
+                        f_ff[w] += c * v_ref[w] + k * (x_ref[w] - mv.start_m)
+            else:
+                f_ff = np.zeros(t.size)
+            noise = motor_rng.standard_normal(t.size) * motor_noise_n
+            return {"x_eq": x_ref, "v_eq": v_ref, "f_ff": f_ff, "noise": noise}
+
+        onset, end = sc.robot.onset, sc.robot.end
+        controller = FollowerController(
+            law=law,
+            rest=ConstantLaw(imp.rest.damping_nspm, imp.rest.stiffness_npm),
+            admittance=Admittance(mass_kg=imp.virtual_mass_kg, dt_s=dt, origin_m=x0),
+            rule=OnsetRule(
+                mode=onset.mode,
+                force_threshold_n=onset.force_threshold_n,
+                velocity_threshold_mps=onset.velocity_threshold_mps,
+                end_velocity_mps=end.velocity_threshold_mps,
+                end_force_n=end.force_threshold_n,
+                end_hold_s=end.hold_s,
+                min_duration_s=end.min_duration_s,
+            ),
+        )
+        role: Any = HumanLeads(
+            controller=controller,
+            arm=LeaderArm(subject=subject, dt_s=dt),
+            inputs=leader_inputs,
+            virtual_mass_kg=imp.virtual_mass_kg,
+        )
+    else:
+        pert = _perturbation(sc, plan, nstep, dt, rngs["perturbation"])
+
+        def robot_inputs(i0: int, i1: int) -> dict[str, np.ndarray]:
+            x_ref, v_ref, a_ref = plan.evaluate(times(i0, i1))
+            noise = motor_rng.standard_normal(i1 - i0) * motor_noise_n
+            if pert is not None:  # the robot-leader's set-points: plan plus perturbation
+                x_ref = x_ref + pert[0][i0:i1]
+                v_ref = v_ref + pert[1][i0:i1]
+                a_ref = a_ref + pert[2][i0:i1]
+            return {"x": x_ref, "v": v_ref, "a": a_ref, "noise": noise}
+
+        fol = hum.follower
+        role = RobotLeads(
+            arm=FollowerArm(
+                subject=subject,
+                dt_s=dt,
+                onset_velocity_mps=fol.onset_velocity_mps,
+                end_hold_s=fol.end_hold_s,
+                rest_origin_tau_s=fol.rest_origin_tau_s,
+                felt_lowpass_hz=fol.felt_lowpass_hz,
+                start_m=x0,
+            ),
+            inputs=robot_inputs,
+            servo_mass_kg=scene.robot_mass_kg,
+            servo_damping_nspm=scene.motor_kv_nspm,
+            servo_stiffness_npm=scene.motor_kp_npm,
+            truth_mass_kg=scene.hand_mass_kg,
+        )
+    return RunParts(
+        info=run_info(loaded, subject.name),
+        scene=scene,
+        subject=subject,
+        plan=plan,
+        law=law,
+        sensor=sensor,
+        role=role,
+        nstep=nstep,
+        substeps=substeps,
+        sensor_rng=rngs["sensor"],
+    )
+
+
+def _perturbation(
+    sc: Scenario, plan: MovementPlan, nstep: int, dt: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """Position, velocity, acceleration of the robot leader's perturbation (``None``: none)."""
+    pert = sc.plan.perturbation
+    if pert.kind == "none" or pert.rms_m == 0.0:
+        return None
+    from .perturbation import perturbation
+
+    t = np.arange(nstep) * dt
+    x, v = perturbation(
+        t,
+        kind=pert.kind,
+        rms_m=pert.rms_m,
+        band_hz=(pert.band_hz[0], pert.band_hz[1]),
+        n_components=pert.n_components,
+        window_s=(max(0.0, plan.movements[0].start_time_s - 0.5), float(t[-1])),
+        rng=rng,
+    )
+    return x, v, np.gradient(v, dt)

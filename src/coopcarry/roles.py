@@ -1,0 +1,201 @@
+"""Who leads: the two roles of the paper's experiments behind one interface (pure Python).
+
+A role owns the robot's side and the human's side of one kind of run:
+
+* :class:`HumanLeads` (Experiment 2): the human's leader arm moves along its plan; the robot
+  follows with the variable-impedance controller (law + Fig. 15 state machine + admittance).
+* :class:`RobotLeads` (Experiment 1): the motor follows the plan (plus an optional perturbation);
+  a passive follower arm with known, time-varying impedance holds the handle.
+
+The loop calls, per block of ticks, :meth:`Role.begin_block` (the role's per-tick inputs for those
+ticks), then per tick :meth:`Role.tick`, which returns the motor set-point and the muscle force,
+and at the block's end :meth:`Role.end_block`, which returns the role's own record columns.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from .controller import ControllerState, FollowerController
+from .human import FollowerArm, LeaderArm
+
+Block = Callable[[int, int], dict[str, np.ndarray]]
+"""``(i0, i1) -> arrays`` of per-tick inputs for ticks ``i0 <= i < i1``."""
+
+#: The role's record columns, in this order (see :mod:`coopcarry.channels`).
+ROLE_COLUMNS = (
+    "command_acceleration",
+    "damping",
+    "stiffness",
+    "state",
+    "truth_damping",
+    "truth_stiffness",
+    "truth_origin",
+    "truth_schedule_time",
+)
+
+
+class Role(Protocol):
+    """One interface for both roles (see the module docstring)."""
+
+    #: ``"human"`` or ``"robot"``.
+    leader: str
+    #: Constant of ``signals/impedance/mass`` [kg].
+    impedance_mass_kg: float
+    #: Constant of ``signals/human/truth/mass`` [kg] (NaN when the human leads).
+    truth_mass_kg: float
+
+    def begin_block(self, i0: int, i1: int) -> None:
+        """Prepare the per-tick inputs of ticks ``i0 <= i < i1``."""
+        ...
+
+    def tick(
+        self, j: int, t_s: float, x_obj: float, v_obj: float, x_hand: float, v_hand: float,
+        f_h: float,
+    ) -> tuple[float, float, float, float]:  # fmt: skip
+        """One control period: ``(x_cmd [m], v_cmd [m/s], a_cmd [m/s^2], f_muscle [N])``.
+
+        Args:
+            j: Tick index within the block.
+            t_s: Simulation time [s].
+            x_obj / v_obj: Carriage position [m] and velocity [m/s].
+            x_hand / v_hand: Hand position [m] and velocity [m/s].
+            f_h: The controller's human-force estimate [N].
+        """
+        ...
+
+    def end_block(self) -> dict[str, np.ndarray]:
+        """The role's record columns (:data:`ROLE_COLUMNS`) of the block, shape ``(n,)`` each."""
+        ...
+
+    def events(self) -> list[tuple[float, str, float]]:
+        """``(time_s, kind, position_m)`` of the role's transitions."""
+        ...
+
+
+def _columns(rows: list[tuple[float, ...]]) -> dict[str, np.ndarray]:
+    arr = np.array(rows, dtype=float).reshape(len(rows), len(ROLE_COLUMNS))
+    return {name: arr[:, j] for j, name in enumerate(ROLE_COLUMNS)}
+
+
+class HumanLeads:
+    """Experiment 2: leader arm + variable-impedance follower controller.
+
+    Args:
+        controller: The robot's controller.
+        arm: The human's leader arm.
+        inputs: Per-block leader inputs: ``x_eq``, ``v_eq``, ``f_ff``, ``noise`` [m, m/s, N, N].
+        virtual_mass_kg: The admittance's mass (logged as the robot's impedance mass).
+    """
+
+    leader = "human"
+    truth_mass_kg = math.nan
+
+    def __init__(
+        self,
+        *,
+        controller: FollowerController,
+        arm: LeaderArm,
+        inputs: Block,
+        virtual_mass_kg: float,
+    ) -> None:
+        self.controller = controller
+        self.arm = arm
+        self.inputs = inputs
+        self.impedance_mass_kg = virtual_mass_kg
+        self._rows: list[tuple[float, ...]] = []
+
+    def begin_block(self, i0: int, i1: int) -> None:
+        b = self.inputs(i0, i1)
+        self.arm.set_inputs(b["x_eq"], b["v_eq"], b["f_ff"], b["noise"])
+        self._rows = []
+
+    def tick(
+        self, j: int, t_s: float, x_obj: float, v_obj: float, x_hand: float, v_hand: float,
+        f_h: float,
+    ) -> tuple[float, float, float, float]:  # fmt: skip
+        ctl = self.controller
+        x_cmd, v_cmd, a_cmd = ctl.step(t_s, f_h)
+        f_m = self.arm.step(j, x_hand, v_hand)
+        nan = math.nan
+        self._rows.append(
+            (a_cmd, ctl.damping_nspm, ctl.stiffness_npm, ctl.state, nan, nan, nan, nan)
+        )
+        return x_cmd, v_cmd, a_cmd, f_m
+
+    def end_block(self) -> dict[str, np.ndarray]:
+        return _columns(self._rows)
+
+    def events(self) -> list[tuple[float, str, float]]:
+        return list(self.controller.events)
+
+
+class RobotLeads:
+    """Experiment 1: the motor follows its set-points; a passive follower arm holds the handle.
+
+    Args:
+        arm: The follower arm (its impedance is the ground truth).
+        inputs: Per-block set-points ``x``, ``v``, ``a`` [m, m/s, m/s^2] and arm ``noise`` [N].
+        servo_mass_kg / servo_damping_nspm / servo_stiffness_npm: The position servo as the
+            robot's impedance (the mass it moves, kv, kp).
+        truth_mass_kg: The arm's true mass: every body the arm moves (hand and palm) [kg].
+    """
+
+    leader = "robot"
+
+    def __init__(
+        self,
+        *,
+        arm: FollowerArm,
+        inputs: Block,
+        servo_mass_kg: float,
+        servo_damping_nspm: float,
+        servo_stiffness_npm: float,
+        truth_mass_kg: float,
+    ) -> None:
+        self.arm = arm
+        self.inputs = inputs
+        self.impedance_mass_kg = servo_mass_kg
+        self.truth_mass_kg = truth_mass_kg
+        self._c, self._k = servo_damping_nspm, servo_stiffness_npm
+        self._x: list[float] = []
+        self._v: list[float] = []
+        self._a: list[float] = []
+        self._rows: list[tuple[float, ...]] = []
+
+    def begin_block(self, i0: int, i1: int) -> None:
+        b = self.inputs(i0, i1)
+        self._x, self._v, self._a = b["x"].tolist(), b["v"].tolist(), b["a"].tolist()
+        self.arm.set_inputs(b["noise"])
+        self._rows = []
+
+    def tick(
+        self, j: int, t_s: float, x_obj: float, v_obj: float, x_hand: float, v_hand: float,
+        f_h: float,
+    ) -> tuple[float, float, float, float]:  # fmt: skip
+        arm = self.arm
+        f_m = arm.step(j, t_s, x_hand, v_hand)
+        a_cmd = self._a[j]
+        self._rows.append(
+            (
+                a_cmd,
+                self._c,
+                self._k,
+                ControllerState.ROBOT_LEADS,
+                arm.damping_nspm,
+                arm.stiffness_npm,
+                arm.x_start_m,
+                arm.clock_s,
+            )
+        )
+        return self._x[j], self._v[j], a_cmd, f_m
+
+    def end_block(self) -> dict[str, np.ndarray]:
+        return _columns(self._rows)
+
+    def events(self) -> list[tuple[float, str, float]]:
+        return list(self.arm.events)
