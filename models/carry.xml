@@ -3,7 +3,7 @@
   One-degree-of-freedom linear motor (the robot) and a simulated human arm carrying an object along
   world x.  Sign convention: +x points from the robot towards the human, so a pull is a +x movement.
   Every number is sourced or marked illustrative in models/README.md.  Names used by code are a
-  public contract (DESIGN.md section 7): rail, carriage, motor, handle, ft_site, ft_force, ft_torque,
+  public contract (docs/design.md, section 7): rail, carriage, motor, handle, ft_site, ft_force, ft_torque,
   hand, arm, grip.
 -->
 <mujoco model="coopcarry_carry">

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Screenshot of the Rerun viewer showing a run's embedded blueprint, headless (DESIGN.md section 5).
+# Screenshot of the Rerun viewer showing a run's embedded blueprint, headless (docs/design.md, section 5).
 # Needs Debian's xvfb xauth mesa-vulkan-drivers libvulkan1.
 # Usage: scripts/viewer_screenshot.sh RUN.rrd OUT.png [WIDTHxHEIGHT]
 set -euo pipefail

@@ -59,11 +59,15 @@ class Admittance:
         self.origin_m = float(origin_m)
         self.x_m = position - self.origin_m  # exactly 0 when rebased to the current position
 
-    def step(self, force_n: float, law: DampingStiffness, t_s: float) -> None:
+    def step(self, force_n: float, law: DampingStiffness, t_s: float) -> tuple[float, float]:
         """Advance one period under ``force_n`` [N] with the law evaluated from ``t_s`` [s].
 
         ``law`` is evaluated at ``t_s``, ``t_s + dt/2`` and ``t_s + dt`` (the RK4 stages) with
         the position, velocity and force of the period's start.
+
+        Returns:
+            Damping [N s/m] and stiffness [N/m] at ``t_s``: the values in force at the period's
+            start (what the log shows for this tick).
         """
         h = self.dt_s
         x, v, m, f = self.x_m, self.v_mps, self.mass_kg, force_n
@@ -82,13 +86,14 @@ class Admittance:
             self.x_m = x + h / 6.0 * (v + 2.0 * vb + 2.0 * vc + vd)
             self.v_mps = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
             self.a_mps2 = (f - c2 * self.v_mps - k2 * self.x_m) / m
-        else:
-            # First-order form: x' = (f - k x) / c
-            d1 = (f - k0 * x) / c0
-            d2 = (f - k1 * (x + 0.5 * h * d1)) / c1
-            d3 = (f - k1 * (x + 0.5 * h * d2)) / c1
-            d4 = (f - k2 * (x + h * d3)) / c2
-            self.x_m = x + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
-            v_new = (f - k2 * self.x_m) / c2
-            self.a_mps2 = (v_new - v) / h
-            self.v_mps = v_new
+            return c0, k0
+        # First-order form: x' = (f - k x) / c
+        d1 = (f - k0 * x) / c0
+        d2 = (f - k1 * (x + 0.5 * h * d1)) / c1
+        d3 = (f - k1 * (x + 0.5 * h * d2)) / c1
+        d4 = (f - k2 * (x + h * d3)) / c2
+        self.x_m = x + h / 6.0 * (d1 + 2.0 * d2 + 2.0 * d3 + d4)
+        v_new = (f - k2 * self.x_m) / c2
+        self.a_mps2 = (v_new - v) / h
+        self.v_mps = v_new
+        return c0, k0

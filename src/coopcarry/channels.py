@@ -68,7 +68,7 @@ SIGNALS: dict[str, tuple[int, int]] = {
     "signals/human/truth/schedule_time": (TRUTH_T, 1),
 }
 
-#: Entity paths every run.rrd holds (DESIGN.md section 7, public contract).
+#: Entity paths every run.rrd holds (public contract, docs/design.md, section 7).
 CONTRACT_SIGNALS = (
     "signals/object/position",
     "signals/object/velocity",

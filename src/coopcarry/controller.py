@@ -145,6 +145,5 @@ class FollowerController:
             law = self._rest_law
             t_law = 0.0
         # The values in force at t_s (the step's first RK4 stage): logged with the tick at t_s.
-        self.damping_nspm, self.stiffness_npm = law(t_law, adm.x_m, adm.v_mps, force_n)
-        adm.step(force_n, law, t_law)
+        self.damping_nspm, self.stiffness_npm = adm.step(force_n, law, t_law)
         return adm.origin_m + adm.x_m, adm.v_mps, adm.a_mps2

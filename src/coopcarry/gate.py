@@ -8,8 +8,8 @@ deliberately (``coopcarry check RUN --write-baseline``), never by the tests.
 
 Tolerances (:data:`GATED`): on one build and CPU a run is bit-identical; across CPUs (with and
 without AVX-512) and MuJoCo patch releases the floating-point paths differ and these integral
-metrics drift by far less than 0.1 % (DESIGN.md section 4).  1 % (2 % for the fitted-shape error
-and the peak force, which depend on a threshold crossing or a single sample) is 10x above that
+metrics drift by far less than 0.1 % (docs/design.md, section 4).  1 % (2 % for the fitted-shape
+error and the peak force, which depend on a threshold crossing or a single sample) is 10x above that
 drift and well below the effect of a real change: one extra N s/m of constant damping moves
 ``velocity_rmse_mps`` of ``exp2_constant`` by about 2 %, swapping the proposed law for the
 constant one by about 20 %.

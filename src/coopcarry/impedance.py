@@ -102,6 +102,18 @@ class ConstantLaw:
     stiffness_npm: Annotated[float, Field(ge=0.0, description="stiffness [P: 0]")] = 0.0
     uses_rest_state: typing.ClassVar[bool] = False
 
+    def __post_init__(self) -> None:
+        c, k = self.damping_nspm, self.stiffness_npm
+        ones = np.ones
+
+        def fast(t_s: Any, x_m: Any, v_mps: Any, f_n: Any) -> tuple[Any, Any]:
+            if t_s.__class__ is float:  # the 1 kHz path: no numpy, no isinstance chain
+                return c, k
+            o = ones(np.shape(t_s))
+            return c * o, k * o
+
+        object.__setattr__(self, "damping_stiffness", fast)
+
     def damping_stiffness(
         self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray
     ) -> tuple[FloatOrArray, FloatOrArray]:
@@ -173,6 +185,25 @@ class ScheduleLaw:
         if self.shape not in fns:
             raise ValueError(f"unknown shape {self.shape!r}; valid: {', '.join(fns)}")
         object.__setattr__(self, "_fn", fns[self.shape])
+        if self.shape == "exponential":
+            # The 1 kHz path, evaluated three times per tick: one closure, one exp, plain floats
+            # (the same formula as exponential_schedule; tests check the two agree).
+            c0, ci, k0, ki, tau = (
+                self.c0_nspm,
+                self.c_inf_nspm,
+                self.k0_npm,
+                self.k_inf_npm,
+                self.tau_s,
+            )
+            dc, dk, exp, general = c0 - ci, k0 - ki, math.exp, self._exponential
+
+            def fast(t_s: Any, x_m: Any, v_mps: Any, f_n: Any) -> tuple[Any, Any]:
+                if t_s.__class__ is float:
+                    e = exp(-t_s / tau) if t_s > 0.0 else 1.0
+                    return ci + dc * e, ki + dk * e
+                return general(t_s)
+
+            object.__setattr__(self, "damping_stiffness", fast)
 
     def damping_stiffness(
         self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray

@@ -1,7 +1,7 @@
 """The MuJoCo scene: load ``models/carry.xml``, apply scenario values, resolve ids once.
 
 Only this module, :mod:`coopcarry.simulation` and :mod:`coopcarry.recording` touch MuJoCo or
-Rerun.  Names resolved here are the public MJCF contract (DESIGN.md section 7).
+Rerun.  Names resolved here are the public MJCF contract (docs/design.md, section 7).
 """
 
 from __future__ import annotations

@@ -1,10 +1,12 @@
 """Simulated human subjects: three bundled parameter sets and seeded random subjects.
 
-All values are illustrative choices [I] inside the literature ranges [L] of DESIGN.md section 3
-(hand in horizontal fore-aft movement): effective mass 0.5-2.5 kg, damping 5-40 N s/m, stiffness
-100-800 N/m (Gomi & Kawato 1996; Tsuji et al. 1995), activation time constant 30-50 ms, reaction
-of a blindfolded follower 0.1-0.2 s.  The follower schedule (Experiment 1 ground truth) decays
-from high onset values to low values, as the paper reports for its subjects (Figs. 10-12).
+All values are illustrative choices [I] from the literature ranges [L] of ``docs/design.md``,
+section 3 (hand in horizontal fore-aft movement): effective mass 0.5-2.5 kg, damping 5-40 N s/m,
+stiffness 100-800 N/m (Gomi & Kawato 1996; Tsuji et al. 1995), activation time constant 30-50 ms,
+reaction of a blindfolded follower 0.1-0.2 s.  The follower schedule (Experiment 1 ground truth)
+decays from high onset values to low values, as the paper reports for its subjects (Figs. 10-12);
+its *final* values (damping 2-6 N s/m, stiffness 10-50 N/m) lie below those ranges on purpose:
+the paper reports damping and stiffness of about zero 0.4 s after onset.
 """
 
 from __future__ import annotations
@@ -69,7 +71,8 @@ BUNDLED: dict[str, Subject] = {
     "s3": Subject("s3", 2.0, 600.0, 35.0, 0.050, 80.0, 0.20, 0.18, 40.0, 5.0, 500.0, 40.0, 0.12),
 }
 
-#: Uniform ranges [low, high] of random subjects, inside the [L] ranges of DESIGN.md section 3.
+#: Uniform ranges [low, high] of random subjects, from the [L] ranges of ``docs/design.md``,
+#: section 3 (the follower's final values below them, see the module docstring).
 RANDOM_RANGES: dict[str, tuple[float, float]] = {
     "hand_mass_kg": (0.8, 2.2),
     "stiffness_npm": (200.0, 700.0),

@@ -1,4 +1,4 @@
-"""The paper-regressor mass artefact (DESIGN.md section 6), measured, not assumed.
+"""The paper-regressor mass artefact (docs/design.md, section 6), measured, not assumed.
 
 ff-RLS (lam = 0.98, theta0 = 0, P0 = 1e4 I, as MATLAB rarx) on the paper's regressor
 [x(t), x(t-1), x(t-2)] at 1 kHz: the mass direction [1, -2, 1] of the regressor carries only

@@ -106,7 +106,7 @@ def test_forgetting_rls_tracks_constant_impedance(tmp_path, regressor):
         assert np.median(got["damping_nspm"][end]) == pytest.approx(c, rel=0.05)
         assert np.median(got["stiffness_npm"][end]) == pytest.approx(k, rel=0.05)
     else:
-        # The paper's ARX form is nearly collinear at 1 ms (DESIGN.md section 6): from
+        # The paper's ARX form is nearly collinear at 1 ms (docs/design.md, section 6): from
         # theta0 = 0, P0 = 1e4 I only the stiffness direction a1 + a2 + a3 converges.
         a1, a2, a3 = (np.median(got[n][end]) for n in ("a1_npm", "a2_npm", "a3_npm"))
         assert a1 + a2 + a3 == pytest.approx(k, rel=0.05)  # eq. 11 inverse, by hand
