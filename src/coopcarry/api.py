@@ -23,7 +23,7 @@ from typing import Any
 
 from ._resources import DEFAULT_SCENARIO, bundled_scenarios
 from .errors import ScenarioError
-from .scenario import LoadedScenario, Scenario, from_data, load, read_toml
+from .scenario import LoadedScenario, as_loaded, from_data, load, read_toml
 
 Overrides = Mapping[str, Any] | Sequence[str] | None
 """``{"dotted.key": value}`` or ``["dotted.key=TOML_VALUE", ...]`` (the CLI's ``--set``)."""
@@ -66,7 +66,7 @@ def _override_strings(overrides: Overrides) -> list[str]:
 
 
 def load_scenario(
-    scenario: str | Path | Mapping[str, Any] | LoadedScenario | Scenario | None = None,
+    scenario: str | Path | Mapping[str, Any] | Any | None = None,
     *,
     overrides: Overrides = None,
     seed: int | None = None,
@@ -87,12 +87,11 @@ def load_scenario(
         ScenarioError: One line ``SOURCE: key.path: rule``.
     """
     ovr = _override_strings(overrides)
-    if isinstance(scenario, LoadedScenario):
+    if scenario is not None and not isinstance(scenario, str | Path | Mapping):
+        loaded = as_loaded(scenario)  # a Scenario or LoadedScenario object
         if not ovr and seed is None:
-            return scenario
-        scenario = scenario.scenario
-    if isinstance(scenario, Scenario):
-        return from_data(scenario.as_dict(), overrides=ovr, seed=seed)
+            return loaded
+        return from_data(loaded.scenario.as_dict(), overrides=ovr, seed=seed)
     if isinstance(scenario, Mapping):
         return from_data(scenario, overrides=ovr, seed=seed)
     path = resolve_scenario_path(scenario)
@@ -120,7 +119,7 @@ class RunResult:
 
     metrics: dict[str, Any] | None
     events: list[tuple[float, str, str]]
-    scenario: Scenario
+    scenario: Any  # coopcarry.scenario.Scenario
     fault: str | None
     out_dir: Path
     wall_time_s: float
@@ -156,7 +155,7 @@ class RunResult:
 
 
 def run(
-    scenario: str | Path | Mapping[str, Any] | LoadedScenario | Scenario | None = None,
+    scenario: str | Path | Mapping[str, Any] | Any | None = None,
     overrides: Overrides = None,
     seed: int | None = None,
     out: str | Path | None = None,
@@ -191,7 +190,12 @@ def run(
         out_dir = Path(tmp.name)
     else:
         out_dir = Path(out)
-    outcome = execute(loaded, out_dir, connect_url=connect)
+    try:
+        outcome = execute(loaded, out_dir, connect_url=connect)
+    except BaseException:
+        if tmp is not None:  # nothing of a run that could not start stays behind
+            tmp.cleanup()
+        raise
     result = RunResult(
         metrics=outcome.metrics,
         events=outcome.events,

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputFileError, ScenarioError
-from .impedance import ConstantLaw, evaluate, law_entry
+from .impedance import ConstantLaw, evaluate, law_entry, registered_laws
 from .scenario import LoadedScenario, Scenario, to_toml, validate
 from .subjects import Subject, make_subject
 from .trajectory import MovementPlan
@@ -109,13 +109,14 @@ def run_info(loaded: LoadedScenario, subject_name: str) -> RunInfo:
 
 @dataclass(frozen=True)
 class LoggedRun:
-    """What metrics need of a run whose log is read back: its plan and identity."""
+    """What metrics need of a run whose log is read back: its plan, identity and block size."""
 
     plan: MovementPlan
     name: str
     seed: int
     leader: str
     law: str
+    chunk_steps: int
 
 
 def logged_run(toml_text: str, *, source: str) -> LoggedRun:
@@ -129,8 +130,20 @@ def logged_run(toml_text: str, *, source: str) -> LoggedRun:
         data = tomllib.loads(toml_text)
     except tomllib.TOMLDecodeError as exc:
         raise InputFileError(source, f"scenario property is not valid TOML: {exc}") from None
+    logged_law = str(data.get("robot", {}).get("impedance", {}).get("law", ""))
+    if logged_law and logged_law not in registered_laws():
+        # A law registered only in the process that made the run: the log still holds its name
+        # and parameters; its plan and identity need no law, so check the rest without it.
+        imp = data["robot"]["impedance"]
+        laws = registered_laws()
+        data["robot"]["impedance"] = {
+            k: v for k, v in imp.items() if k in ("virtual_mass_kg", "rest") or k in laws
+        }
     sc = validate(data, source=f"{source} (scenario property)")
-    return LoggedRun(plan_of(sc), sc.name, sc.seed, sc.plan.leader, sc.robot.impedance.law)
+    return LoggedRun(
+        plan_of(sc), sc.name, sc.seed, sc.plan.leader, logged_law or sc.robot.impedance.law,
+        sc.log.chunk_steps,
+    )  # fmt: skip
 
 
 @dataclass

@@ -95,8 +95,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
 
 def _load_metrics(target: Path) -> dict[str, Any]:
     """Metrics of a run folder (its metrics.json, else its run.rrd) or recomputed from an .rrd."""
-    from .inspection import metrics_from_log
-    from .rrd import read_run
+    from .inspection import inspect_log
 
     if target.is_dir():
         mfile = target / "metrics.json"
@@ -108,21 +107,18 @@ def _load_metrics(target: Path) -> dict[str, Any]:
         if not (target / "run.rrd").is_file():
             raise InputFileError(str(target), "not a run folder (no metrics.json or run.rrd)")
         target = target / "run.rrd"
-    metrics = metrics_from_log(read_run(target))
+    _, metrics = inspect_log(target)
     if "fault" in metrics:
         raise IncompleteRun(f"{target}: the run did not complete ({metrics['fault']})")
     return metrics
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
-    from .inspection import metrics_from_log, report, write_csv
-    from .rrd import read_run
+    from .inspection import inspect_log, report
 
-    log = read_run(Path(args.rrd))
-    metrics = metrics_from_log(log)
+    log, metrics = inspect_log(Path(args.rrd), csv_path=Path(args.csv) if args.csv else None)
     if args.csv:
-        n = write_csv(log, Path(args.csv))
-        print(f"wrote {n} rows to {args.csv}", file=sys.stderr)
+        print(f"wrote {log.rows} rows to {args.csv}", file=sys.stderr)
     if args.json:
         print(json.dumps(metrics, indent=2))
     else:

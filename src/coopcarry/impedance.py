@@ -30,6 +30,7 @@ the peak stiffness are illustrative [I] (``docs/design.md``, section 2).
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import inspect
 import math
 import typing
@@ -306,7 +307,10 @@ def params_model(
     """The pydantic model of a law class's constructor (annotations, defaults, constraints)."""
     defaults = dict(defaults or {})
     try:
-        hints = typing.get_type_hints(getattr(cls, "__init__"), include_extras=True)  # noqa: B009
+        # A dataclass's annotations live on the class (and its bases, in their own modules);
+        # a plain class declares them on __init__.
+        target = cls if dataclasses.is_dataclass(cls) else getattr(cls, "__init__")  # noqa: B009
+        hints = typing.get_type_hints(target, include_extras=True)
     except Exception as exc:  # unresolvable annotations
         raise TypeError(f"law {name!r}: cannot read the parameter annotations: {exc}") from None
     fields: dict[str, Any] = {}
@@ -378,13 +382,26 @@ def _load_entry_points() -> None:
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in _REGISTRY:
             continue
-        register_law(ep.name, ep.load())
+        try:
+            register_law(ep.name, ep.load())
+        except Exception as exc:  # one broken plug-in must not take the others down
+            _ENTRY_POINT_ERRORS[ep.name] = f"{ep.value}: {type(exc).__name__}: {exc}"
+
+
+#: Plug-ins of installed packages that failed to load: name -> what went wrong.
+_ENTRY_POINT_ERRORS: dict[str, str] = {}
 
 
 def registered_laws() -> dict[str, LawEntry]:
     """Every registered law (built-in, in-process and installed plug-ins), by name."""
     _load_entry_points()
     return dict(_REGISTRY)
+
+
+def broken_law(name: str) -> str | None:
+    """Why the installed plug-in law ``name`` failed to load, or ``None``."""
+    registered_laws()
+    return _ENTRY_POINT_ERRORS.get(name)
 
 
 def law_entry(name: str) -> LawEntry:
@@ -395,6 +412,9 @@ def law_entry(name: str) -> LawEntry:
     """
     laws = registered_laws()
     if name not in laws:
+        broken = _ENTRY_POINT_ERRORS.get(name)
+        if broken is not None:
+            raise KeyError(f"impedance law {name!r} is installed but failed to load ({broken})")
         raise KeyError(f"unknown impedance law {name!r}; valid: {', '.join(sorted(laws))}")
     return laws[name]
 

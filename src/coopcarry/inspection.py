@@ -1,8 +1,10 @@
 """``coopcarry inspect``: everything about a run from its ``run.rrd`` alone.
 
 The scenario, versions and subject come from the recording properties; the metrics are
-*recomputed* from the logged signals with the same code as at the end of the run (and on the same
-nanosecond time stamps), so ``inspect --json`` equals ``metrics.json``.
+*recomputed* from the logged signals with the same code as at the end of the run, on the same
+nanosecond time stamps and in the run's blocks, so ``inspect --json`` equals ``metrics.json``.
+:func:`inspect_log` streams the log (memory flat in its length) and writes the CSV export as it
+reads.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 from . import channels as ch
 from .errors import InputFileError
 from .metrics import compute_metrics, metrics_document
-from .rrd import RunLog
+from .rrd import RunLog, ScannedRun, scan_run
 
 
 def metrics_from_log(log: RunLog) -> dict[str, Any]:
@@ -40,7 +42,12 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
         ref_v_mps=vr,
         human_force_n=f,
         plan=run.plan,
+        block=run.chunk_steps,  # the run's blocks: the same numbers to the last bit
     )
+    return _document(log, run, body)
+
+
+def _document(log: RunLog | ScannedRun, run: Any, body: dict[str, Any]) -> dict[str, Any]:
     props = log.properties
     doc = metrics_document(
         name=run.name,
@@ -58,7 +65,97 @@ def metrics_from_log(log: RunLog) -> dict[str, Any]:
     return doc
 
 
-def fault_message(log: RunLog) -> str | None:
+_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+
+
+def inspect_log(rrd: Path, *, csv_path: Path | None = None) -> tuple[ScannedRun, dict[str, Any]]:
+    """Stream a run log once: recompute its metrics and, optionally, export every signal to CSV.
+
+    The CSV has ``time_s`` first, then one column per scalar (entity paths without
+    ``signals/``; 6-axis series with an axis suffix, ``force/sensor/fx``), SI units.  It is
+    written to a temporary file renamed at the end, so no half-written export is left.
+
+    Returns:
+        What the scan found and the ``metrics.json`` document.
+    """
+    from .assembly import logged_run
+    from .metrics import MetricsAccumulator
+
+    state: dict[str, Any] = {}
+    tmp = csv_path.with_name(csv_path.name + ".tmp") if csv_path is not None else None
+    fh = open(tmp, "w", newline="") if tmp is not None else None
+
+    def on_rows(t: np.ndarray, sig: dict[str, np.ndarray], props: dict[str, Any]) -> None:
+        if "run" not in state:
+            toml = str(props.get("scenario", {}).get("toml", ""))
+            run = state["run"] = logged_run(toml, source=str(rrd))
+            state["acc"] = MetricsAccumulator(run.plan)
+            state["block"] = []
+            if fh is not None:
+                header = ["time_s"]
+                for entity in (e for e in ch.SIGNALS if e in sig):
+                    name = entity.removeprefix("signals/")
+                    v = sig[entity]
+                    header += [name] if v.ndim == 1 else [
+                        f"{name}/{_AXES[j] if v.shape[1] == 6 else j}" for j in range(v.shape[1])
+                    ]  # fmt: skip
+                state["writer"] = csv.writer(fh)
+                state["writer"].writerow(header)
+        # Metrics in the run's blocks (the same sums as the run made, to the last bit).
+        pending = state["block"]
+        pending.append((t, sig))
+        _feed(state, final=False)
+        if fh is not None:
+            cols = [t] + [sig[e] for e in ch.SIGNALS if e in sig]  # column_stack takes 1-D and 2-D
+            table = np.column_stack(cols)
+            state["writer"].writerows(table.tolist())
+
+    try:
+        scanned = scan_run(rrd, on_rows)
+        if "run" not in state:
+            raise InputFileError(str(rrd), "the log holds no signal rows")
+        _feed(state, final=True)
+    except BaseException:
+        if fh is not None:
+            fh.close()
+            assert tmp is not None
+            tmp.unlink(missing_ok=True)
+        raise
+    if fh is not None:
+        fh.close()
+        assert tmp is not None and csv_path is not None
+        tmp.replace(csv_path)
+    return scanned, _document(scanned, state["run"], state["acc"].result())
+
+
+def _feed(state: dict[str, Any], *, final: bool) -> None:
+    """Feed whole run blocks (``log.chunk_steps`` rows) of the pending rows to the metrics."""
+    block = int(state["run"].chunk_steps)
+    pending: list[tuple[np.ndarray, dict[str, np.ndarray]]] = state["block"]
+    n = sum(p[0].size for p in pending)
+    if n < block and not final:
+        return
+    t = np.concatenate([p[0] for p in pending])
+    keys = ("signals/object/position", "signals/object/velocity", "signals/reference/position",
+            "signals/reference/velocity", "signals/force/human_true")  # fmt: skip
+    cols = {k: np.concatenate([p[1][k] for p in pending]) for k in keys}
+    full = n if final else n - n % block
+    acc = state["acc"]
+    for a in range(0, full, block):
+        sl = slice(a, min(a + block, full))
+        acc.add(
+            time_s=t[sl],
+            object_x_m=cols[keys[0]][sl],
+            object_v_mps=cols[keys[1]][sl],
+            ref_x_m=cols[keys[2]][sl],
+            ref_v_mps=cols[keys[3]][sl],
+            human_force_n=cols[keys[4]][sl],
+        )
+    rest = {k: v[full:] for k, v in cols.items()}
+    state["block"] = [(t[full:], rest)] if full < n else []
+
+
+def fault_message(log: RunLog | ScannedRun) -> str | None:
     """The fault that ended the run, or ``None`` for a run that completed."""
     faults = [e[2] for e in log.events if e[1] == "ERROR"]
     if faults:
@@ -70,7 +167,7 @@ def _fmt(x: Any, spec: str) -> str:
     return "—" if x is None else format(x, spec)
 
 
-def report(log: RunLog, metrics: dict[str, Any]) -> str:
+def report(log: RunLog | ScannedRun, metrics: dict[str, Any]) -> str:
     """Human-readable summary of a run log."""
     sc = metrics["scenario"]
     lines = [
@@ -79,8 +176,12 @@ def report(log: RunLog, metrics: dict[str, Any]) -> str:
         f"             {sc['leader']} leads; robot law {sc['law']}; subject {sc['subject']}",
         "versions     " + ", ".join(f"{k} {v}" for k, v in metrics["versions"].items()),
     ]
-    t = log.signals["signals/object/velocity"][0]
-    lines.append(f"samples      {t.size} over {t[-1]:.3f} s of sim_time")
+    if isinstance(log, ScannedRun):
+        n, t_last = log.rows, log.last_time_s
+    else:
+        t = log.signals["signals/object/velocity"][0]
+        n, t_last = t.size, float(t[-1])
+    lines.append(f"samples      {n} over {t_last:.3f} s of sim_time")
     if "fault" in metrics:
         lines.append(f"FAULT        {metrics['fault']}")
     lines.append("")
@@ -102,34 +203,3 @@ def report(log: RunLog, metrics: dict[str, Any]) -> str:
     lines.append("")
     lines += [f"{k:34s} {_fmt(v, '.6g')}" for k, v in metrics["summary"].items()]
     return "\n".join(lines)
-
-
-def write_csv(log: RunLog, path: Path) -> int:
-    """Export every signal as one CSV column (``time_s`` first); returns the number of rows.
-
-    Column names are entity paths without ``signals/`` (``object/velocity``), 6-axis series get
-    an axis suffix (``force/sensor/fx``); values in SI units.
-    """
-    sig = log.signals
-    t = sig["signals/object/velocity"][0]
-    header, cols = ["time_s"], [t]
-    axes = ("fx", "fy", "fz", "tx", "ty", "tz")
-    for entity in (e for e in ch.SIGNALS if e in sig):
-        te, v = sig[entity]
-        if te.size != t.size:
-            raise InputFileError(str(log.path), f"{entity} has {te.size} samples, not {t.size}")
-        name = entity.removeprefix("signals/")
-        if v.ndim == 1:
-            header.append(name)
-            cols.append(v)
-        else:
-            header += [f"{name}/{axes[j] if v.shape[1] == 6 else j}" for j in range(v.shape[1])]
-            cols += [v[:, j] for j in range(v.shape[1])]
-    table = np.column_stack(cols)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(table.tolist())
-    tmp.replace(path)
-    return int(table.shape[0])

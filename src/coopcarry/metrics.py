@@ -38,36 +38,124 @@ def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if x.size else math.nan
 
 
-def summary_errors(
-    *, object_x_m: np.ndarray, object_v_mps: np.ndarray, ref_x_m: np.ndarray, ref_v_mps: np.ndarray
-) -> dict[str, float]:
-    """``velocity_rmse_mps`` and ``position_rmse_m`` over all samples."""
-    return {
-        "velocity_rmse_mps": rms(object_v_mps - ref_v_mps),
-        "position_rmse_m": rms(object_x_m - ref_x_m),
-    }
+class MetricsAccumulator:
+    """The metrics of one run, accumulated block by block (memory flat in run length).
 
+    Feed the record in time order with :meth:`add`; :meth:`result` gives
+    ``{"summary": ..., "movements": [...]}``.  Sums, maxima and counts are accumulated per block
+    for the summary and for each movement's window; the object's time, position and velocity are
+    kept (24 bytes per sample) for the onset and offset detection and the fitted-profile error of
+    each movement, which need the whole window.  The same blocks give the same numbers to the
+    last bit, so a run and ``coopcarry inspect`` (which replays the log in the run's blocks)
+    agree exactly.
 
-def movement_metrics(
-    *,
-    time_s: np.ndarray,
-    object_x_m: np.ndarray,
-    object_v_mps: np.ndarray,
-    ref_v_mps: np.ndarray,
-    human_force_n: np.ndarray,
-    plan: MovementPlan,
-) -> list[dict[str, Any]]:
-    """Per-movement metrics (see the module docstring), one dict per planned movement."""
-    out: list[dict[str, Any]] = []
-    mvs = plan.movements
-    dt = float(time_s[1] - time_s[0]) if time_s.size > 1 else math.nan
-    for j, mv in enumerate(mvs):
-        t_lo = mv.start_time_s
-        t_hi = mvs[j + 1].start_time_s if j + 1 < len(mvs) else float(time_s[-1]) + dt
-        # Search a little before the planned start too: a partner may move early.
-        t_search = mvs[j - 1].end_time_s if j > 0 else 0.0
-        win = (time_s >= t_lo) & (time_s < t_hi)
-        search = (time_s >= max(t_search, t_lo - 0.5)) & (time_s < t_hi)
+    Args:
+        plan: The leader's intended plan (the movement windows).
+        expected_samples: How many samples will be added, if known: the kept samples then go
+            into arrays of that size, filled in place (no copies when the result is made).
+    """
+
+    def __init__(self, plan: MovementPlan, *, expected_samples: int | None = None) -> None:
+        self.plan = plan
+        cap = int(expected_samples or 0)
+        self._store = np.empty((3, cap)) if cap else None
+        mvs = plan.movements
+        self._lo = [mv.start_time_s for mv in mvs]
+        self._hi = [
+            mvs[j + 1].start_time_s if j + 1 < len(mvs) else math.inf for j in range(len(mvs))
+        ]
+        self._sign = [1.0 if mv.amplitude_m >= 0 else -1.0 for mv in mvs]
+        k = len(mvs)
+        self._n = [0] * k
+        self._sq_err_v = [0.0] * k
+        self._work = [0.0] * k
+        self._peak_f = [0.0] * k
+        self._peak_v = [-math.inf] * k
+        self._sum_sq_v = 0.0
+        self._sum_sq_x = 0.0
+        self._peak_force = 0.0
+        self._count = 0
+        self._t: list[np.ndarray] = []
+        self._x: list[np.ndarray] = []
+        self._v: list[np.ndarray] = []
+
+    def add(
+        self,
+        *,
+        time_s: np.ndarray,
+        object_x_m: np.ndarray,
+        object_v_mps: np.ndarray,
+        ref_x_m: np.ndarray,
+        ref_v_mps: np.ndarray,
+        human_force_n: np.ndarray,
+    ) -> None:
+        """Add the next block of samples (equal-length arrays, SI units, time-ordered)."""
+        n = time_s.size
+        if n == 0:
+            return
+        ev = object_v_mps - ref_v_mps
+        ex = object_x_m - ref_x_m
+        self._sum_sq_v += float(np.dot(ev, ev))
+        self._sum_sq_x += float(np.dot(ex, ex))
+        self._peak_force = max(self._peak_force, float(np.max(np.abs(human_force_n))))
+        self._count += n
+        for j, (lo, hi) in enumerate(zip(self._lo, self._hi, strict=True)):
+            a, b = np.searchsorted(time_s, [lo, hi], side="left")
+            if b <= a:
+                continue
+            v = object_v_mps[a:b]
+            e = ev[a:b]
+            f = human_force_n[a:b]
+            self._n[j] += int(b - a)
+            self._sq_err_v[j] += float(np.dot(e, e))
+            self._work[j] += float(np.dot(f, v))
+            self._peak_f[j] = max(self._peak_f[j], float(np.max(np.abs(f))))
+            self._peak_v[j] = max(self._peak_v[j], float(np.max(self._sign[j] * v)))
+        start = self._count - n
+        if self._store is not None and start + n <= self._store.shape[1]:
+            self._store[0, start : start + n] = time_s
+            self._store[1, start : start + n] = object_x_m
+            self._store[2, start : start + n] = object_v_mps
+        else:
+            if self._store is not None:  # more samples than announced: fall back to blocks
+                self._t, self._x, self._v = ([self._store[k, :start].copy()] for k in range(3))
+                self._store = None
+            self._t.append(np.array(time_s, dtype=float))
+            self._x.append(np.array(object_x_m, dtype=float))
+            self._v.append(np.array(object_v_mps, dtype=float))
+
+    def result(self) -> dict[str, Any]:
+        """``{"summary": ..., "movements": [...]}`` of everything added so far."""
+        count = self._count
+        if self._store is not None:
+            time_s, x, v = (self._store[k, :count] for k in range(3))
+        else:
+            time_s = np.concatenate(self._t) if self._t else np.zeros(0)
+            x = np.concatenate(self._x) if self._x else np.zeros(0)
+            v = np.concatenate(self._v) if self._v else np.zeros(0)
+            self._t, self._x, self._v = [time_s], [x], [v]
+        summary: dict[str, Any] = {
+            "velocity_rmse_mps": math.sqrt(self._sum_sq_v / count) if count else math.nan,
+            "position_rmse_m": math.sqrt(self._sum_sq_x / count) if count else math.nan,
+        }
+        dt = float(time_s[1] - time_s[0]) if time_s.size > 1 else math.nan
+        movements = [self._movement(j, time_s, x, v, dt) for j in range(len(self._lo))]
+        for key in (
+            "velocity_rms_error_intended",
+            "velocity_rms_error_fitted",
+            "peak_velocity_ratio",
+        ):
+            vals = [m[key] for m in movements if key in m]
+            summary[f"mean_{key}"] = float(np.mean(vals)) if vals else math.nan
+        summary["samples"] = int(count)
+        summary["peak_human_force_n"] = self._peak_force
+        return {"summary": summary, "movements": movements}
+
+    def _movement(
+        self, j: int, time_s: np.ndarray, x: np.ndarray, v: np.ndarray, dt: float
+    ) -> dict[str, Any]:
+        mvs = self.plan.movements
+        mv = mvs[j]
         entry: dict[str, Any] = {
             "index": j,
             "planned_start_s": mv.start_time_s,
@@ -76,42 +164,44 @@ def movement_metrics(
             "planned_peak_velocity_mps": mv.peak_velocity_mps,
         }
         peak_ref = abs(mv.peak_velocity_mps)
-        if not win.any() or peak_ref == 0.0:
-            out.append(entry)
-            continue
-        v_win = object_v_mps[win]
-        entry["velocity_rms_error_intended"] = rms(v_win - ref_v_mps[win]) / peak_ref
-        sign = 1.0 if mv.amplitude_m >= 0 else -1.0
-        idx = np.flatnonzero(search)
-        signed_peak = float(np.max(sign * v_win))
-        moving = sign * object_v_mps[idx] > SPEED_FRACTION * max(signed_peak, 0.0)
+        n = self._n[j]
+        if n == 0 or peak_ref == 0.0:
+            return entry
+        entry["velocity_rms_error_intended"] = math.sqrt(self._sq_err_v[j] / n) / peak_ref
+        sign = self._sign[j]
+        signed_peak = self._peak_v[j]
         entry["peak_velocity_ratio"] = signed_peak / peak_ref
-        entry["human_work_j"] = float(np.sum(human_force_n[win] * v_win) * dt)
-        entry["peak_human_force_n"] = float(np.max(np.abs(human_force_n[win])))
-        if signed_peak > 0.0 and moving.any():
-            i_on, i_off = (
-                int(idx[np.argmax(moving)]),
-                int(idx[len(moving) - 1 - np.argmax(moving[::-1])]),
+        entry["human_work_j"] = self._work[j] * dt
+        entry["peak_human_force_n"] = self._peak_f[j]
+        # Search a little before the planned start too: a partner may move early.
+        t_search = mvs[j - 1].end_time_s if j > 0 else 0.0
+        a, b = np.searchsorted(time_s, [max(t_search, mv.start_time_s - 0.5), self._hi[j]])
+        moving = sign * v[a:b] > SPEED_FRACTION * max(signed_peak, 0.0)
+        if not (signed_peak > 0.0 and moving.any()):
+            return entry
+        i_on = a + int(np.argmax(moving))
+        i_off = a + len(moving) - 1 - int(np.argmax(moving[::-1]))
+        t_on, t_off = float(time_s[i_on]), float(time_s[i_off])
+        # Extrapolate threshold crossings to the start/end of a minimum-jerk profile.
+        duration = (t_off - t_on) / (1.0 - 2.0 * TAU_AT_FRACTION)
+        onset = t_on - TAU_AT_FRACTION * duration
+        last = time_s.size - 1
+        i0 = int(np.clip(np.searchsorted(time_s, onset), 0, last))
+        i1 = int(np.clip(np.searchsorted(time_s, onset + duration), 0, last))
+        amplitude = float(x[i1] - x[i0])
+        entry.update(
+            onset_s=onset, offset_s=onset + duration, duration_s=duration, amplitude_m=amplitude
+        )
+        if duration > 0 and amplitude != 0.0:
+            f0 = int(np.searchsorted(time_s, onset, side="left"))
+            f1 = int(np.searchsorted(time_s, onset + duration, side="right"))
+            tf = time_s[f0:f1]
+            _, v_fit, _ = minimum_jerk(
+                tf, start_m=0.0, end_m=amplitude, duration_s=duration, t0_s=onset
             )
-            t_on, t_off = float(time_s[i_on]), float(time_s[i_off])
-            # Extrapolate threshold crossings to the start/end of a minimum-jerk profile.
-            duration = (t_off - t_on) / (1.0 - 2.0 * TAU_AT_FRACTION)
-            onset = t_on - TAU_AT_FRACTION * duration
-            i0 = int(np.clip(np.searchsorted(time_s, onset), 0, time_s.size - 1))
-            i1 = int(np.clip(np.searchsorted(time_s, onset + duration), 0, time_s.size - 1))
-            amplitude = float(object_x_m[i1] - object_x_m[i0])
-            entry.update(
-                onset_s=onset, offset_s=onset + duration, duration_s=duration, amplitude_m=amplitude
-            )
-            if duration > 0 and amplitude != 0.0:
-                fit = (time_s >= onset) & (time_s <= onset + duration)
-                _, v_fit, _ = minimum_jerk(
-                    time_s[fit], start_m=0.0, end_m=amplitude, duration_s=duration, t0_s=onset
-                )
-                peak_fit = 1.875 * abs(amplitude) / duration
-                entry["velocity_rms_error_fitted"] = rms(object_v_mps[fit] - v_fit) / peak_fit
-        out.append(entry)
-    return out
+            peak_fit = 1.875 * abs(amplitude) / duration
+            entry["velocity_rms_error_fitted"] = rms(v[f0:f1] - v_fit) / peak_fit
+        return entry
 
 
 def compute_metrics(
@@ -123,25 +213,28 @@ def compute_metrics(
     ref_v_mps: np.ndarray,
     human_force_n: np.ndarray,
     plan: MovementPlan,
+    block: int | None = None,
 ) -> dict[str, Any]:
-    """``{"summary": ..., "movements": [...]}`` for one run (arrays of equal length, SI units)."""
-    summary: dict[str, Any] = summary_errors(
-        object_x_m=object_x_m, object_v_mps=object_v_mps, ref_x_m=ref_x_m, ref_v_mps=ref_v_mps
-    )
-    movements = movement_metrics(
-        time_s=time_s,
-        object_x_m=object_x_m,
-        object_v_mps=object_v_mps,
-        ref_v_mps=ref_v_mps,
-        human_force_n=human_force_n,
-        plan=plan,
-    )
-    for key in ("velocity_rms_error_intended", "velocity_rms_error_fitted", "peak_velocity_ratio"):
-        vals = [m[key] for m in movements if key in m]
-        summary[f"mean_{key}"] = float(np.mean(vals)) if vals else math.nan
-    summary["samples"] = int(time_s.size)
-    summary["peak_human_force_n"] = float(np.max(np.abs(human_force_n))) if time_s.size else 0.0
-    return {"summary": summary, "movements": movements}
+    """``{"summary": ..., "movements": [...]}`` for whole arrays (equal length, SI units).
+
+    Args:
+        block: Feed the accumulator in blocks of this many samples (a run's ``log.chunk_steps``,
+            to reproduce its numbers to the last bit); ``None``: one block.
+    """
+    n = time_s.size
+    acc = MetricsAccumulator(plan, expected_samples=n)
+    step = n if not block else int(block)
+    for a in range(0, max(n, 1), max(step, 1)):
+        sl = slice(a, a + step)
+        acc.add(
+            time_s=time_s[sl],
+            object_x_m=object_x_m[sl],
+            object_v_mps=object_v_mps[sl],
+            ref_x_m=ref_x_m[sl],
+            ref_v_mps=ref_v_mps[sl],
+            human_force_n=human_force_n[sl],
+        )
+    return acc.result()
 
 
 METRICS_SCHEMA = "coopcarry.metrics/1"

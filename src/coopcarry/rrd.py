@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,8 +20,14 @@ from . import channels as ch
 from .errors import InputFileError
 
 
-def _chunks(path: Path, *, require_footer: bool = True) -> list[Any]:
-    """All chunks of an .rrd, or :class:`InputFileError` for a missing/corrupt/truncated file."""
+def _chunks(path: Path, *, require_footer: bool = True) -> Iterator[Any]:
+    """The chunks of an .rrd one by one, in file order.
+
+    Raises:
+        InputFileError: Missing, corrupt or truncated file (before the first chunk is yielded
+            for a missing file or a truncated one, whose missing footer the reader reports when
+            it opens the file).
+    """
     if not path.is_file():
         raise InputFileError(str(path), "file not found")
     from rerun.chunk import RrdReader
@@ -28,7 +35,7 @@ def _chunks(path: Path, *, require_footer: bool = True) -> list[Any]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            chunks = list(RrdReader(str(path)).stream())
+            stream = iter(RrdReader(str(path)).stream())
         except (RuntimeError, ValueError, OSError) as exc:
             reason = str(exc).split(": ", 1)[-1].splitlines()[0]
             raise InputFileError(str(path), f"not a readable .rrd file ({reason})") from None
@@ -36,7 +43,15 @@ def _chunks(path: Path, *, require_footer: bool = True) -> list[Any]:
         raise InputFileError(
             str(path), "truncated .rrd file (no footer: the writer did not finish)"
         )
-    return chunks
+    while True:
+        try:
+            chunk = next(stream)
+        except StopIteration:
+            return
+        except (RuntimeError, ValueError, OSError) as exc:
+            reason = str(exc).split(": ", 1)[-1].splitlines()[0]
+            raise InputFileError(str(path), f"not a readable .rrd file ({reason})") from None
+        yield chunk
 
 
 @dataclass
@@ -68,8 +83,43 @@ class RunLog:
         return json.loads(text) if text else None
 
 
+def _decode(
+    chunk: Any,
+    props: dict[str, dict[str, Any]],
+    events: list[tuple[float, str, str]],
+) -> tuple[str, np.ndarray, np.ndarray] | None:
+    """Properties and events go into ``props``/``events``; a signal chunk is returned."""
+    entity = chunk.entity_path.lstrip("/")
+    rb = chunk.to_record_batch()
+    names = rb.schema.names
+    if entity.startswith("__properties/"):
+        prop = entity.split("/", 1)[1]
+        for row in rb.to_pylist():
+            for k, v in row.items():
+                if not k.startswith("rerun."):
+                    props.setdefault(prop, {})[k] = (
+                        v[0] if isinstance(v, list) and len(v) == 1 else v
+                    )
+        return None
+    if ch.TIMELINE not in names:
+        return None
+    t = ch.seconds(rb.column(ch.TIMELINE).cast("int64").to_numpy())
+    if entity == ch.EVENTS and "TextLog:text" in names:
+        texts = [x[0] for x in rb.column("TextLog:text").to_pylist()]
+        levels = [x[0] if x else "" for x in rb.column("TextLog:level").to_pylist()]
+        events += list(zip(t.tolist(), levels, texts, strict=True))
+        return None
+    if not entity.startswith("signals/") or "Scalars:scalars" not in names:
+        return None
+    col = rb.column("Scalars:scalars")
+    flat = col.flatten().to_numpy(zero_copy_only=False)
+    width = flat.size // max(len(col), 1)
+    vals = flat.reshape(len(col), width) if width > 1 else flat
+    return entity, t, vals
+
+
 def read_run(path: str | Path, *, require_footer: bool = True) -> RunLog:
-    """Read a coopcarry run log.
+    """Read a coopcarry run log (every signal in memory: see :func:`scan_run` for long logs).
 
     Args:
         path: The ``.rrd`` file.
@@ -84,33 +134,9 @@ def read_run(path: str | Path, *, require_footer: bool = True) -> RunLog:
     props: dict[str, dict[str, Any]] = {}
     events: list[tuple[float, str, str]] = []
     for chunk in _chunks(p, require_footer=require_footer):
-        entity = chunk.entity_path.lstrip("/")
-        rb = chunk.to_record_batch()
-        names = rb.schema.names
-        if entity.startswith("__properties/"):
-            prop = entity.split("/", 1)[1]
-            for row in rb.to_pylist():
-                for k, v in row.items():
-                    if not k.startswith("rerun."):
-                        props.setdefault(prop, {})[k] = (
-                            v[0] if isinstance(v, list) and len(v) == 1 else v
-                        )
-            continue
-        if ch.TIMELINE not in names:
-            continue
-        t = ch.seconds(rb.column(ch.TIMELINE).cast("int64").to_numpy())
-        if entity == ch.EVENTS and "TextLog:text" in names:
-            texts = [x[0] for x in rb.column("TextLog:text").to_pylist()]
-            levels = [x[0] if x else "" for x in rb.column("TextLog:level").to_pylist()]
-            events += list(zip(t.tolist(), levels, texts, strict=True))
-            continue
-        if not entity.startswith("signals/") or "Scalars:scalars" not in names:
-            continue
-        col = rb.column("Scalars:scalars")
-        flat = col.flatten().to_numpy(zero_copy_only=False)
-        width = flat.size // max(len(col), 1)
-        vals = flat.reshape(len(col), width) if width > 1 else flat
-        parts.setdefault(entity, []).append((t, vals))
+        sig = _decode(chunk, props, events)
+        if sig is not None:
+            parts.setdefault(sig[0], []).append((sig[1], sig[2]))
     if "scenario" not in props or "toml" not in props["scenario"]:
         raise InputFileError(str(p), "not a coopcarry run log (no 'scenario' recording property)")
     signals = {}
@@ -123,6 +149,110 @@ def read_run(path: str | Path, *, require_footer: bool = True) -> RunLog:
     if missing:
         raise InputFileError(str(p), f"coopcarry log without signal {missing[0]!r}")
     return RunLog(p, signals, props, sorted(events))
+
+
+@dataclass
+class ScannedRun:
+    """What :func:`scan_run` gathered besides the rows it handed out.
+
+    Attributes:
+        path: The file.
+        properties: ``name -> {field: value}`` of the recording properties.
+        events: ``(time_s, level, text)`` entries of ``events``, time-sorted.
+        entities: The ``signals/...`` entities found, in :data:`channels.SIGNALS` order.
+        rows: Rows handed out.
+        last_time_s: Time of the last row [s] (NaN without rows).
+    """
+
+    path: Path
+    properties: dict[str, dict[str, Any]]
+    events: list[tuple[float, str, str]]
+    entities: list[str]
+    rows: int
+    last_time_s: float
+
+    @property
+    def scenario_toml(self) -> str:
+        """The resolved scenario the run was made from (TOML text)."""
+        return str(self.properties["scenario"]["toml"])
+
+    @property
+    def recorded_metrics(self) -> dict[str, Any] | None:
+        """The metrics stored at the end of the run, or ``None`` for a run that faulted."""
+        text = self.properties.get("metrics", {}).get("json")
+        return json.loads(text) if text else None
+
+
+RowSink = Callable[[np.ndarray, dict[str, np.ndarray], dict[str, dict[str, Any]]], None]
+"""``(time_s, {entity: values}, properties)`` of the next rows, all entities aligned on time;
+``properties`` holds the recording properties read so far (the scenario comes first)."""
+
+
+def scan_run(path: str | Path, on_rows: RowSink, *, require_footer: bool = True) -> ScannedRun:
+    """Stream a run log: hand its signals to ``on_rows`` block by block, aligned on time.
+
+    Memory stays flat in the log's length: chunks are read one at a time and rows are handed out
+    as soon as every signal entity has them (the writer sends all entities of a block together).
+
+    Raises:
+        InputFileError: As :func:`read_run`; also for entities whose time stamps disagree.
+    """
+    p = Path(path)
+    props: dict[str, dict[str, Any]] = {}
+    events: list[tuple[float, str, str]] = []
+    queues: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+    state = {"rows": 0, "last": float("nan")}
+
+    def expected() -> set[str] | None:
+        """Every entity the run logs (from its ``run`` property), once that is known."""
+        leader = props.get("run", {}).get("leader")
+        return None if leader is None else set(ch.signals_for(human_leads=leader == "human"))
+
+    def emit(final: bool) -> None:
+        want = expected()
+        if not final and (want is None or not want <= set(queues)):
+            return  # wait until every entity of the block has arrived
+        if not queues:
+            return
+        if any(not q for q in queues.values()):
+            if final and any(queues.values()):
+                raise InputFileError(str(p), "signals have different lengths (incomplete log?)")
+            return
+        while all(queues.values()):
+            n = min(q[0][0].size for q in queues.values())
+            t_ref = None
+            out: dict[str, np.ndarray] = {}
+            for entity, q in queues.items():
+                t, v = q[0]
+                if t_ref is None:
+                    t_ref = t[:n]
+                elif not np.array_equal(t[:n], t_ref):
+                    raise InputFileError(str(p), f"{entity}: time stamps differ from the others")
+                out[entity] = v[:n]
+                if t.size == n:
+                    q.pop(0)
+                else:
+                    q[0] = (t[n:], v[n:])
+            assert t_ref is not None
+            on_rows(t_ref, out, props)
+            state["rows"] += n
+            state["last"] = float(t_ref[-1])
+
+    for chunk in _chunks(p, require_footer=require_footer):
+        sig = _decode(chunk, props, events)
+        if sig is None:
+            continue
+        entity, t, v = sig
+        queues.setdefault(entity, []).append((t, v))
+        emit(final=False)
+    emit(final=True)
+    if "scenario" not in props or "toml" not in props["scenario"]:
+        raise InputFileError(str(p), "not a coopcarry run log (no 'scenario' recording property)")
+    missing = [e for e in ch.CONTRACT_SIGNALS if e not in queues]
+    if missing:
+        raise InputFileError(str(p), f"coopcarry log without signal {missing[0]!r}")
+    entities = [e for e in ch.SIGNALS if e in queues]
+    return ScannedRun(p, props, sorted(events), entities, int(state["rows"]), state["last"])
 
 
 def read_signals(path: str | Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:

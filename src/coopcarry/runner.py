@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .assembly import RunInfo, assemble
-from .metrics import compute_metrics, metrics_document
+from .metrics import MetricsAccumulator, metrics_document
 from .scenario import LoadedScenario
 
 
@@ -75,7 +75,7 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
         ScenarioError, SceneError: The scenario cannot be built (nothing is written then).
     """
     from .recording import Recorder
-    from .simulation import Simulation
+    from .simulation import Simulation, metrics_sink
 
     t0 = time.perf_counter()
     parts = assemble(loaded)  # may raise before anything is written
@@ -106,9 +106,10 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
     recorder.property(
         "run", control_period_s=info.control_period_s, leader=info.leader, law=info.law
     )
+    acc = MetricsAccumulator(parts.plan, expected_samples=parts.nstep)
     t_sim = time.perf_counter()
     try:
-        result = Simulation(parts).run([recorder.send])
+        result = Simulation(parts).run([recorder.send, metrics_sink(acc)])
     finally:
         sim_wall = time.perf_counter() - t_sim
     recorder.events(result.events)
@@ -125,16 +126,7 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
             recorder.live,
             recorder.live_complete,
         )
-    c = result.columns
-    body = compute_metrics(
-        time_s=c["time_s"],
-        object_x_m=c["object_x_m"],
-        object_v_mps=c["object_v_mps"],
-        ref_x_m=c["ref_x_m"],
-        ref_v_mps=c["ref_v_mps"],
-        human_force_n=c["human_force_true_n"],
-        plan=parts.plan,
-    )
+    body = acc.result()
     metrics = metrics_document(
         name=info.name,
         scenario_sha256=info.sha256,

@@ -31,7 +31,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import ScenarioError
-from .impedance import BUILTIN_LAWS, law_entry, registered_laws
+from .impedance import BUILTIN_LAWS, broken_law, law_entry, registered_laws
 
 _CONFIG = ConfigDict(
     extra="forbid", frozen=True, strict=True, allow_inf_nan=False, validate_default=True
@@ -428,6 +428,12 @@ def validate(data: Mapping[str, Any], *, source: str = "<scenario>") -> Scenario
     tables = {k: imp.pop(k) for k in list(imp) if k not in _IMPEDANCE_FIXED}
     laws = registered_laws()
     for name in tables:
+        if name not in laws and broken_law(name) is not None:
+            raise ScenarioError(
+                source,
+                f"robot.impedance.{name}",
+                f"plug-in law installed but failed to load ({broken_law(name)})",
+            )
         if name not in laws:
             valid = ", ".join(sorted([*_IMPEDANCE_FIXED, *laws]))
             raise ScenarioError(
@@ -440,6 +446,12 @@ def validate(data: Mapping[str, Any], *, source: str = "<scenario>") -> Scenario
     except ValidationError as exc:
         _raise_first(source, exc, Scenario)
     imp_spec = sc.robot.impedance
+    if imp_spec.law not in laws and broken_law(imp_spec.law) is not None:
+        raise ScenarioError(
+            source,
+            "robot.impedance.law",
+            f"plug-in law installed but failed to load ({broken_law(imp_spec.law)})",
+        )
     if imp_spec.law not in laws:
         raise ScenarioError(
             source,
@@ -624,6 +636,15 @@ class LoadedScenario:
         if self.overrides:
             head += f"; --set {' '.join(self.overrides)}"
         return head + ")\n" + to_toml(self.scenario)
+
+
+def as_loaded(scenario: LoadedScenario | Scenario) -> LoadedScenario:
+    """A :class:`LoadedScenario` of a scenario object (one built in Python has no file)."""
+    if isinstance(scenario, LoadedScenario):
+        return scenario
+    if isinstance(scenario, Scenario):
+        return LoadedScenario(scenario, None)
+    raise TypeError(f"expected a Scenario or LoadedScenario, got {type(scenario).__name__}")
 
 
 def load(

@@ -32,7 +32,8 @@ import numpy as np
 from . import channels as ch
 from .assembly import RunParts, assemble
 from .errors import RunFault
-from .scenario import LoadedScenario, Scenario
+from .metrics import MetricsAccumulator
+from .scenario import as_loaded
 from .scene import warned_names, warning_count
 
 BlockSink = Callable[[np.ndarray], None]
@@ -62,8 +63,6 @@ class RunResult:
         nrows: Rows recorded (all ticks, or the ticks before a fault).
         events: ``(time_s, level, text)`` events (onsets, rests, limits, faults).
         fault: The fault that stopped the run, if any.
-        columns: ``time_s``, ``object_x_m``, ``object_v_mps``, ``ref_x_m``, ``ref_v_mps`` and
-            ``human_force_true_n`` of every recorded row (what the metrics read).
         record: The whole record, shape ``(nrows, channels.NCHAN)``, when the run was asked to
             keep it (tests, figures); ``None`` otherwise.
     """
@@ -71,7 +70,6 @@ class RunResult:
     nrows: int
     events: list[tuple[float, str, str]]
     fault: RunFault | None
-    columns: dict[str, np.ndarray]
     record: np.ndarray | None = None
     subject: Any = None
     dt_s: float = 0.0
@@ -110,9 +108,11 @@ class Simulation:
         u = np.asarray(sensor.axis_site)
         u0, u1, u2 = sensor.axis_site
         bias, alpha = sensor.bias_n, sensor.alpha
+        no_lowpass = alpha == 1.0  # the reading itself, not f + 1.0 (f_meas - f), which rounds
         m_comp = sensor.handle_mass_compensation_kg
         m_handle = sce.handle_mass_kg
         step = mujoco.mj_step
+        qacc_at, force_at = qacc.item, act_force.item
         tick = role.tick
         half_dt = 0.5 * dt
         warn0 = warning_count(d)
@@ -123,9 +123,6 @@ class Simulation:
         a_cmd = 0.0
         fault: RunFault | None = None
         kept: list[np.ndarray] = []
-        cols: dict[str, list[np.ndarray]] = {
-            k: [] for k in ("object_x_m", "object_v_mps", "human_force_true_n")
-        }
         limits = _LimitEpisodes(sce.rail_range_m, sce.motor_force_limit_n)
         nrows = 0
         for i0 in range(0, n, chunk):
@@ -142,21 +139,20 @@ class Simulation:
                 for j in range(i1 - i0):
                     t = t_list[j]
                     # ---- sense --------------------------------------------------------------
-                    x_obj = float(qpos[rq])
-                    v_obj = float(qvel[rv])
-                    x_hand = float(qpos[aq])
-                    v_hand = float(qvel[av])
-                    f_lp += alpha * (f_meas - f_lp)
+                    q = qpos.tolist()  # one call for the whole state: plain floats
+                    qd = qvel.tolist()
+                    x_obj, x_hand, v_obj, v_hand = q[rq], q[aq], qd[rv], qd[av]
+                    f_lp = f_meas if no_lowpass else f_lp + alpha * (f_meas - f_lp)
                     f_h = -f_lp + m_comp * a_cmd
                     # ---- role: robot set-point and muscle force ----------------------------
                     x_cmd, v_cmd, a_cmd, f_m = tick(j, t, x_obj, v_obj, x_hand, v_hand, f_h)
-                    # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that.
-                    if not abs(x_cmd) + abs(v_cmd) + abs(f_m) < 1e9:  # also catches NaN
-                        raise FloatingPointError("non-finite or huge motor set-point or force")
-                    if abs(x_obj) > 10.0 or abs(x_hand) > 10.0:  # far beyond the rail
-                        raise FloatingPointError(
-                            "the simulation diverged (carriage or hand > 10 m)"
-                        )
+                    # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that, and
+                    # when the state has left the rail far behind.  One comparison (NaN fails it).
+                    if not (
+                        x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18
+                        and x_obj * x_obj + x_hand * x_hand < 100.0
+                    ):
+                        raise FloatingPointError(_guard_message(x_cmd, v_cmd, f_m))
                     # ---- actuate and step -------------------------------------------------------
                     ctrlv[mc] = x_cmd
                     ctrlv[mc + 1] = v_cmd
@@ -169,8 +165,8 @@ class Simulation:
                     sds.append(s)
                     f_meas = u0 * s[fa] + u1 * s[fa + 1] + u2 * s[fa + 2] + bias + noise_ax[j]
                     rows.append(
-                        (x_obj, v_obj, float(qacc[rv]), float(act_force[ma]), x_cmd, v_cmd,
-                         f_h, x_hand, v_hand, f_m)
+                        (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
+                         v_hand, f_m)
                     )  # fmt: skip
             except (ArithmeticError, ValueError) as exc:
                 # Rows before this tick are complete; the tick itself is not recorded.
@@ -203,19 +199,12 @@ class Simulation:
                 for sink in sinks:
                     sink(block)
                 limits.add(block)
-                cols["object_x_m"].append(block[:, ch.OBJ_X].copy())
-                cols["object_v_mps"].append(block[:, ch.OBJ_V].copy())
-                cols["human_force_true_n"].append(block[:, ch.F_HUMAN_TRUE].copy())
                 if keep_record:
                     kept.append(block)
                 nrows += block.shape[0]
             if fault is not None:
                 break
 
-        columns = {k: np.concatenate(v) if v else np.zeros(0) for k, v in cols.items()}
-        time_s = np.arange(nrows) * dt
-        columns["time_s"] = ch.seconds(ch.time_ns(time_s))  # exactly the times in run.rrd
-        columns["ref_x_m"], columns["ref_v_mps"], _ = plan.evaluate(time_s)
         events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m") for t_e, kind, x_e in role.events()]
         events += limits.events
         if fault is not None:
@@ -223,18 +212,44 @@ class Simulation:
         record = np.concatenate(kept) if keep_record and kept else None
         if keep_record and record is None:
             record = np.zeros((0, ch.NCHAN))
-        return RunResult(nrows, events, fault, columns, record, p.subject, dt)
+        return RunResult(nrows, events, fault, record, p.subject, dt)
+
+
+def metrics_sink(acc: MetricsAccumulator) -> BlockSink:
+    """A sink that feeds each block of the record to a metrics accumulator."""
+
+    def add(block: np.ndarray) -> None:
+        # Contiguous columns, as a log read back gives them: BLAS sums a strided column in
+        # another order, which would move the last bit.
+        col = np.ascontiguousarray
+        acc.add(
+            time_s=ch.seconds(ch.time_ns(block[:, ch.T])),  # exactly the times stored in run.rrd
+            object_x_m=col(block[:, ch.OBJ_X]),
+            object_v_mps=col(block[:, ch.OBJ_V]),
+            ref_x_m=col(block[:, ch.REF_X]),
+            ref_v_mps=col(block[:, ch.REF_V]),
+            human_force_n=col(block[:, ch.F_HUMAN_TRUE]),
+        )
+
+    return add
 
 
 def simulate(
-    scenario: LoadedScenario | Scenario,
-    *,
-    keep_record: bool = True,
-    sinks: Sequence[BlockSink] = (),
+    scenario: Any, *, keep_record: bool = True, sinks: Sequence[BlockSink] = ()
 ) -> RunResult:
-    """Assemble and run a scenario in memory (no run folder): for tests, figures and studies."""
-    loaded = scenario if isinstance(scenario, LoadedScenario) else LoadedScenario(scenario, None)
-    return Simulation(assemble(loaded)).run(sinks, keep_record=keep_record)
+    """Assemble and run a scenario in memory (no run folder): for tests, figures and studies.
+
+    Args:
+        scenario: A :class:`~coopcarry.scenario.LoadedScenario` or a resolved
+            :class:`~coopcarry.scenario.Scenario`.
+    """
+    return Simulation(assemble(as_loaded(scenario))).run(sinks, keep_record=keep_record)
+
+
+def _guard_message(x_cmd: float, v_cmd: float, f_m: float) -> str:
+    if not x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18:
+        return "non-finite or huge motor set-point or force"
+    return "the simulation diverged (carriage or hand beyond 10 m)"
 
 
 def _check(block: np.ndarray, d: mujoco.MjData, warn0: int) -> RunFault | None:

@@ -1,0 +1,130 @@
+"""The per-tick record: what run.rrd holds of it, and the sensor timing it documents.
+
+* The log read back equals the record kept in memory, signal by signal, bit for bit (the two come
+  from two runs of the same scenario and seed, which are bit-identical).
+* The controller acts on the F/T reading of the previous tick (README "Time base"): pinned to
+  the tick against the true grip force, with the handle's inertia, the compensation and the bias.
+"""
+
+import mujoco
+import numpy as np
+import pytest
+
+import coopcarry
+from coopcarry import channels as ch
+from coopcarry.assembly import assemble
+from coopcarry.rrd import read_signals
+from coopcarry.scene import resolve_model_path
+from coopcarry.simulation import Simulation, simulate
+
+#: Sensor effects off: the controller's force is the raw axial reading, one tick late.
+QUIET = {
+    "sensor.force_noise_n": 0.0,
+    "sensor.lowpass_hz": 0.0,
+    "sensor.force_bias_n": 0.0,
+    "sensor.handle_mass_compensation_kg": 0.0,
+}
+#: Rounding allowed where an identity holds exactly in real numbers but the test has to undo a
+#: sum (the truth adds m a, which the estimate subtracts again) [N].
+ROUNDING_N = 1e-13
+
+
+@pytest.fixture(scope="module", params=["exp2_proposed", "exp1_follower"])
+def pair(request, tmp_path_factory):
+    """The in-memory record and the log of one scenario (bundled duration and seed)."""
+    loaded = coopcarry.load_scenario(request.param)
+    record = simulate(loaded, keep_record=True).record
+    r = coopcarry.run(loaded, out=tmp_path_factory.mktemp("rec") / request.param)
+    assert r.ok, r.fault
+    return loaded, record, read_signals(r.rrd_path)
+
+
+def test_the_log_holds_every_signal_of_the_record_exactly(pair):
+    loaded, rec, sig = pair
+    human_leads = loaded.scenario.plan.leader == "human"
+    expected = ch.signals_for(human_leads=human_leads)
+    assert rec.shape == (round(loaded.scenario.duration_s * 1000) + 1, ch.NCHAN)
+    assert set(sig) == set(expected)  # every signals/... entity logged, and no other
+    t_rec = ch.seconds(ch.time_ns(rec[:, ch.T]))
+    for entity, (col, n) in expected.items():
+        t, v = sig[entity]
+        want = rec[:, col] if n == 1 else rec[:, col : col + n]
+        assert np.array_equal(t, t_rec), entity
+        assert v.shape == want.shape, entity
+        assert np.array_equal(v, want, equal_nan=True), entity
+
+
+def _run(overrides):
+    """Simulate exp2_proposed in memory; also the admittance's commanded acceleration per tick.
+
+    ``a_cmd`` is not a record column; it is taken from the role's per-block output.
+    """
+    parts = assemble(coopcarry.load_scenario("exp2_proposed", overrides=overrides))
+    a_cmd: list[np.ndarray] = []
+    end_block = parts.role.end_block
+
+    def capture():
+        cols = end_block()
+        a_cmd.append(cols["command_acceleration"])
+        return cols
+
+    parts.role.end_block = capture
+    result = Simulation(parts).run(keep_record=True)
+    assert result.fault is None
+    return result.record, np.concatenate(a_cmd), parts.scene.handle_mass_kg
+
+
+@pytest.fixture(scope="module")
+def quiet():
+    return _run(QUIET)
+
+
+def test_handle_mass_is_the_models_handle_subtree(quiet):
+    _, _, m_handle = quiet
+    model = mujoco.MjModel.from_xml_path(str(resolve_model_path("carry.xml")))
+    handle = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "handle")
+    assert m_handle == float(model.body_subtreemass[handle]) == 0.3
+
+
+def _estimate_from_truth(rec, m_handle):
+    """``-F_x`` of each tick from the logged truth: the grip force minus the handle's inertia."""
+    return rec[:, ch.F_HUMAN_TRUE] - m_handle * rec[:, ch.OBJ_A]
+
+
+def test_controller_uses_the_reading_of_the_previous_tick(quiet):
+    rec, _, m_handle = quiet
+    f_h, est = rec[:, ch.F_HUMAN], _estimate_from_truth(rec, m_handle)
+    assert f_h[0] == 0.0  # the reading of the initial state: the carriage at rest, no force
+    # Exactly, to the last bit: force/human[i+1] == force/human_true[i] - m_handle a_obj[i],
+    # written as the sum the log's truth was computed with (-F_x + m a), so no rounding enters.
+    assert np.array_equal(f_h[1:] + m_handle * rec[:-1, ch.OBJ_A], rec[:-1, ch.F_HUMAN_TRUE])
+    # ft_site is world-aligned: the controller's force is the logged fx of the sensor, negated.
+    assert np.array_equal(f_h[1:], -rec[:-1, ch.FT0])
+    # Not the current reading (no delay) and not two ticks old: those miss by far more.
+    assert np.max(np.abs(f_h - est)) > 1e-3
+    assert np.max(np.abs(f_h[2:] - est[:-2])) > 1e-3
+
+
+def test_compensation_adds_the_handle_inertia_with_the_previous_commanded_acceleration():
+    rec, a_cmd, m_handle = _run({**QUIET, "sensor.handle_mass_compensation_kg": 0.3})
+    assert a_cmd.shape == (rec.shape[0],) and np.max(np.abs(a_cmd)) > 0.1
+    est = _estimate_from_truth(rec, m_handle)
+    resid = rec[1:, ch.F_HUMAN] - (est[:-1] + 0.3 * a_cmd[:-1])
+    assert np.max(np.abs(resid)) <= ROUNDING_N
+    # What was captured is the commanded acceleration: the slope of the velocity set-point
+    # (both at the end of the tick's period), up to the jumps at onsets and rests.
+    err = np.gradient(rec[:, ch.CMD_V], 1e-3) - a_cmd
+    assert np.sqrt(np.mean(err**2)) < 0.02 * np.sqrt(np.mean(a_cmd**2))
+
+
+def test_bias_shifts_the_first_reading_by_exactly_minus_the_bias(quiet):
+    rec0, _, m_handle = quiet
+    rec, _, _ = _run({**QUIET, "sensor.force_bias_n": 2.0})
+    # Tick 0 acts on the reading of the initial state, which carries the bias (no noise sample
+    # yet); both runs start from the same state.
+    assert rec[0, ch.F_HUMAN] - rec0[0, ch.F_HUMAN] == -2.0
+    # Every tick: the measured wrench holds the bias along the motion axis, the controller's
+    # estimate its negative one tick later; the true grip force knows nothing of it.
+    est = _estimate_from_truth(rec, m_handle)
+    assert np.max(np.abs(rec[:, ch.FT0] - (2.0 - est))) <= ROUNDING_N
+    assert np.max(np.abs(rec[1:, ch.F_HUMAN] - (est[:-1] - 2.0))) <= ROUNDING_N
