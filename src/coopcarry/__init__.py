@@ -15,13 +15,7 @@ The API names are imported on first use, so ``coopcarry --help`` and ``validate`
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
 from typing import TYPE_CHECKING, Any
-
-try:
-    __version__ = version("coopcarry")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.2.0+src"
 
 if TYPE_CHECKING:
     from .api import RunResult as RunResult
@@ -37,7 +31,19 @@ _LAZY = {
 }
 
 
+def _version() -> str:
+    # importlib.metadata costs ~35 ms: read it only when asked (not for --help or validate).
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("coopcarry")
+    except PackageNotFoundError:  # running from a source tree without installation
+        return "0.2.0+src"
+
+
 def __getattr__(name: str) -> Any:
+    if name == "__version__":
+        return _version()
     if name in _LAZY:
         import importlib
 
@@ -46,4 +52,4 @@ def __getattr__(name: str) -> Any:
 
 
 def __dir__() -> list[str]:
-    return sorted([*globals(), *_LAZY])
+    return sorted([*globals(), *_LAZY, "__version__"])

@@ -8,7 +8,10 @@ that does not apply to the run (e.g. the robot's impedance while the robot leads
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # numpy is imported where it is used: the CLI's parser needs none of it
+    import numpy as np
 
 # Column indices of the per-tick record.
 T = 0  # simulation time [s] (the time base)
@@ -106,9 +109,13 @@ def time_ns(time_s: np.ndarray) -> np.ndarray:
     Metrics are computed on ``time_ns(t) * 1e-9`` both when a run ends and when ``coopcarry
     inspect`` recomputes them from a log, so the two agree to the last bit.
     """
+    import numpy as np
+
     return np.round(np.asarray(time_s, dtype=float) * 1e9).astype(np.int64)
 
 
 def seconds(t_ns: np.ndarray) -> np.ndarray:
     """Integer nanoseconds to seconds (float64)."""
+    import numpy as np
+
     return np.asarray(t_ns, dtype=np.int64) * 1e-9

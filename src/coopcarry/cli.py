@@ -84,10 +84,11 @@ def _cmd_show(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from .scenario import read_toml
+    import tomllib  # not the scenario schema: a listing needs only the descriptions
 
     for name, path in bundled_scenarios().items():
-        desc = read_toml(path).get("description", "")
+        with open(path, "rb") as fh:
+            desc = tomllib.load(fh).get("description", "")
         mark = " (default)" if name == DEFAULT_SCENARIO else ""
         print(f"{name}{mark}: {desc}")
     return EXIT_OK

@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import argparse
 import itertools
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from numpy.typing import NDArray
+if TYPE_CHECKING:  # numpy is imported by the commands: building the CLI's parser needs none
+    import numpy as np
+    from numpy.typing import NDArray
 
 from .errors import ScenarioError
 
@@ -103,6 +104,8 @@ def _check_options(args: argparse.Namespace) -> None:
 
 def _true_onsets(truth: dict[str, NDArray[np.float64]], starts: list[int]) -> list[int | None]:
     """First sample of each segment where the logged damping leaves its segment-start value."""
+    import numpy as np
+
     c = truth["damping_nspm"]
     bounds = [*starts, c.size]
     out: list[int | None] = []
@@ -154,6 +157,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
 
 def _run_samples(args, records, identify_samples, write_csv) -> None:  # type: ignore[no-untyped-def]
+    import numpy as np
+
     cols: dict[str, list[NDArray[np.generic]]] = {}
     for i, rec in enumerate(records):
         res = identify_samples(
@@ -203,6 +208,8 @@ def _run_samples(args, records, identify_samples, write_csv) -> None:  # type: i
 
 
 def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-untyped-def]
+    import numpy as np
+
     from .identification.segmentation import segment_movements
 
     ens = est.fit.ensemble

@@ -273,10 +273,11 @@ class LogSpec(_Model):
     """``[log]``: how the run is written to ``run.rrd``."""
 
     chunk_steps: int = Field(
-        1000,
+        10000,
         ge=1,
         le=1_000_000,
-        description="ticks per chunk sent to Rerun (a fault keeps everything up to it)",
+        description="ticks per block: the loop's block and one chunk per signal in the log "
+        "(a fault keeps every tick before it)",
     )
     world_rate_hz: float = _f(50.0, "Hz", "rate of the 3D poses under world/", gt=0.0, le=1000.0)
 

@@ -22,6 +22,7 @@ after a MuJoCo warning; the record up to the fault reaches the sinks.
 
 from __future__ import annotations
 
+import gc
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -83,7 +84,21 @@ class Simulation:
         self.parts = parts
 
     def run(self, sinks: Sequence[BlockSink] = (), *, keep_record: bool = False) -> RunResult:
-        """Run to the end or to a fault, handing every block of the record to ``sinks``."""
+        """Run to the end or to a fault, handing every block of the record to ``sinks``.
+
+        Python's cyclic garbage collector is paused while the loop runs: the loop makes no
+        reference cycles, and with a block of per-tick rows alive every collection would walk
+        them (measured: 1.5 us per tick at 10 000-tick blocks).  It is restored afterwards.
+        """
+        was_enabled = gc.isenabled()
+        gc.disable()
+        try:
+            return self._run(sinks, keep_record=keep_record)
+        finally:
+            if was_enabled:
+                gc.enable()
+
+    def _run(self, sinks: Sequence[BlockSink], *, keep_record: bool) -> RunResult:
         p = self.parts
         sce, role, sensor, plan = p.scene, p.role, p.sensor, p.plan
         m, d = sce.model, sce.data
@@ -103,8 +118,7 @@ class Simulation:
         sd, act_force = d.sensordata, d.actuator_force
         rq, rv, aq, av = sce.rail_qpos, sce.rail_qvel, sce.arm_qpos, sce.arm_qvel
         mc, mu, ma = sce.motor_ctrl, sce.muscle_ctrl, sce.motor_actuator
-        fa = sce.ft_force_adr
-        ft_cols = [*range(fa, fa + 3), *range(sce.ft_torque_adr, sce.ft_torque_adr + 3)]
+        fa, ta = sce.ft_force_adr, sce.ft_torque_adr
         u = np.asarray(sensor.axis_site)
         u0, u1, u2 = sensor.axis_site
         bias, alpha = sensor.bias_n, sensor.alpha
@@ -133,7 +147,6 @@ class Simulation:
             t_block = np.arange(i0, i1) * dt
             t_list = t_block.tolist()
             rows: list[tuple[float, ...]] = []
-            sds: list[list[float]] = []
             j = 0
             try:
                 for j in range(i1 - i0):
@@ -162,11 +175,11 @@ class Simulation:
                         raise FloatingPointError(f"MuJoCo reset the simulation ({warned_names(d)})")
                     # ---- record: row i is the state at t with its sensor data -------------------
                     s = sd.tolist()
-                    sds.append(s)
-                    f_meas = u0 * s[fa] + u1 * s[fa + 1] + u2 * s[fa + 2] + bias + noise_ax[j]
+                    fx, fy, fz = s[fa], s[fa + 1], s[fa + 2]
+                    f_meas = u0 * fx + u1 * fy + u2 * fz + bias + noise_ax[j]
                     rows.append(
                         (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
-                         v_hand, f_m)
+                         v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2])
                     )  # fmt: skip
             except (ArithmeticError, ValueError) as exc:
                 # Rows before this tick are complete; the tick itself is not recorded.
@@ -175,11 +188,12 @@ class Simulation:
             block = np.full((nb, ch.NCHAN), np.nan)
             if nb:
                 block[:, ch.T] = t_block[:nb]
-                block[:, _LOOP] = np.array(rows)
+                loop = np.array(rows)
+                block[:, _LOOP] = loop[:, : len(_LOOP)]
                 x_ref, v_ref, _ = plan.evaluate(t_block[:nb])
                 block[:, ch.REF_X] = x_ref
                 block[:, ch.REF_V] = v_ref
-                wrench = np.array(sds)[:, ft_cols]
+                wrench = loop[:, len(_LOOP) :]  # the true F/T reading: 3 forces, 3 torques
                 block[:, ch.FT0 : ch.FT0 + 6] = sensor.measure(wrench, noise6[:nb])
                 # Exact: the force of the grip on the handle, from the true reading and inertia.
                 block[:, ch.F_HUMAN_TRUE] = -(wrench[:, :3] @ u) + m_handle * block[:, ch.OBJ_A]

@@ -1,7 +1,10 @@
 """Logs that explain themselves: inspect from the .rrd alone, blueprint, 3D scene, live stream."""
 
+import contextlib
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -110,18 +113,28 @@ def _rerun() -> str:
 
 
 def _start_receiver(port: int, save: Path) -> subprocess.Popen:
+    # Its own process group: the `rerun` entry point runs the viewer binary as a child, which a
+    # signal to the entry point alone would leave running after the test.
     proc = subprocess.Popen(
         [_rerun(), "--bind", "127.0.0.1", "--port", str(port), "--save", str(save)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,
     )
     url = f"rerun+http://127.0.0.1:{port}/proxy"
     for _ in range(300):
         if viewer_listening(url):
             return proc
         time.sleep(0.05)
-    proc.kill()
+    _stop(proc, signal.SIGKILL)
     pytest.fail("headless receiver did not start")
+
+
+def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> None:
+    """Signal the receiver's whole process group and wait for it."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, sig)
+    proc.wait(timeout=30)
 
 
 def test_connect_without_a_viewer_adds_no_live_sink(tmp_path):
@@ -149,8 +162,7 @@ def test_loopback_receiver_gets_every_sample(tmp_path):
         assert "no viewer" not in res.stderr
     finally:
         time.sleep(0.5)
-        proc.terminate()
-        proc.wait(timeout=30)
+        _stop(proc)
     ours = read_run(tmp_path / "r" / "run.rrd")
     theirs = read_run(copy, require_footer=False)  # the receiver's copy has no footer
     for entity, (t, v) in ours.signals.items():
@@ -179,11 +191,10 @@ def test_viewer_going_away_mid_run_leaves_a_whole_log(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**__import__("os").environ, "PYTHONPATH": str(Path(__file__).parents[2] / "src")},
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).parents[2] / "src")},
     )
     time.sleep(1.0)
-    proc.kill()  # the viewer dies while the run streams
-    proc.wait(timeout=30)
+    _stop(proc, signal.SIGKILL)  # the viewer dies while the run streams
     _, stderr = run.communicate(timeout=300)
     assert run.returncode == 0, stderr
     log = read_run(out / "run.rrd")  # footer present: the file is whole
