@@ -69,11 +69,20 @@ class Admittance:
             Damping [N s/m] and stiffness [N/m] at ``t_s``: the values in force at the period's
             start (what the log shows for this tick).
         """
+        h, x, v = self.dt_s, self.x_m, self.v_mps
+        c0, k0 = law(t_s, x, v, force_n)
+        c1, k1 = law(t_s + 0.5 * h, x, v, force_n)
+        c2, k2 = law(t_s + h, x, v, force_n)
+        self.integrate(force_n, c0, k0, c1, k1, c2, k2)
+        return c0, k0
+
+    def integrate(
+        self, f: float, c0: float, k0: float, c1: float, k1: float, c2: float, k2: float
+    ) -> None:
+        """One RK4 period with the damping [N s/m] and stiffness [N/m] of its three stage times
+        (start, middle, end) given; a constant impedance passes the same values three times."""
         h = self.dt_s
-        x, v, m, f = self.x_m, self.v_mps, self.mass_kg, force_n
-        c0, k0 = law(t_s, x, v, f)
-        c1, k1 = law(t_s + 0.5 * h, x, v, f)
-        c2, k2 = law(t_s + h, x, v, f)
+        x, v, m = self.x_m, self.v_mps, self.mass_kg
         if m > 0.0:
             # y = (x, v):  x' = v,  v' = (f - c v - k x) / m
             a1 = (f - c0 * v - k0 * x) / m
@@ -86,7 +95,7 @@ class Admittance:
             self.x_m = x + h / 6.0 * (v + 2.0 * vb + 2.0 * vc + vd)
             self.v_mps = v + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
             self.a_mps2 = (f - c2 * self.v_mps - k2 * self.x_m) / m
-            return c0, k0
+            return
         # First-order form: x' = (f - k x) / c
         d1 = (f - k0 * x) / c0
         d2 = (f - k1 * (x + 0.5 * h * d1)) / c1
@@ -96,4 +105,3 @@ class Admittance:
         v_new = (f - k2 * self.x_m) / c2
         self.a_mps2 = (v_new - v) / h
         self.v_mps = v_new
-        return c0, k0

@@ -17,7 +17,7 @@ import enum
 from dataclasses import dataclass
 
 from .admittance import Admittance
-from .impedance import ImpedanceLaw, uses_rest_state
+from .impedance import ConstantLaw, ImpedanceLaw, uses_rest_state
 
 
 class ControllerState(enum.IntEnum):
@@ -102,9 +102,16 @@ class FollowerController:
         self._use_v = r.mode in ("velocity", "either", "both")
         self._need_both = r.mode == "both"
         self._move_law = law.damping_stiffness
-        self._rest_law = (rest if uses_rest_state(law) else law).damping_stiffness
+        rest_law = rest if uses_rest_state(law) else law
+        self._rest_law = rest_law.damping_stiffness
         c, k = self._rest_law(0.0, 0.0, 0.0, 0.0)
         self.damping_nspm, self.stiffness_npm = c, k
+        # Constant impedances (the rest state; the constant law in every state) skip the law
+        # calls of the RK4 stages: the same arithmetic with the same values, about 0.7 us less.
+        self._rest_const = (c, k) if isinstance(rest_law, ConstantLaw) else None
+        self._move_const = (
+            law.damping_stiffness(0.0, 0.0, 0.0, 0.0) if isinstance(law, ConstantLaw) else None
+        )
         self.events: list[tuple[float, str, float]] = []
 
     def _onset(self, force_n: float) -> bool:
@@ -138,12 +145,16 @@ class FollowerController:
                 self.state = _REST
                 adm.rebase(adm.position_m)
                 self.events.append((t_s, "rest", adm.position_m))
-        if self.state == _MOVE:
-            law = self._move_law
-            t_law = t_s - self.onset_time_s
+        const = self._move_const if self.state == _MOVE else self._rest_const
+        if const is not None:
+            c, k = const
+            adm.integrate(force_n, c, k, c, k, c, k)
+            self.damping_nspm, self.stiffness_npm = c, k
+        elif self.state == _MOVE:
+            # The values in force at t_s (the first RK4 stage): logged with the tick at t_s.
+            self.damping_nspm, self.stiffness_npm = adm.step(
+                force_n, self._move_law, t_s - self.onset_time_s
+            )
         else:
-            law = self._rest_law
-            t_law = 0.0
-        # The values in force at t_s (the step's first RK4 stage): logged with the tick at t_s.
-        self.damping_nspm, self.stiffness_npm = adm.step(force_n, law, t_law)
+            self.damping_nspm, self.stiffness_npm = adm.step(force_n, self._rest_law, 0.0)
         return adm.origin_m + adm.x_m, adm.v_mps, adm.a_mps2

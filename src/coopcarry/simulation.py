@@ -303,6 +303,9 @@ class _LimitEpisodes:
             "rail limit": (x <= self.lo + 1e-3) | (x >= self.hi - 1e-3),
         }
         for what, mask in masks.items():
+            if not mask.any():  # the usual block: nothing near a limit
+                self.prev[what] = False
+                continue
             before = np.concatenate([[self.prev[what]], mask[:-1]])
             for j in np.flatnonzero(mask & ~before):
                 self.events.append((float(block[j, ch.T]), "WARN", f"{what} reached"))
