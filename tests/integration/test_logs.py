@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from coopcarry import channels as ch
 from coopcarry.recording import Recorder, viewer_listening
 from coopcarry.rrd import read_run
 
@@ -48,11 +49,26 @@ def test_csv_export_holds_every_signal(run_dir, tmp_path):
     header = out.read_text().splitlines()[0].split(",")
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     log = read_run(run_dir / "run.rrd")
-    t, v = log.signals["signals/object/velocity"]
-    assert data.shape[0] == t.size and header[0] == "time_s"
-    assert np.array_equal(data[:, header.index("object/velocity")], v)
+    t, _ = log.signals["signals/object/velocity"]
+    assert data.shape == (t.size, len(header)) and header[0] == "time_s"
+    assert np.array_equal(data[:, 0], t)
+    # Every logged signal, every axis, exactly (repr of a float64 reads back to the same bits).
+    expected = ["time_s"]
+    for entity in (e for e in ch.SIGNALS if e in log.signals):
+        name = entity.removeprefix("signals/")
+        _, v = log.signals[entity]
+        if v.ndim == 1:
+            expected.append(name)
+            assert np.array_equal(data[:, header.index(name)], v, equal_nan=True), name
+        else:
+            for j, axis in enumerate(("fx", "fy", "fz", "tx", "ty", "tz")):
+                expected.append(f"{name}/{axis}")
+                col = data[:, header.index(f"{name}/{axis}")]
+                assert np.array_equal(col, v[:, j], equal_nan=True), (name, axis)
+    assert header == expected
     assert "force/sensor/fx" in header and "human/equilibrium_position" in header
     assert "human/truth/damping" not in header  # the robot follows here: no arm ground truth
+    assert not out.with_name(out.name + ".tmp").exists()
 
 
 def test_blueprint_3d_scene_properties_and_events_are_in_the_file(run_dir):

@@ -128,3 +128,21 @@ def test_bias_shifts_the_first_reading_by_exactly_minus_the_bias(quiet):
     est = _estimate_from_truth(rec, m_handle)
     assert np.max(np.abs(rec[:, ch.FT0] - (2.0 - est))) <= ROUNDING_N
     assert np.max(np.abs(rec[1:, ch.F_HUMAN] - (est[:-1] - 2.0))) <= ROUNDING_N
+
+
+def test_logged_set_points_are_what_the_motor_servo_acted_on(pair):
+    """motor_force = kp (x_cmd - x) + kv (v_cmd - v) on every unsaturated tick.
+
+    The motor is MuJoCo's pid actuator; its force comes from MuJoCo, the set-points and the state
+    from the record: logging a set-point from the wrong column, or a row from another tick, breaks
+    the identity.
+    """
+    loaded, rec, _ = pair
+    parts = assemble(loaded)
+    kp, kv = parts.scene.motor_kp_npm, parts.scene.motor_kv_nspm
+    servo = kp * (rec[:, ch.CMD_X] - rec[:, ch.OBJ_X]) + kv * (rec[:, ch.CMD_V] - rec[:, ch.OBJ_V])
+    f = rec[:, ch.MOTOR_F]
+    free = np.abs(f) < 0.999 * parts.scene.motor_force_limit_n
+    assert free.mean() > 0.99
+    assert np.max(np.abs(f[free] - servo[free])) <= 1e-9 * max(1.0, np.max(np.abs(f)))
+    assert np.max(np.abs(rec[:, ch.CMD_X] - rec[:, ch.OBJ_X])) > 1e-7  # not one column twice

@@ -100,3 +100,20 @@ def test_bad_arguments():
         Admittance(mass_kg=-1.0, dt_s=1e-3)
     with pytest.raises(ValueError):
         Admittance(mass_kg=1.0, dt_s=0.0)
+
+
+@pytest.mark.parametrize("mass_kg", [1.0, 0.0])
+def test_commanded_acceleration_is_the_model_at_the_end_of_the_period(mass_kg):
+    """a = (f - c v - k x) / m at the period's end (m > 0); the velocity's slope for m = 0."""
+    law = ScheduleLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
+    adm = Admittance(mass_kg=mass_kg, dt_s=1e-3)
+    for i in range(300):
+        v_before = adm.v_mps
+        adm.step(2.0, law.damping_stiffness, i * 1e-3)
+        c, k = law.damping_stiffness((i + 1) * 1e-3, 0.0, 0.0, 0.0)
+        if mass_kg > 0:
+            expected = (2.0 - c * adm.v_mps - k * adm.x_m) / mass_kg
+            assert adm.a_mps2 == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        else:
+            assert adm.a_mps2 == pytest.approx((adm.v_mps - v_before) / 1e-3, rel=1e-12)
+    assert adm.a_mps2 != 0.0

@@ -92,3 +92,21 @@ def test_random_subjects_are_seeded_and_in_range():
     for key, (lo, hi) in RANDOM_RANGES.items():
         assert lo <= getattr(a, key) <= hi
     assert make_subject("s3", np.random.default_rng(0), {"hand_mass_kg": 1.0}).hand_mass_kg == 1.0
+
+
+def test_leader_saturates_both_ways():
+    """The muscle force is clipped at +max and at -max (a pull and a push)."""
+    s = BUNDLED["s1"]
+    for sign in (1.0, -1.0):
+        n = 500
+        arm = LeaderArm(
+            subject=s,
+            x_eq_m=np.full(n, sign * 1.0),  # 1 m from the hand: k x is far beyond max_force_n
+            v_eq_mps=np.zeros(n),
+            f_ff_n=np.zeros(n),
+            noise_n=np.zeros(n),
+            dt_s=DT,
+        )
+        forces = np.array([arm.step(i, 0.0, 0.0) for i in range(n)])
+        assert forces[-1] == sign * s.max_force_n
+        assert np.all(np.abs(forces) <= s.max_force_n)
