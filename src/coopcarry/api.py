@@ -26,7 +26,7 @@ from .errors import ScenarioError
 from .scenario import LoadedScenario, as_loaded, from_data, load, read_toml
 
 Overrides = Mapping[str, Any] | Sequence[str] | None
-"""``{"dotted.key": value}`` or ``["dotted.key=TOML_VALUE", ...]`` (the CLI's ``--set``)."""
+"""``{"dotted.key": value}`` (Python values) or ``["dotted.key=TOML_VALUE", ...]`` (``--set``)."""
 
 
 def resolve_scenario_path(name_or_path: str | Path | None) -> Path:
@@ -47,22 +47,6 @@ def resolve_scenario_path(name_or_path: str | Path | None) -> Path:
     raise ScenarioError(
         text, "", f"no such file or bundled scenario (bundled: {', '.join(bundled)})"
     )
-
-
-def _override_strings(overrides: Overrides) -> list[str]:
-    if overrides is None:
-        return []
-    if isinstance(overrides, Mapping):
-        import tomli_w
-
-        out = []
-        for key, value in overrides.items():
-            text = tomli_w.dumps({"v": value}).strip()  # "v = <TOML value>"
-            out.append(f"{key}={text.split('=', 1)[1].strip()}")
-        return out
-    if isinstance(overrides, str):
-        raise TypeError("overrides: pass a mapping or a list of 'KEY=VALUE' strings, not a str")
-    return [str(o) for o in overrides]
 
 
 def load_scenario(
@@ -86,17 +70,20 @@ def load_scenario(
     Raises:
         ScenarioError: One line ``SOURCE: key.path: rule``.
     """
-    ovr = _override_strings(overrides)
     if scenario is not None and not isinstance(scenario, str | Path | Mapping):
         loaded = as_loaded(scenario)  # a Scenario or LoadedScenario object
-        if not ovr and seed is None:
+        if not overrides and seed is None:
             return loaded
-        return from_data(loaded.scenario.as_dict(), overrides=ovr, seed=seed)
+        # Keep where it came from: relative MJCF paths resolve next to its file.
+        again = from_data(
+            loaded.scenario.as_dict(), path=loaded.path, overrides=overrides, seed=seed
+        )
+        return LoadedScenario(again.scenario, loaded.path, (*loaded.overrides, *again.overrides))
     if isinstance(scenario, Mapping):
-        return from_data(scenario, overrides=ovr, seed=seed)
+        return from_data(scenario, overrides=overrides, seed=seed)
     path = resolve_scenario_path(scenario)
-    if ovr or seed is not None:
-        return from_data(read_toml(path), path=path, overrides=ovr, seed=seed)
+    if overrides or seed is not None:
+        return from_data(read_toml(path), path=path, overrides=overrides, seed=seed)
     return load(path)
 
 

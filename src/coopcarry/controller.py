@@ -108,9 +108,10 @@ class FollowerController:
         self.damping_nspm, self.stiffness_npm = c, k
         # Constant impedances (the rest state; the constant law in every state) skip the law
         # calls of the RK4 stages: the same arithmetic with the same values, about 0.7 us less.
-        self._rest_const = (c, k) if isinstance(rest_law, ConstantLaw) else None
+        # Exactly ConstantLaw: a subclass may make its values depend on the state.
+        self._rest_const = (c, k) if type(rest_law) is ConstantLaw else None
         self._move_const = (
-            law.damping_stiffness(0.0, 0.0, 0.0, 0.0) if isinstance(law, ConstantLaw) else None
+            law.damping_stiffness(0.0, 0.0, 0.0, 0.0) if type(law) is ConstantLaw else None
         )
         self.events: list[tuple[float, str, float]] = []
 

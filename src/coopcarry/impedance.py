@@ -70,6 +70,11 @@ def uses_rest_state(law: object) -> bool:
     return bool(getattr(law, "uses_rest_state", True))
 
 
+def _init_values(obj: Any) -> tuple[Any, ...]:
+    """The constructor arguments of a law dataclass, in order (for pickling)."""
+    return tuple(getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init)
+
+
 def exponential_decay(t_s: ArrayLike, tau_s: float) -> NDArray[np.float64]:
     """``e^(-t/tau)`` for ``t >= 0`` and 1 before: the shape of the proposed model [-]."""
     t = np.asarray(t_s, dtype=float)
@@ -99,7 +104,7 @@ class ConstantLaw:
         stiffness_npm: Stiffness [N/m].
     """
 
-    damping_nspm: Annotated[float, Field(ge=0.0, description="damping [P: 16]")] = 16.0
+    damping_nspm: Annotated[float, Field(gt=0.0, description="damping [P: 16]")] = 16.0
     stiffness_npm: Annotated[float, Field(ge=0.0, description="stiffness [P: 0]")] = 0.0
     uses_rest_state: typing.ClassVar[bool] = False
 
@@ -113,7 +118,13 @@ class ConstantLaw:
             o = ones(np.shape(t_s))
             return c * o, k * o
 
-        object.__setattr__(self, "damping_stiffness", fast)
+        # Only on the class itself: a subclass's own damping_stiffness must not be shadowed.
+        if type(self).damping_stiffness is ConstantLaw.damping_stiffness:
+            object.__setattr__(self, "damping_stiffness", fast)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # Rebuilt from its fields (the fast closure is not picklable; __post_init__ remakes it).
+        return type(self), _init_values(self)
 
     def damping_stiffness(
         self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray
@@ -204,7 +215,12 @@ class ScheduleLaw:
                     return ci + dc * e, ki + dk * e
                 return general(t_s)
 
-            object.__setattr__(self, "damping_stiffness", fast)
+            if type(self).damping_stiffness is ScheduleLaw.damping_stiffness:
+                object.__setattr__(self, "damping_stiffness", fast)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # Rebuilt from its fields (the fast closure is not picklable; __post_init__ remakes it).
+        return type(self), _init_values(self)
 
     def damping_stiffness(
         self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray
@@ -323,11 +339,30 @@ def params_model(
                 "sub-table is validated against it)"
             )
         default = defaults.pop(pname, p.default)
-        fields[pname] = (hints[pname], ... if default is inspect.Parameter.empty else default)
+        fields[pname] = (
+            _lists_for_tuples(hints[pname]),
+            ... if default is inspect.Parameter.empty else default,
+        )
     if defaults:
         raise TypeError(f"law {name!r}: defaults for unknown parameters {sorted(defaults)}")
     model = create_model(f"{cls.__name__}Params_{name}", __config__=_PARAMS_CONFIG, **fields)
     return typing.cast(type[BaseModel], model)
+
+
+def _lists_for_tuples(annotation: Any) -> Any:
+    """``tuple[X, ...]`` (possibly inside ``Annotated``) accepting the list TOML gives, as a tuple.
+
+    The parameter models are strict, and strict pydantic takes only tuples for a tuple field.
+    """
+    origin = typing.get_origin(annotation)
+    if origin is Annotated:
+        inner, *meta = typing.get_args(annotation)
+        return Annotated[(_lists_for_tuples(inner), *meta)]
+    args = typing.get_args(annotation)
+    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
+        item = args[0]
+        return Annotated[Sequence[item], AfterValidator(tuple)]  # type: ignore[valid-type]
+    return annotation
 
 
 _REGISTRY: dict[str, LawEntry] = {}

@@ -132,6 +132,8 @@ def _feed(state: dict[str, Any], *, final: bool) -> None:
     """Feed whole run blocks (``log.chunk_steps`` rows) of the pending rows to the metrics."""
     block = int(state["run"].chunk_steps)
     pending: list[tuple[np.ndarray, dict[str, np.ndarray]]] = state["block"]
+    if not pending:  # the last block was whole (rows a multiple of the block size)
+        return
     n = sum(p[0].size for p in pending)
     if n < block and not final:
         return

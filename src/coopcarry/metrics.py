@@ -38,6 +38,13 @@ def rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.square(x)))) if x.size else math.nan
 
 
+def _nanmax(a: float, b: float) -> float:
+    """The larger of two values, NaN if either is (as ``np.max`` over the whole array)."""
+    if a != a or b != b:
+        return math.nan
+    return a if a >= b else b
+
+
 class MetricsAccumulator:
     """The metrics of one run, accumulated block by block (memory flat in run length).
 
@@ -97,7 +104,7 @@ class MetricsAccumulator:
         ex = object_x_m - ref_x_m
         self._sum_sq_v += float(np.dot(ev, ev))
         self._sum_sq_x += float(np.dot(ex, ex))
-        self._peak_force = max(self._peak_force, float(np.max(np.abs(human_force_n))))
+        self._peak_force = _nanmax(self._peak_force, float(np.max(np.abs(human_force_n))))
         self._count += n
         for j, (lo, hi) in enumerate(zip(self._lo, self._hi, strict=True)):
             a, b = np.searchsorted(time_s, [lo, hi], side="left")
@@ -109,8 +116,8 @@ class MetricsAccumulator:
             self._n[j] += int(b - a)
             self._sq_err_v[j] += float(np.dot(e, e))
             self._work[j] += float(np.dot(f, v))
-            self._peak_f[j] = max(self._peak_f[j], float(np.max(np.abs(f))))
-            self._peak_v[j] = max(self._peak_v[j], float(np.max(self._sign[j] * v)))
+            self._peak_f[j] = _nanmax(self._peak_f[j], float(np.max(np.abs(f))))
+            self._peak_v[j] = _nanmax(self._peak_v[j], float(np.max(self._sign[j] * v)))
         start = self._count - n
         if self._store is not None and start + n <= self._store.shape[1]:
             self._store[0, start : start + n] = time_s

@@ -255,6 +255,10 @@ class Recorder:
             columns=rr.TextLog.columns(text=[e[2] for e in events], level=[e[1] for e in events]),
         )
 
+    def flush(self) -> None:
+        """Write everything logged so far (blocking)."""
+        self.rec.flush(timeout_sec=60.0)
+
     def close(self, *, live_timeout_s: float = 2.0) -> None:
         """Flush and finalise the file (footer included, so ``rerun rrd verify`` accepts it).
 

@@ -237,6 +237,8 @@ def scan_run(path: str | Path, on_rows: RowSink, *, require_footer: bool = True)
             on_rows(t_ref, out, props)
             state["rows"] += n
             state["last"] = float(t_ref[-1])
+        if final and any(queues.values()):  # one entity has rows the others never got
+            raise InputFileError(str(p), "signals have different lengths (incomplete log?)")
 
     for chunk in _chunks(p, require_footer=require_footer):
         sig = _decode(chunk, props, events)

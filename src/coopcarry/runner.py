@@ -106,6 +106,9 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
     recorder.property(
         "run", control_period_s=info.control_period_s, leader=info.leader, law=info.law
     )
+    # Properties go through Rerun's batcher, signal columns straight to the sink: flush so the
+    # file starts with them (a reader then knows every entity of a block before the first one).
+    recorder.flush()
     acc = MetricsAccumulator(parts.plan, expected_samples=parts.nstep)
     t_sim = time.perf_counter()
     try:

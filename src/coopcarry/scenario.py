@@ -23,7 +23,7 @@ import copy
 import hashlib
 import re
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -299,6 +299,12 @@ class Scenario(_Model):
     sensor: SensorSpec = _table(SensorSpec)
     log: LogSpec = _table(LogSpec)
 
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # Rebuilt by validating its TOML layout: the law parameter models are made at run time
+        # (from the registry), so they cannot be pickled by reference.  Process workers need the
+        # same plug-ins registered (installed entry points).
+        return validate, (self.as_dict(),)
+
     def as_dict(self) -> dict[str, Any]:
         """Plain nested dict in TOML layout (law tables under ``robot.impedance``; no ``None``)."""
         out = self.model_dump(mode="python", exclude_none=True)
@@ -367,7 +373,7 @@ _TYPE_WORDS = {
     "dict_type": "a table",
     "model_type": "a table",
     "model_attributes_type": "a table",
-    "tuple_type": "a list",
+    "tuple_type": "a list",  # law parameters declared as tuples take TOML lists
 }
 
 
@@ -573,11 +579,50 @@ def _child(model: Any, part: str) -> Any:
     return "leaf"
 
 
-def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """Return a copy of raw scenario ``data`` with each ``KEY=VALUE`` override applied."""
+def override_pairs(
+    overrides: Sequence[str] | Mapping[str, Any] | None, *, source: str = "--set"
+) -> list[tuple[list[str], Any, str]]:
+    """``(key parts, value, text)`` of overrides given as ``--set`` strings or as a mapping.
+
+    A mapping takes Python values as they are (``{"robot.impedance.law": "constant"}``); its
+    ``text`` (for the resolved scenario's header) is ``KEY=VALUE`` with the value in TOML.
+    """
+    if overrides is None:
+        return []
+    if isinstance(overrides, str):
+        raise ScenarioError(source, overrides, "overrides are a list of KEY=VALUE or a mapping")
+    if isinstance(overrides, Mapping):
+        out = []
+        for key, value in overrides.items():
+            parts = str(key).split(".")
+            if not all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", p) for p in parts):
+                raise ScenarioError(source, str(key), "invalid key path (dotted names)")
+            out.append((parts, copy.deepcopy(value), f"{key}={_toml_text(value)}"))
+        return out
+    return [(*parse_override(str(t), source=source), str(t)) for t in overrides]
+
+
+def _toml_text(value: Any) -> str:
+    """A value as one line of TOML (inline arrays and tables), ``repr`` if TOML has none."""
+    import tomli_w
+
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_text(v)}" for k, v in value.items()) + " }"
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(_toml_text(v) for v in value) + "]"
+    try:
+        return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+    except (TypeError, ValueError):
+        return repr(value)
+
+
+def apply_overrides(
+    data: dict[str, Any], overrides: Sequence[str] | Mapping[str, Any] | None
+) -> dict[str, Any]:
+    """Return a copy of raw scenario ``data`` with each override applied (``--set`` strings
+    ``KEY=VALUE`` or a mapping of dotted keys to values); keys are checked against the schema."""
     out = copy.deepcopy(data)
-    for text in overrides:
-        parts, value = parse_override(text)
+    for parts, value, _ in override_pairs(overrides):
         node: Any = out
         model: Any = Scenario
         for i, p in enumerate(parts):
@@ -651,7 +696,7 @@ def as_loaded(scenario: LoadedScenario | Scenario) -> LoadedScenario:
 def load(
     path: str | Path,
     *,
-    overrides: list[str] | tuple[str, ...] | None = None,
+    overrides: Sequence[str] | Mapping[str, Any] | None = None,
     seed: int | None = None,
 ) -> LoadedScenario:
     """Read, override and validate a scenario file.
@@ -673,12 +718,12 @@ def from_data(
     data: Mapping[str, Any],
     *,
     path: Path | None = None,
-    overrides: list[str] | tuple[str, ...] | None = None,
+    overrides: Sequence[str] | Mapping[str, Any] | None = None,
     seed: int | None = None,
 ) -> LoadedScenario:
     """Validate raw scenario data (a parsed TOML file or a dict built in Python)."""
-    ovr = tuple(overrides or ())
-    raw = apply_overrides(dict(data), list(ovr)) if ovr else copy.deepcopy(dict(data))
+    ovr = tuple(text for _, _, text in override_pairs(overrides))
+    raw = apply_overrides(dict(data), overrides) if ovr else copy.deepcopy(dict(data))
     if seed is not None:
         if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
             raise ScenarioError("--seed", "seed", f"must be an integer >= 0, got {seed!r}")

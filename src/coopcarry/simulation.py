@@ -128,7 +128,9 @@ class Simulation:
         step = mujoco.mj_step
         qacc_at, force_at = qacc.item, act_force.item
         tick = role.tick
-        half_dt = 0.5 * dt
+        # After a tick the clock must have advanced by the whole period; a reset in any substep
+        # sets it back (a quarter of a physics step of slack for the summed increments).
+        t_next_min = dt - 0.25 * sce.timestep_s
         warn0 = warning_count(d)
 
         # The reading of the initial state (no noise sample yet); the low-pass starts settled.
@@ -163,7 +165,8 @@ class Simulation:
                     # when the state has left the rail far behind.  One comparison (NaN fails it).
                     if not (
                         x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18
-                        and x_obj * x_obj + x_hand * x_hand < 100.0
+                        and x_obj * x_obj < 100.0
+                        and x_hand * x_hand < 100.0
                     ):
                         raise FloatingPointError(_guard_message(x_cmd, v_cmd, f_m))
                     # ---- actuate and step -------------------------------------------------------
@@ -171,8 +174,10 @@ class Simulation:
                     ctrlv[mc + 1] = v_cmd
                     ctrlv[mu] = f_m
                     step(m, d, nsub)
-                    if d.time < t + half_dt:  # MuJoCo reset the state (bad qacc): stop here
+                    if d.time < t_next_min + t:  # MuJoCo reset the state (bad qacc): stop here
                         raise FloatingPointError(f"MuJoCo reset the simulation ({warned_names(d)})")
+                    if j % WARNING_CHECK_TICKS == 0 and warning_count(d) > warn0:
+                        raise _MujocoWarning(f"MuJoCo warning: {warned_names(d)}")
                     # ---- record: row i is the state at t with its sensor data -------------------
                     s = sd.tolist()
                     fx, fy, fz = s[fa], s[fa + 1], s[fa + 2]
@@ -181,6 +186,10 @@ class Simulation:
                         (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
                          v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2])
                     )  # fmt: skip
+            except _MujocoWarning as exc:
+                # Raised within WARNING_CHECK_TICKS of the warning, after this tick's step: the
+                # tick is not recorded, the rows before it are.
+                fault = RunFault(str(exc), t_list[j])
             except (ArithmeticError, ValueError) as exc:
                 # Rows before this tick are complete; the tick itself is not recorded.
                 fault = RunFault(f"{type(exc).__name__}: {exc} (unstable?)", t_list[j])
@@ -258,6 +267,15 @@ def simulate(
             :class:`~coopcarry.scenario.Scenario`.
     """
     return Simulation(assemble(as_loaded(scenario))).run(sinks, keep_record=keep_record)
+
+
+#: How often the loop looks at MuJoCo's warning counters [ticks]: a warning ends the run at most
+#: this many ticks after it was raised (reading the counters costs about 2 us).
+WARNING_CHECK_TICKS = 100
+
+
+class _MujocoWarning(Exception):
+    """MuJoCo raised a warning (the run ends: its state can no longer be trusted)."""
 
 
 def _guard_message(x_cmd: float, v_cmd: float, f_m: float) -> str:

@@ -118,7 +118,7 @@ def test_dict_overrides_equal_set_strings():
     sc = as_dict.scenario
     assert sc.robot.impedance.law == "constant" and sc.log.chunk_steps == 500 and sc.seed == 7
     assert len(sc.plan.movements) == 2
-    with pytest.raises(TypeError, match="not a str"):
+    with pytest.raises(ScenarioError, match="a list of KEY=VALUE or a mapping"):
         coopcarry.load_scenario("exp2_proposed", overrides="robot.impedance.law=constant")
 
 
@@ -333,3 +333,62 @@ def test_installed_entry_point_law_is_found_by_a_fresh_process(tmp_path):
     res = _python("-c", code, env=_env(str(tmp_path)))
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("ok ")
+
+
+def test_mapping_overrides_take_python_values_and_name_bad_ones():
+    with pytest.raises(ScenarioError, match=r"robot\.impedance\.proposed: is a table"):
+        coopcarry.load_scenario(
+            "exp2_proposed", overrides={"robot.impedance.proposed": {"tau_s": 0.2}}
+        )
+    with pytest.raises(ScenarioError, match=r"sensor\.force_noise_n: must be a number, got None"):
+        coopcarry.load_scenario("exp2_proposed", overrides={"sensor.force_noise_n": None})
+    ld = coopcarry.load_scenario(
+        "exp2_proposed", overrides={"plan.movements": [{"to_m": 0.19, "duration_s": 1.2}]}
+    )
+    # The header of the resolved TOML names the override on one line: the file stays TOML.
+    first = ld.to_toml().splitlines()[0]
+    assert first.startswith("# Resolved scenario") and "to_m = 0.19" in first
+    import tomllib
+
+    assert tomllib.loads(ld.to_toml())["plan"]["movements"][0]["to_m"] == 0.19
+
+
+def test_reseeding_a_loaded_scenario_keeps_its_folder(tmp_path):
+    """A model next to the scenario file is still found after overrides or a new seed."""
+    import shutil
+
+    from coopcarry._resources import models_dir
+
+    shutil.copy(models_dir() / "carry.xml", tmp_path / "mine.xml")
+    (tmp_path / "s.toml").write_text(
+        'name = "mine"\nduration_s = 9.5\n[scene]\nmodel = "mine.xml"\n'
+    )
+    ld = coopcarry.load_scenario(tmp_path / "s.toml")
+    again = coopcarry.load_scenario(ld, seed=3, overrides={"sensor.force_noise_n": 0.0})
+    assert again.path == ld.path and again.scenario.seed == 3
+    r = coopcarry.run(again, out=tmp_path / "run")
+    assert r.ok, r.fault
+
+
+def test_scenarios_laws_and_results_pickle():
+    """Process pools send scenarios to workers and results back."""
+    import pickle
+    from dataclasses import dataclass
+
+    from coopcarry.impedance import ConstantLaw, ScheduleLaw
+
+    ld = coopcarry.load_scenario("exp2_proposed", seed=4)
+    back = pickle.loads(pickle.dumps(ld))
+    assert back == ld and back.sha256 == ld.sha256
+    for law in (ScheduleLaw(), ScheduleLaw(shape="linear"), ConstantLaw(20.0, 1.0)):
+        copy = pickle.loads(pickle.dumps(law))
+        assert copy == law
+        assert copy.damping_stiffness(0.05, 0.0, 0.0, 0.0) == law.damping_stiffness(0.05, 0, 0, 0)
+
+    @dataclass(frozen=True)
+    class Raised(ScheduleLaw):  # a subclass's own method is not shadowed by the fast path
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+            c, k = super().damping_stiffness(t_s, x_m, v_mps, f_n)
+            return c + 100.0, k
+
+    assert Raised().damping_stiffness(10.0, 0.0, 0.0, 0.0)[0] == 116.0  # 16 + 100

@@ -13,6 +13,8 @@ import pytest
 import coopcarry
 from coopcarry import channels as ch
 from coopcarry.assembly import assemble
+from coopcarry.errors import InputFileError
+from coopcarry.inspection import inspect_log
 from coopcarry.rrd import read_signals
 from coopcarry.scene import resolve_model_path
 from coopcarry.simulation import Simulation, simulate
@@ -146,3 +148,52 @@ def test_logged_set_points_are_what_the_motor_servo_acted_on(pair):
     assert free.mean() > 0.99
     assert np.max(np.abs(f[free] - servo[free])) <= 1e-9 * max(1.0, np.max(np.abs(f)))
     assert np.max(np.abs(rec[:, ch.CMD_X] - rec[:, ch.OBJ_X])) > 1e-7  # not one column twice
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"duration_s": 5.999, "log.chunk_steps": 1000},  # 6000 rows: whole blocks only
+        {"duration_s": 5.0, "log.chunk_steps": 777},  # a partial last block
+    ],
+    ids=["whole-blocks", "partial-block"],
+)
+def test_inspect_recomputes_the_metrics_of_any_block_split(tmp_path, overrides):
+    r = coopcarry.run("exp1_follower", overrides=overrides, out=tmp_path / "r")
+    assert r.ok, r.fault
+    _, metrics = inspect_log(r.rrd_path)
+    assert metrics == r.metrics
+
+
+def test_a_log_with_rows_missing_from_one_signal_is_rejected(tmp_path):
+    """Streaming must not drop the rows that only some entities have."""
+    r = coopcarry.run("exp1_follower", overrides={"duration_s": 5.0}, out=tmp_path / "r")
+    log = tmp_path / "r" / "run.rrd"
+    # Rewrite the log with 499 extra rows on one entity (as a broken writer might leave it).
+    import rerun as rr
+    from rerun.chunk import RrdReader
+
+    bad = tmp_path / "bad.rrd"
+    rec = rr.RecordingStream("coopcarry", recording_id="bad")
+    rec.set_sinks(rr.FileSink(str(bad)))
+    vel = "signals/object/velocity"
+    # Without the "run" property the reader cannot know the entities up front and holds every
+    # row to the end: the case where only a final check sees the extra rows.
+    skip = {vel, "__properties/run"}
+    rr.send_chunks(
+        (c for c in RrdReader(str(log)).stream() if c.entity_path.lstrip("/") not in skip),
+        recording=rec,
+    )
+    # The velocity as one chunk that runs 499 rows past every other signal.
+    t_all, v_all = read_signals(log)[vel]
+    t = (np.arange(t_all.size + 499) * 1_000_000).astype("timedelta64[ns]")
+    rec.send_columns(
+        vel,
+        indexes=[rr.TimeColumn(ch.TIMELINE, duration=t)],
+        columns=rr.Scalars.columns(scalars=np.concatenate([v_all, np.zeros(499)])),
+    )
+    rec.flush()
+    rec.disconnect()
+    assert r.ok
+    with pytest.raises(InputFileError, match="different lengths"):
+        inspect_log(bad)

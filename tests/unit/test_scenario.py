@@ -226,8 +226,8 @@ def test_table_schedule_rules(tmp_path):
 
 
 def test_zero_virtual_mass_needs_damping():
-    data = {"name": "x", "robot": {"impedance": {"law": "constant", "virtual_mass_kg": 0.0,
-                                                 "constant": {"damping_nspm": 0.0}}}}  # fmt: skip
+    data = {"name": "x", "robot": {"impedance": {"law": "proposed", "virtual_mass_kg": 0.0,
+                                                 "proposed": {"c_inf_nspm": 0.0}}}}  # fmt: skip
     with pytest.raises(ScenarioError, match="damping must stay > 0"):
         validate(data)
 
