@@ -132,6 +132,7 @@ class Simulation:
         # sets it back (a quarter of a physics step of slack for the summed increments).
         t_next_min = dt - 0.25 * sce.timestep_s
         warn0 = warning_count(d)
+        warn_every = WARNING_CHECK_TICKS
 
         # The reading of the initial state (no noise sample yet); the low-pass starts settled.
         f_meas = u0 * float(sd[fa]) + u1 * float(sd[fa + 1]) + u2 * float(sd[fa + 2]) + bias
@@ -176,7 +177,7 @@ class Simulation:
                     step(m, d, nsub)
                     if d.time < t_next_min + t:  # MuJoCo reset the state (bad qacc): stop here
                         raise FloatingPointError(f"MuJoCo reset the simulation ({warned_names(d)})")
-                    if j % WARNING_CHECK_TICKS == 0 and warning_count(d) > warn0:
+                    if j % warn_every == 0 and warning_count(d) > warn0:
                         raise _MujocoWarning(f"MuJoCo warning: {warned_names(d)}")
                     # ---- record: row i is the state at t with its sensor data -------------------
                     s = sd.tolist()
@@ -270,8 +271,10 @@ def simulate(
 
 
 #: How often the loop looks at MuJoCo's warning counters [ticks]: a warning ends the run at most
-#: this many ticks after it was raised (reading the counters costs about 2 us).
-WARNING_CHECK_TICKS = 100
+#: this many ticks after it was raised.  Reading the counters costs about 80 us (the bindings
+#: build every counter object), 0.08 us per tick at this interval; the warnings that corrupt the
+#: state (bad qpos, qvel, qacc) make MuJoCo reset it, which the loop sees on the tick itself.
+WARNING_CHECK_TICKS = 1000
 
 
 class _MujocoWarning(Exception):
