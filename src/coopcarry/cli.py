@@ -32,6 +32,7 @@ class _Parser(argparse.ArgumentParser):
 def _cmd_run(args: argparse.Namespace) -> int:
     from .api import run
 
+    # SIGINT and SIGTERM during the simulation stop it on the next tick (coopcarry.simulation).
     r = run(args.scenario, overrides=args.set, seed=args.seed, out=args.out, connect=args.connect)
     rrd = r.rrd_path
     if args.connect is not None and not r.streamed:
@@ -44,7 +45,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
             "coopcarry: the live viewer did not take everything; run.rrd is whole", file=sys.stderr
         )
     if r.fault is not None:
-        print(f"coopcarry: run failed: {r.fault}", file=sys.stderr)
+        what = "interrupted" if "interrupted (" in r.fault else "failed"
+        print(f"coopcarry: run {what}: {r.fault}", file=sys.stderr)
         print(f"coopcarry: the log up to the fault is in {rrd} (no metrics.json)", file=sys.stderr)
         return EXIT_FAILED
     assert r.metrics is not None

@@ -113,6 +113,11 @@ def execute(loaded: LoadedScenario, out_dir: Path, *, connect_url: str | None = 
     t_sim = time.perf_counter()
     try:
         result = Simulation(parts).run([recorder.send, metrics_sink(acc)])
+    except BaseException:
+        # Interrupted outside the loop's ticks (or a bug): still leave a whole, verifiable log of
+        # what was sent, and no metrics.json.
+        recorder.close()
+        raise
     finally:
         sim_wall = time.perf_counter() - t_sim
     recorder.events(result.events)

@@ -23,6 +23,8 @@ after a MuJoCo warning; the record up to the fault reaches the sinks.
 from __future__ import annotations
 
 import gc
+import signal
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -89,16 +91,25 @@ class Simulation:
         Python's cyclic garbage collector is paused while the loop runs: the loop makes no
         reference cycles, and with a block of per-tick rows alive every collection would walk
         them (measured: 1.5 us per tick at 10 000-tick blocks).  It is restored afterwards.
+
+        **Interruption.**  In the main thread, SIGINT (Ctrl-C) and SIGTERM (what CI systems and
+        schedulers send) only set a flag while the loop runs; the loop stops on the next tick,
+        hands the ticks before it to the sinks and ends with a fault ``interrupted (SIG...)``:
+        nothing simulated is lost, wherever the signal lands.
         """
         was_enabled = gc.isenabled()
         gc.disable()
+        stop: list[str] = []
+        previous = _catch_stop_signals(stop)
         try:
-            return self._run(sinks, keep_record=keep_record)
+            return self._run(sinks, keep_record=keep_record, stop=stop)
         finally:
+            for signum, handler in previous.items():
+                signal.signal(signum, handler)
             if was_enabled:
                 gc.enable()
 
-    def _run(self, sinks: Sequence[BlockSink], *, keep_record: bool) -> RunResult:
+    def _run(self, sinks: Sequence[BlockSink], *, keep_record: bool, stop: list[str]) -> RunResult:
         p = self.parts
         sce, role, sensor, plan = p.scene, p.role, p.sensor, p.plan
         m, d = sce.model, sce.data
@@ -153,6 +164,8 @@ class Simulation:
             j = 0
             try:
                 for j in range(i1 - i0):
+                    if stop:  # a stop signal arrived: end on this tick (an empty list is False)
+                        raise KeyboardInterrupt(stop[0])
                     t = t_list[j]
                     # ---- sense --------------------------------------------------------------
                     q = qpos.tolist()  # one call for the whole state: plain floats
@@ -187,6 +200,10 @@ class Simulation:
                         (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
                          v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2])
                     )  # fmt: skip
+            except KeyboardInterrupt as exc:
+                # Ctrl-C, or SIGTERM turned into it by the CLI: stop on this tick and keep every
+                # tick before it (the sinks get the partial block below).
+                fault = RunFault(f"interrupted ({str(exc) or 'SIGINT'})", t_list[j])
             except _MujocoWarning as exc:
                 # Raised within WARNING_CHECK_TICKS of the warning, after this tick's step: the
                 # tick is not recorded, the rows before it are.
@@ -226,6 +243,8 @@ class Simulation:
                 if keep_record:
                     kept.append(block)
                 nrows += block.shape[0]
+            if fault is None and stop:  # the signal came while the block was handed out
+                fault = RunFault(f"interrupted ({stop[0]})", float(t_block[-1]) + dt)
             if fault is not None:
                 break
 
@@ -279,6 +298,20 @@ WARNING_CHECK_TICKS = 1000
 
 class _MujocoWarning(Exception):
     """MuJoCo raised a warning (the run ends: its state can no longer be trusted)."""
+
+
+def _catch_stop_signals(stop: list[str]) -> dict[int, Any]:
+    """Turn SIGINT and SIGTERM into an entry of ``stop`` (main thread only); previous handlers."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    previous: dict[int, Any] = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+
+        def handler(signum: int, frame: Any, name: str = sig.name) -> None:
+            stop.append(name)
+
+        previous[sig] = signal.signal(sig, handler)
+    return previous
 
 
 def _guard_message(x_cmd: float, v_cmd: float, f_m: float) -> str:

@@ -155,3 +155,39 @@ def test_perturbed_leader_adds_a_small_zero_mean_signal_to_the_plan():
     # The follower still feels two movements, not the vibration.
     felt = [e for e in r.events if "felt onset" in e[2]]
     assert len(felt) == 2
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_keeps_every_tick_up_to_the_stop(tmp_path, sig):
+    """Ctrl-C and SIGTERM stop the run within a second and leave a whole log, no metrics."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from coopcarry.rrd import read_run
+
+    from ..conftest import ROOT
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "coopcarry", "run", "--out", str(out), "--set", "duration_s=600"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONPATH": str(ROOT / "src")},
+    )
+    time.sleep(2.0)  # well into the loop, far from its end (600 s take several seconds)
+    t0 = time.monotonic()
+    proc.send_signal(getattr(signal, sig))
+    _, stderr = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 1.0
+    assert proc.returncode == 1 and "run interrupted" in stderr and f"({sig})" in stderr
+    assert not (out / "metrics.json").exists()
+    log = read_run(out / "run.rrd")  # the footer is there: the file is whole
+    t, _ = log.signals["signals/object/velocity"]
+    assert 1.0 < t[-1] < 599.0
+    assert np.array_equal(t, np.arange(t.size) * 1e-3) or np.allclose(np.diff(t), 1e-3)
+    assert t.size == round(t[-1] * 1000) + 1  # every tick from 0 to the stop, none missing
+    assert any("interrupted" in e[2] and e[1] == "ERROR" for e in log.events)
