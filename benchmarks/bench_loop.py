@@ -18,6 +18,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -45,9 +46,19 @@ def bare_loop(ls, nstep: int) -> float:
     return time.perf_counter() - t0
 
 
-def project_loop(ls, out: Path | None) -> float:
-    """Seconds for one full run (sense, role, step, record [, run.rrd]) after assembly."""
+def project_loop(ls, out: Path | None, *, kernel: str = "python") -> float:
+    """Seconds for one full run (sense, role, step, record [, run.rrd]) after assembly.
+
+    ``kernel``: ``"python"`` or ``"compiled"`` (the numba loop, compiled before timing).
+    """
     parts = assemble(ls)
+    k: object = "python"
+    if kernel == "compiled":
+        from coopcarry.kernel import kernel_for
+
+        os.environ["COOPCARRY_KERNEL"] = "compiled"
+        k = kernel_for(parts)
+        assert k is not None
     rec = None
     if out is not None:
         info = parts.info
@@ -59,7 +70,7 @@ def project_loop(ls, out: Path | None) -> float:
             human_leads=info.human_leads,
         )
     t0 = time.perf_counter()
-    result = Simulation(parts).run([rec.send] if rec is not None else [])
+    result = Simulation(parts, kernel=k).run([rec.send] if rec is not None else [])
     if rec is not None:
         rec.events(result.events)
         rec.close()
@@ -121,12 +132,23 @@ def main() -> None:
     args = ap.parse_args()
     ls = load_scenario(args.scenario, overrides={"duration_s": args.seconds})
     n = assemble(ls).nstep
-    rows: dict[str, list[float]] = {"bare mj_step": [], "loop, no log": [], "loop + run.rrd": []}
+    rows: dict[str, list[float]] = {
+        "bare mj_step": [],
+        "loop, no log": [],
+        "loop + run.rrd": [],
+        "compiled loop, no log": [],
+        "compiled loop + run.rrd": [],
+    }
     with tempfile.TemporaryDirectory() as tmp:
+        project_loop(ls, None, kernel="compiled")  # compile (or load the cache) before timing
         for r in range(args.repeats):  # interleaved, so drifts in machine load hit all alike
             rows["bare mj_step"].append(bare_loop(ls, n))
             rows["loop, no log"].append(project_loop(ls, None))
             rows["loop + run.rrd"].append(project_loop(ls, Path(tmp) / f"r{r}.rrd"))
+            rows["compiled loop, no log"].append(project_loop(ls, None, kernel="compiled"))
+            rows["compiled loop + run.rrd"].append(
+                project_loop(ls, Path(tmp) / f"c{r}.rrd", kernel="compiled")
+            )
     bare = statistics.median(rows["bare mj_step"])
     print(
         f"{args.scenario}: {n} ticks ({args.seconds:g} s simulated), median of {args.repeats}, "
@@ -148,6 +170,8 @@ def main() -> None:
         print(f"  {name:32s} {med / n * 1e6:6.2f} us/tick  x{med / bare:5.2f} bare")
     log = statistics.median(rows["loop + run.rrd"]) - statistics.median(rows["loop, no log"])
     print(f"  {'log (run.rrd), by difference':32s} {log / n * 1e6:6.2f} us/tick")
+    tick = statistics.median(rows["compiled loop, no log"]) - bare
+    print(f"  {'compiled tick minus mj_step':32s} {tick / n * 1e6:6.2f} us/tick")
 
 
 if __name__ == "__main__":

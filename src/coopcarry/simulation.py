@@ -82,8 +82,59 @@ class RunResult:
 class Simulation:
     """Step the parts of a run (:func:`coopcarry.assembly.assemble`)."""
 
-    def __init__(self, parts: RunParts) -> None:
+    def __init__(self, parts: RunParts, *, kernel: Any = "auto") -> None:
+        """``kernel``: ``"auto"`` (the compiled loop where it pays, :mod:`coopcarry.kernel`),
+        ``"python"``, or a ready kernel object."""
         self.parts = parts
+        if kernel == "python":
+            self.kernel = None
+        elif kernel == "auto":
+            from .kernel import kernel_for
+
+            self.kernel = kernel_for(parts)
+        else:
+            self.kernel = kernel
+
+    def _compiled_block(
+        self,
+        compiled: Any,
+        i0: int,
+        i1: int,
+        t_block: np.ndarray,
+        noise6: np.ndarray,
+        stop: list[str],
+        warn0: int,
+    ) -> tuple[np.ndarray, dict[str, np.ndarray], RunFault | None]:
+        """Ticks ``i0 <= i < i1`` in compiled code: loop rows, role columns, fault."""
+        d = self.parts.scene.data
+        noise_ax = self.parts.sensor.axial_noise(noise6)
+        parts_rows, parts_cols = [], []
+        fault = None
+        for a in range(0, i1 - i0, WARNING_CHECK_TICKS):
+            b = min(a + WARNING_CHECK_TICKS, i1 - i0)
+            if stop:
+                fault = RunFault(f"interrupted ({stop[0]})", float(t_block[a]))
+                break
+            rows, cols, done, code = compiled.run_block(i0 + a, i0 + b, t_block[a:b], noise_ax[a:b])
+            parts_rows.append(rows)
+            parts_cols.append(cols)
+            if code != 0:
+                msg = compiled.message(code, warned_names(d))
+                fault = RunFault(msg, float(t_block[a + done]))
+                break
+            if warning_count(d) > warn0:
+                fault = RunFault(f"MuJoCo warning: {warned_names(d)}", float(t_block[b - 1]))
+                break
+        rows = np.concatenate(parts_rows) if parts_rows else np.zeros((0, 16))
+        cols = {
+            k: np.concatenate([c[k] for c in parts_cols]) if parts_cols else np.zeros(0)
+            for k in (parts_cols[0] if parts_cols else {})
+        }
+        if not parts_cols:
+            from .roles import ROLE_COLUMNS
+
+            cols = {k: np.zeros(0) for k in ROLE_COLUMNS}
+        return rows, cols, fault
 
     def run(self, sinks: Sequence[BlockSink] = (), *, keep_record: bool = False) -> RunResult:
         """Run to the end or to a fault, handing every block of the record to ``sinks``.
@@ -113,7 +164,7 @@ class Simulation:
         p = self.parts
         sce, role, sensor, plan = p.scene, p.role, p.sensor, p.plan
         m, d = sce.model, sce.data
-        n, dt, nsub = p.nstep, p.info.control_period_s, p.substeps
+        n, dt = p.nstep, p.info.control_period_s
         chunk = p.info.chunk_steps
 
         # Initial state: carriage and hand at the plan's start position, motor holding it.
@@ -123,99 +174,41 @@ class Simulation:
         d.qpos[sce.arm_qpos] = x0
         d.ctrl[sce.motor_ctrl] = x0
         mujoco.mj_forward(m, d)
-
-        # ---- cached views and constants: nothing is looked up by name inside the loop -------
-        qpos, qvel, qacc, ctrlv = d.qpos, d.qvel, d.qacc, d.ctrl
-        sd, act_force = d.sensordata, d.actuator_force
-        rq, rv, aq, av = sce.rail_qpos, sce.rail_qvel, sce.arm_qpos, sce.arm_qvel
-        mc, mu, ma = sce.motor_ctrl, sce.muscle_ctrl, sce.motor_actuator
-        fa, ta = sce.ft_force_adr, sce.ft_torque_adr
         u = np.asarray(sensor.axis_site)
-        u0, u1, u2 = sensor.axis_site
-        bias, alpha = sensor.bias_n, sensor.alpha
-        no_lowpass = alpha == 1.0  # the reading itself, not f + 1.0 (f_meas - f), which rounds
-        m_comp = sensor.handle_mass_compensation_kg
         m_handle = sce.handle_mass_kg
-        step = mujoco.mj_step
-        qacc_at, force_at = qacc.item, act_force.item
-        tick = role.tick
-        # After a tick the clock must have advanced by the whole period; a reset in any substep
-        # sets it back (a quarter of a physics step of slack for the summed increments).
-        t_next_min = dt - 0.25 * sce.timestep_s
         warn0 = warning_count(d)
-        warn_every = WARNING_CHECK_TICKS
 
         # The reading of the initial state (no noise sample yet); the low-pass starts settled.
-        f_meas = u0 * float(sd[fa]) + u1 * float(sd[fa + 1]) + u2 * float(sd[fa + 2]) + bias
-        f_lp = f_meas
-        a_cmd = 0.0
+        fa = sce.ft_force_adr
+        u0, u1, u2 = sensor.axis_site
+        sd = d.sensordata
+        f_meas = (
+            u0 * float(sd[fa]) + u1 * float(sd[fa + 1]) + u2 * float(sd[fa + 2]) + sensor.bias_n
+        )
+        carry = (f_meas, f_meas, 0.0)  # reading, low-passed reading, commanded acceleration
+        compiled = self.kernel
+        if compiled is not None:
+            compiled.start(f_meas)
         fault: RunFault | None = None
         kept: list[np.ndarray] = []
         limits = _LimitEpisodes(sce.rail_range_m, sce.motor_force_limit_n)
         nrows = 0
         for i0 in range(0, n, chunk):
             i1 = min(i0 + chunk, n)
-            role.begin_block(i0, i1)
             noise6 = sensor.draw_noise(p.sensor_rng, i1 - i0)
-            noise_ax = sensor.axial_noise(noise6).tolist()
             t_block = np.arange(i0, i1) * dt
-            t_list = t_block.tolist()
-            rows: list[tuple[float, ...]] = []
-            j = 0
-            try:
-                for j in range(i1 - i0):
-                    if stop:  # a stop signal arrived: end on this tick (an empty list is False)
-                        raise KeyboardInterrupt(stop[0])
-                    t = t_list[j]
-                    # ---- sense --------------------------------------------------------------
-                    q = qpos.tolist()  # one call for the whole state: plain floats
-                    qd = qvel.tolist()
-                    x_obj, x_hand, v_obj, v_hand = q[rq], q[aq], qd[rv], qd[av]
-                    f_lp = f_meas if no_lowpass else f_lp + alpha * (f_meas - f_lp)
-                    f_h = -f_lp + m_comp * a_cmd
-                    # ---- role: robot set-point and muscle force ----------------------------
-                    x_cmd, v_cmd, a_cmd, f_m = tick(j, t, x_obj, v_obj, x_hand, v_hand, f_h)
-                    # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that, and
-                    # when the state has left the rail far behind.  One comparison (NaN fails it).
-                    if not (
-                        x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18
-                        and x_obj * x_obj < 100.0
-                        and x_hand * x_hand < 100.0
-                    ):
-                        raise FloatingPointError(_guard_message(x_cmd, v_cmd, f_m))
-                    # ---- actuate and step -------------------------------------------------------
-                    ctrlv[mc] = x_cmd
-                    ctrlv[mc + 1] = v_cmd
-                    ctrlv[mu] = f_m
-                    step(m, d, nsub)
-                    if d.time < t_next_min + t:  # MuJoCo reset the state (bad qacc): stop here
-                        raise FloatingPointError(f"MuJoCo reset the simulation ({warned_names(d)})")
-                    if j % warn_every == 0 and warning_count(d) > warn0:
-                        raise _MujocoWarning(f"MuJoCo warning: {warned_names(d)}")
-                    # ---- record: row i is the state at t with its sensor data -------------------
-                    s = sd.tolist()
-                    fx, fy, fz = s[fa], s[fa + 1], s[fa + 2]
-                    f_meas = u0 * fx + u1 * fy + u2 * fz + bias + noise_ax[j]
-                    rows.append(
-                        (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
-                         v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2])
-                    )  # fmt: skip
-            except KeyboardInterrupt as exc:
-                # Ctrl-C, or SIGTERM turned into it by the CLI: stop on this tick and keep every
-                # tick before it (the sinks get the partial block below).
-                fault = RunFault(f"interrupted ({str(exc) or 'SIGINT'})", t_list[j])
-            except _MujocoWarning as exc:
-                # Raised within WARNING_CHECK_TICKS of the warning, after this tick's step: the
-                # tick is not recorded, the rows before it are.
-                fault = RunFault(str(exc), t_list[j])
-            except (ArithmeticError, ValueError) as exc:
-                # Rows before this tick are complete; the tick itself is not recorded.
-                fault = RunFault(f"{type(exc).__name__}: {exc} (unstable?)", t_list[j])
-            nb = len(rows)
+            if compiled is not None:
+                loop, rc, fault = self._compiled_block(
+                    compiled, i0, i1, t_block, noise6, stop, warn0
+                )
+            else:
+                loop, rc, fault, carry = self._python_block(
+                    i0, i1, t_block, noise6, stop, warn0, carry
+                )
+            nb = loop.shape[0]
             block = np.full((nb, ch.NCHAN), np.nan)
             if nb:
                 block[:, ch.T] = t_block[:nb]
-                loop = np.array(rows)
                 block[:, _LOOP] = loop[:, : len(_LOOP)]
                 x_ref, v_ref, _ = plan.evaluate(t_block[:nb])
                 block[:, ch.REF_X] = x_ref
@@ -229,7 +222,6 @@ class Simulation:
                 block[:, ch.TRUTH_M] = role.truth_mass_kg
                 if role.leader == "human":
                     block[:, ch.HUMAN_EQ_X] = x_ref
-                rc = role.end_block()
                 for name, col in _ROLE.items():
                     block[:, col] = rc[name][:nb]
             if fault is None:
@@ -256,6 +248,97 @@ class Simulation:
         if keep_record and record is None:
             record = np.zeros((0, ch.NCHAN))
         return RunResult(nrows, events, fault, record, p.subject, dt)
+
+    def _python_block(
+        self,
+        i0: int,
+        i1: int,
+        t_block: np.ndarray,
+        noise6: np.ndarray,
+        stop: list[str],
+        warn0: int,
+        carry: tuple[float, float, float],
+    ) -> tuple[np.ndarray, dict[str, np.ndarray], RunFault | None, tuple[float, float, float]]:
+        """Ticks ``i0 <= i < i1`` in Python: loop rows, role columns, fault, carried state."""
+        p = self.parts
+        sce, role, sensor = p.scene, p.role, p.sensor
+        m, d = sce.model, sce.data
+        # ---- cached views and constants: nothing is looked up by name inside the loop -------
+        qpos, qvel, qacc, ctrlv = d.qpos, d.qvel, d.qacc, d.ctrl
+        sd, act_force = d.sensordata, d.actuator_force
+        rq, rv, aq, av = sce.rail_qpos, sce.rail_qvel, sce.arm_qpos, sce.arm_qvel
+        mc, mu, ma = sce.motor_ctrl, sce.muscle_ctrl, sce.motor_actuator
+        fa, ta = sce.ft_force_adr, sce.ft_torque_adr
+        u0, u1, u2 = sensor.axis_site
+        bias, alpha = sensor.bias_n, sensor.alpha
+        no_lowpass = alpha == 1.0  # the reading itself, not f + 1.0 (f_meas - f), which rounds
+        m_comp = sensor.handle_mass_compensation_kg
+        step, nsub = mujoco.mj_step, p.substeps
+        qacc_at, force_at = qacc.item, act_force.item
+        tick = role.tick
+        # After a tick the clock must have advanced by the whole period; a reset in any substep
+        # sets it back (a quarter of a physics step of slack for the summed increments).
+        t_next_min = p.info.control_period_s - 0.25 * sce.timestep_s
+        warn_every = WARNING_CHECK_TICKS
+        f_meas, f_lp, a_cmd = carry
+
+        role.begin_block(i0, i1)
+        noise_ax = sensor.axial_noise(noise6).tolist()
+        t_list = t_block.tolist()
+        rows: list[tuple[float, ...]] = []
+        fault = None
+        j = 0
+        try:
+            for j in range(i1 - i0):
+                if stop:  # a stop signal arrived: end on this tick (an empty list is False)
+                    raise KeyboardInterrupt(stop[0])
+                t = t_list[j]
+                # ---- sense ------------------------------------------------------------------
+                q = qpos.tolist()  # one call for the whole state: plain floats
+                qd = qvel.tolist()
+                x_obj, x_hand, v_obj, v_hand = q[rq], q[aq], qd[rv], qd[av]
+                f_lp = f_meas if no_lowpass else f_lp + alpha * (f_meas - f_lp)
+                f_h = -f_lp + m_comp * a_cmd
+                # ---- role: robot set-point and muscle force --------------------------------
+                x_cmd, v_cmd, a_cmd, f_m = tick(j, t, x_obj, v_obj, x_hand, v_hand, f_h)
+                # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that, and
+                # when the state has left the rail far behind.  NaN fails every comparison.
+                if not (
+                    x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18
+                    and x_obj * x_obj < 100.0
+                    and x_hand * x_hand < 100.0
+                ):
+                    raise FloatingPointError(_guard_message(x_cmd, v_cmd, f_m))
+                # ---- actuate and step -------------------------------------------------------
+                ctrlv[mc] = x_cmd
+                ctrlv[mc + 1] = v_cmd
+                ctrlv[mu] = f_m
+                step(m, d, nsub)
+                if d.time < t_next_min + t:  # MuJoCo reset the state (bad qacc): stop here
+                    raise FloatingPointError(f"MuJoCo reset the simulation ({warned_names(d)})")
+                if j % warn_every == 0 and warning_count(d) > warn0:
+                    raise _MujocoWarning(f"MuJoCo warning: {warned_names(d)}")
+                # ---- record: row i is the state at t with its sensor data -------------------
+                s = sd.tolist()
+                fx, fy, fz = s[fa], s[fa + 1], s[fa + 2]
+                f_meas = u0 * fx + u1 * fy + u2 * fz + bias + noise_ax[j]
+                rows.append(
+                    (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
+                     v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2])
+                )  # fmt: skip
+        except KeyboardInterrupt as exc:
+            # Ctrl-C, or a stop signal: stop on this tick and keep every tick before it.
+            fault = RunFault(f"interrupted ({str(exc) or 'SIGINT'})", t_list[j])
+        except _MujocoWarning as exc:
+            # Raised within WARNING_CHECK_TICKS of the warning, after this tick's step: the tick
+            # is not recorded, the rows before it are.
+            fault = RunFault(str(exc), t_list[j])
+        except (ArithmeticError, ValueError) as exc:
+            # Rows before this tick are complete; the tick itself is not recorded.
+            fault = RunFault(f"{type(exc).__name__}: {exc} (unstable?)", t_list[j])
+        loop = np.array(rows) if rows else np.zeros((0, len(_LOOP) + 6))
+        rc = role.end_block()
+        return loop, rc, fault, (f_meas, f_lp, a_cmd)
 
 
 def metrics_sink(acc: MetricsAccumulator) -> BlockSink:

@@ -157,8 +157,9 @@ def test_perturbed_leader_adds_a_small_zero_mean_signal_to_the_plan():
     assert len(felt) == 2
 
 
+@pytest.mark.parametrize("kernel", ["python", "compiled"])
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-def test_an_interrupted_run_keeps_every_tick_up_to_the_stop(tmp_path, sig):
+def test_an_interrupted_run_keeps_every_tick_up_to_the_stop(tmp_path, sig, kernel):
     """Ctrl-C and SIGTERM stop the run within a second and leave a whole log, no metrics."""
     import os
     import signal
@@ -170,15 +171,22 @@ def test_an_interrupted_run_keeps_every_tick_up_to_the_stop(tmp_path, sig):
 
     from ..conftest import ROOT
 
+    if kernel == "compiled":  # compile here first: the subprocess then loads it from the cache
+        from coopcarry.assembly import assemble
+        from coopcarry.kernel import HumanLeadsKernel
+        from coopcarry.simulation import Simulation
+
+        parts = assemble(load(SCENARIOS / "exp2_proposed.toml", overrides=["duration_s=9.5"]))
+        Simulation(parts, kernel=HumanLeadsKernel(parts)).run()
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "coopcarry", "run", "--out", str(out), "--set", "duration_s=600"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT / "src")},
+        env={**os.environ, "PYTHONPATH": str(ROOT / "src"), "COOPCARRY_KERNEL": kernel},
     )
-    time.sleep(2.0)  # well into the loop, far from its end (600 s take several seconds)
+    time.sleep(3.0)  # well into the loop, far from its end (600 s take several seconds)
     t0 = time.monotonic()
     proc.send_signal(getattr(signal, sig))
     _, stderr = proc.communicate(timeout=60)

@@ -1,0 +1,121 @@
+"""The compiled tick loop against the Python loop, its definition: the same records, bit for bit.
+
+Every case runs once in Python (``kernel="python"``) and once compiled, from the same scenario and
+seed, and compares the whole record (every signal of every tick), the events and the fault.
+"""
+
+import numpy as np
+import pytest
+
+import coopcarry
+from coopcarry.assembly import assemble
+from coopcarry.impedance import _REGISTRY, register_law
+from coopcarry.kernel import (
+    AUTO_MIN_TICKS,
+    HumanLeadsKernel,
+    RobotLeadsKernel,
+    kernel_for,
+    supported,
+)
+from coopcarry.simulation import Simulation
+
+CASES = {
+    "exp2_proposed": {},
+    "exp2_arbitrary": {},
+    "exp2_constant": {},
+    "exp1_follower": {},
+    "exp1_follower_perturbed": {},
+    "table schedule": {
+        "robot.impedance.proposed.shape": "table",
+        "robot.impedance.proposed.time_s": [0.0, 0.05, 0.3],
+        "robot.impedance.proposed.damping_nspm": [100.0, 40.0, 16.0],
+        "robot.impedance.proposed.stiffness_npm": [60.0, 10.0, 0.0],
+    },
+    "first-order admittance, unstable here (fault)": {"robot.impedance.virtual_mass_kg": 0.0},
+    "low-pass, bias, no compensation": {
+        "sensor.lowpass_hz": 20.0,
+        "sensor.force_bias_n": 0.7,
+        "sensor.handle_mass_compensation_kg": 0.0,
+    },
+    "both onset mode": {"robot.onset.mode": "both"},
+    "velocity onset mode": {"robot.onset.mode": "velocity"},
+    "random subject, feedforward": {
+        "human.subject": "random",
+        "human.feedforward.model": "robot_law",
+    },
+    "two physics steps per tick": {"robot.control_period_s": 0.002},
+    "unstable admittance (fault)": {"robot.impedance.virtual_mass_kg": 0.05},
+}
+ROBOT_CASES = {
+    "diverging palm (fault)": {"scene.grip_stiffness_npm": 4e5, "scene.grip_damping_nspm": 100.0}
+}
+
+
+def _pair(name: str, overrides: dict):
+    scenario = name if name in CASES and not CASES[name] else None
+    base = "exp1_follower" if name in ROBOT_CASES else (scenario or "exp2_proposed")
+    loaded = coopcarry.load_scenario(base, overrides=overrides, seed=11)
+    python = Simulation(assemble(loaded), kernel="python").run(keep_record=True)
+    parts = assemble(loaded)
+    assert supported(parts)
+    cls = RobotLeadsKernel if parts.info.leader == "robot" else HumanLeadsKernel
+    compiled = Simulation(parts, kernel=cls(parts)).run(keep_record=True)
+    return python, compiled
+
+
+@pytest.mark.parametrize(
+    ("name", "overrides"), [*CASES.items(), *ROBOT_CASES.items()], ids=[*CASES, *ROBOT_CASES]
+)
+def test_the_compiled_loop_gives_the_python_record(name, overrides):
+    python, compiled = _pair(name, overrides)
+    assert python.record.shape == compiled.record.shape
+    assert np.array_equal(python.record, compiled.record, equal_nan=True)
+    assert python.events == compiled.events
+    assert str(python.fault) == str(compiled.fault)
+    if "fault" in name:
+        assert python.fault is not None
+    else:
+        assert python.fault is None and python.nrows == python.record.shape[0]
+
+
+def test_the_compiled_loop_is_used_only_where_it_pays_and_covers(monkeypatch):
+    monkeypatch.setenv("COOPCARRY_KERNEL", "auto")
+    short = assemble(coopcarry.load_scenario("exp2_proposed"))  # 14 001 ticks
+    assert short.nstep < AUTO_MIN_TICKS and kernel_for(short) is None
+    long = assemble(coopcarry.load_scenario("exp2_proposed", overrides={"duration_s": 200.0}))
+    assert isinstance(kernel_for(long), HumanLeadsKernel)
+    monkeypatch.setenv("COOPCARRY_KERNEL", "python")
+    assert kernel_for(long) is None
+    monkeypatch.setenv("COOPCARRY_KERNEL", "compiled")
+    assert isinstance(kernel_for(short), HumanLeadsKernel)
+
+    # A plug-in law is not covered: the Python loop runs it.
+    from dataclasses import dataclass
+
+    @dataclass(frozen=True)
+    class Damped:
+        damping_nspm: float = 20.0
+
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+            return self.damping_nspm, 0.0
+
+    register_law("test_kernel_plugin", Damped, replace=True)
+    try:
+        parts = assemble(
+            coopcarry.load_scenario(
+                "exp2_proposed", overrides={"robot.impedance.law": "test_kernel_plugin"}
+            )
+        )
+        assert not supported(parts) and kernel_for(parts) is None
+    finally:
+        _REGISTRY.pop("test_kernel_plugin", None)
+
+
+def test_a_long_run_gives_the_same_metrics_either_way(tmp_path, monkeypatch):
+    over = {"duration_s": 61.0}
+    monkeypatch.setenv("COOPCARRY_KERNEL", "python")
+    a = coopcarry.run("exp2_proposed", overrides=over, out=tmp_path / "py")
+    monkeypatch.setenv("COOPCARRY_KERNEL", "compiled")
+    b = coopcarry.run("exp2_proposed", overrides=over, out=tmp_path / "nb")
+    assert a.ok and b.ok
+    assert a.metrics == b.metrics
