@@ -338,11 +338,25 @@ def kernel_for(parts: Any) -> HumanLeadsKernel | None:
     if not wanted(parts.nstep) or not supported(parts):
         return None
     try:
-        if type(parts.role) is RobotLeads:
-            return RobotLeadsKernel(parts)
-        return HumanLeadsKernel(parts)
+        kernel = (
+            RobotLeadsKernel(parts) if type(parts.role) is RobotLeads else HumanLeadsKernel(parts)
+        )
+        # Compile (or load) now, with this run's argument types, on zero ticks: a failure shows
+        # here, before the loop, and the run falls back to Python.
+        kernel.run_block(0, 0, np.zeros(0), np.zeros(0))
     except ImportError:  # numba not installed: the Python loop
         return None
+    except Exception as exc:  # a compiler or layout problem: say so once, run in Python
+        import warnings
+
+        warnings.warn(
+            f"coopcarry: the compiled loop is unavailable ({type(exc).__name__}: {exc}); "
+            "running the Python loop",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+        return None
+    return kernel
 
 
 __all__ = ["AUTO_MIN_TICKS", "HumanLeadsKernel", "kernel_for", "mode", "supported", "wanted"]
