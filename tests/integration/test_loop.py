@@ -171,20 +171,19 @@ def test_an_interrupted_run_keeps_every_tick_up_to_the_stop(tmp_path, sig, kerne
 
     from ..conftest import ROOT
 
-    if kernel == "compiled":  # compile here first: the subprocess then loads it from the cache
-        from coopcarry.assembly import assemble
-        from coopcarry.kernel import HumanLeadsKernel
-        from coopcarry.simulation import Simulation
-
-        parts = assemble(load(SCENARIOS / "exp2_proposed.toml", overrides=["duration_s=9.5"]))
-        Simulation(parts, kernel=HumanLeadsKernel(parts)).run()
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "COOPCARRY_KERNEL": kernel}
+    if kernel == "compiled":
+        # Compile first, in a process that imports coopcarry as the run will: the run then loads
+        # the compiled code from numba's cache instead of compiling when the signal comes.
+        warm = "import coopcarry; assert coopcarry.run('exp2_proposed').ok"
+        subprocess.run([sys.executable, "-c", warm], env=env, check=True, timeout=300)
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "coopcarry", "run", "--out", str(out), "--set", "duration_s=600"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**os.environ, "PYTHONPATH": str(ROOT / "src"), "COOPCARRY_KERNEL": kernel},
+        env=env,
     )
     time.sleep(3.0)  # well into the loop, far from its end (600 s take several seconds)
     t0 = time.monotonic()
