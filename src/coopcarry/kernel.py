@@ -34,7 +34,7 @@ import numpy as np
 AUTO_MIN_TICKS = 200_000
 
 #: Outcome codes of a block.
-OK, BAD_SETPOINT, DIVERGED, RESET, STOPPED = 0, 1, 2, 3, 4
+OK, BAD_SETPOINT, DIVERGED, RESET = 0, 1, 2, 3
 
 _MESSAGES = {
     BAD_SETPOINT: "FloatingPointError: non-finite or huge motor set-point or force (unstable?)",
