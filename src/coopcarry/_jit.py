@@ -78,6 +78,57 @@ def integrate(st, f, c0, k0, c1, k1, c2, k2, h, m):  # type: ignore[no-untyped-d
 
 
 @nb.njit(cache=True, nogil=True)
+def sensed_force(f_meas, f_lp, a_cmd, sen):  # type: ignore[no-untyped-def]
+    """The controller's force from the previous tick's reading (coopcarry.simulation)."""
+    if sen[5] != 0.0:  # low-pass off: the reading itself
+        f_lp = f_meas
+    else:
+        f_lp = f_lp + sen[4] * (f_meas - f_lp)
+    return f_lp, -f_lp + sen[6] * a_cmd
+
+
+@nb.njit(cache=True, nogil=True)
+def actuate_step_record(  # type: ignore[no-untyped-def]
+    step_ptr, m_ptr, d_ptr, qacc, ctrl, sd, actf, time1, ix, sen, t, x_obj, v_obj, x_hand,
+    v_hand, f_h, x_cmd, v_cmd, f_m, noise_ax, row,
+):  # fmt: skip
+    """Guards, set-points, ``mj_step``, reset check and the tick's row, as the Python loop.
+
+    Returns the outcome code (0 ok, 1 bad set-point, 2 diverged, 3 reset) and the tick's
+    reading (the next tick's ``f_meas``).
+    """
+    rv, mc, mu, ma, fa, ta, nsub = ix[1], ix[4], ix[5], ix[6], ix[7], ix[8], ix[9]
+    if not (x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18):
+        return 1, 0.0
+    if not (x_obj * x_obj < 100.0 and x_hand * x_hand < 100.0):
+        return 2, 0.0
+    ctrl[mc] = x_cmd
+    ctrl[mc + 1] = v_cmd
+    ctrl[mu] = f_m
+    for _ in range(nsub):
+        mj_step(step_ptr, m_ptr, d_ptr)
+    if time1[0] < sen[7] + t:
+        return 3, 0.0
+    fx, fy, fz = sd[fa], sd[fa + 1], sd[fa + 2]
+    f_meas = sen[0] * fx + sen[1] * fy + sen[2] * fz + sen[3] + noise_ax
+    row[0], row[1], row[2], row[3] = x_obj, v_obj, qacc[rv], actf[ma]
+    row[4], row[5], row[6], row[7] = x_cmd, v_cmd, f_h, x_hand
+    row[8], row[9], row[10], row[11], row[12] = v_hand, f_m, fx, fy, fz
+    row[13], row[14], row[15] = sd[ta], sd[ta + 1], sd[ta + 2]
+    return 0, f_meas
+
+
+@nb.njit(cache=True, nogil=True)
+def rebase(adm, events, nev, t, kind):  # type: ignore[no-untyped-def]
+    """Measure x from the current position (Admittance.rebase) and log the transition."""
+    position = adm[3] + adm[0]
+    adm[3] = position
+    adm[0] = position - adm[3]
+    events[nev, 0], events[nev, 1], events[nev, 2] = t, kind, adm[3] + adm[0]
+    return nev + 1
+
+
+@nb.njit(cache=True, nogil=True)
 def human_leads_block(  # type: ignore[no-untyped-def]
     step_ptr, m_ptr, d_ptr, qpos, qvel, qacc, ctrl, sd, actf, time1, ix, sen, t_list, noise_ax,
     x_eq, v_eq, f_ff, noise_m, ctl, law_kind, law_p, tab_t, tab_c, tab_k, rest_ck,
@@ -88,9 +139,6 @@ def human_leads_block(  # type: ignore[no-untyped-def]
     # rest_ck / move_ck: (flag, c, k); arm: k c f_max alpha
     # adm: x v a origin; s: f_meas f_lp a_cmd state onset quiet damping stiffness arm_f nev
     rq, rv, aq, av = ix[0], ix[1], ix[2], ix[3]
-    mc, mu, ma, fa, ta, nsub = ix[4], ix[5], ix[6], ix[7], ix[8], ix[9]
-    u0, u1, u2, bias, alpha = sen[0], sen[1], sen[2], sen[3], sen[4]
-    no_lp, m_comp, t_next_min = sen[5] != 0.0, sen[6], sen[7]
     use_f, use_v, need_both = ctl[0] != 0.0, ctl[1] != 0.0, ctl[2] != 0.0
     f_thr, v_thr, end_v, end_f = ctl[3], ctl[4], ctl[5], ctl[6]
     end_ticks, min_dur, h, mass = ctl[7], ctl[8], ctl[9], ctl[10]
@@ -100,14 +148,11 @@ def human_leads_block(  # type: ignore[no-untyped-def]
     arm_f = s[8]
     nev = int(s[9])
     n = t_list.size
+    code, done = 0, n
     for j in range(n):
         t = t_list[j]
         x_obj, x_hand, v_obj, v_hand = qpos[rq], qpos[aq], qvel[rv], qvel[av]
-        if no_lp:
-            f_lp = f_meas
-        else:
-            f_lp = f_lp + alpha * (f_meas - f_lp)
-        f_h = -f_lp + m_comp * a_cmd
+        f_lp, f_h = sensed_force(f_meas, f_lp, a_cmd, sen)
         # ---- controller (coopcarry.controller.FollowerController.step) --------------------
         if state == 0.0:
             f_hit = abs(f_h) > f_thr
@@ -117,25 +162,13 @@ def human_leads_block(  # type: ignore[no-untyped-def]
                 state = 1.0
                 onset = t
                 quiet = 0.0
-                position = adm[3] + adm[0]
-                adm[3] = position
-                adm[0] = position - adm[3]
-                events[nev, 0] = t
-                events[nev, 1] = 0.0
-                events[nev, 2] = adm[3] + adm[0]
-                nev += 1
+                nev = rebase(adm, events, nev, t, 0.0)
         else:
             q = abs(adm[1]) < end_v and abs(f_h) < end_f
             quiet = quiet + 1.0 if q else 0.0
             if quiet >= end_ticks and t - onset >= min_dur:
                 state = 0.0
-                position = adm[3] + adm[0]
-                adm[3] = position
-                adm[0] = position - adm[3]
-                events[nev, 0] = t
-                events[nev, 1] = 1.0
-                events[nev, 2] = adm[3] + adm[0]
-                nev += 1
+                nev = rebase(adm, events, nev, t, 1.0)
         const = move_ck if state == 1.0 else rest_ck
         if const[0] != 0.0:
             c, k = const[1], const[2]
@@ -151,77 +184,21 @@ def human_leads_block(  # type: ignore[no-untyped-def]
         u = kh * (x_eq[j] - x_hand) + chh * (v_eq[j] - v_hand) + f_ff[j]
         fa_ = arm_f + alpha_a * (u + noise_m[j] - arm_f)
         arm_f = fmax if fa_ > fmax else (-fmax if fa_ < -fmax else fa_)
-        f_m = arm_f
-        # ---- guards, actuate, step ----------------------------------------------------
-        if not (x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18):
-            s[0], s[1], s[2], s[3], s[4], s[5], s[8], s[9] = (
-                f_meas,
-                f_lp,
-                a_cmd,
-                state,
-                onset,
-                quiet,
-                arm_f,
-                nev,
-            )
-            return j, 1
-        if not (x_obj * x_obj < 100.0 and x_hand * x_hand < 100.0):
-            s[0], s[1], s[2], s[3], s[4], s[5], s[8], s[9] = (
-                f_meas,
-                f_lp,
-                a_cmd,
-                state,
-                onset,
-                quiet,
-                arm_f,
-                nev,
-            )
-            return j, 2
-        ctrl[mc] = x_cmd
-        ctrl[mc + 1] = v_cmd
-        ctrl[mu] = f_m
-        for _ in range(nsub):
-            mj_step(step_ptr, m_ptr, d_ptr)
-        if time1[0] < t_next_min + t:
-            s[0], s[1], s[2], s[3], s[4], s[5], s[8], s[9] = (
-                f_meas,
-                f_lp,
-                a_cmd,
-                state,
-                onset,
-                quiet,
-                arm_f,
-                nev,
-            )
-            return j, 3
-        fx, fy, fz = sd[fa], sd[fa + 1], sd[fa + 2]
-        f_meas = u0 * fx + u1 * fy + u2 * fz + bias + noise_ax[j]
-        r = rows[j]
-        r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7] = (
-            x_obj,
-            v_obj,
-            qacc[rv],
-            actf[ma],
-            x_cmd,
-            v_cmd,
-            f_h,
-            x_hand,
-        )
-        r[8], r[9], r[10], r[11], r[12] = v_hand, f_m, fx, fy, fz
-        r[13], r[14], r[15] = sd[ta], sd[ta + 1], sd[ta + 2]
+        # ---- guards, actuate, step, record ----------------------------------------------
+        code, reading = actuate_step_record(
+            step_ptr, m_ptr, d_ptr, qacc, ctrl, sd, actf, time1, ix, sen, t, x_obj, v_obj,
+            x_hand, v_hand, f_h, x_cmd, v_cmd, arm_f, noise_ax[j], rows[j],
+        )  # fmt: skip
+        if code != 0:
+            done = j
+            break
+        f_meas = reading
         rc = rcols[j]
         rc[0], rc[1], rc[2], rc[3] = a_cmd, c, k, state
     s[0], s[1], s[2], s[3], s[4], s[5], s[8], s[9] = (
-        f_meas,
-        f_lp,
-        a_cmd,
-        state,
-        onset,
-        quiet,
-        arm_f,
-        nev,
-    )
-    return n, 0
+        f_meas, f_lp, a_cmd, state, onset, quiet, arm_f, nev
+    )  # fmt: skip
+    return done, code
 
 
 @nb.njit(cache=True, nogil=True)
@@ -230,35 +207,20 @@ def robot_leads_block(  # type: ignore[no-untyped-def]
     noise_ax, x_set, v_set, a_set, noise_m, fol, sched, fs, s, rows, rcols, events,
 ):  # fmt: skip
     # fol: v_on end_ticks origin_alpha felt_alpha delay f_max rest_c rest_k servo_c servo_k
-    # sched: c0 c_inf k0 k_inf tau; fs: v1 v2 state x_start t_mark quiet clock force c k
+    # sched: c0 c_inf k0 k_inf tau; fs: v1 v2 state x_start t_mark quiet
     # s: f_meas f_lp a_cmd . . . . . . nev
     rq, rv, aq, av = ix[0], ix[1], ix[2], ix[3]
-    mc, mu, ma, fa, ta, nsub = ix[4], ix[5], ix[6], ix[7], ix[8], ix[9]
-    u0, u1, u2, bias, alpha = sen[0], sen[1], sen[2], sen[3], sen[4]
-    no_lp, m_comp, t_next_min = sen[5] != 0.0, sen[6], sen[7]
     v_on, end_ticks, origin_alpha, felt_alpha = fol[0], fol[1], fol[2], fol[3]
-    delay, fmax, rest_c, rest_k, servo_c, servo_k = (
-        fol[4],
-        fol[5],
-        fol[6],
-        fol[7],
-        fol[8],
-        fol[9],
-    )
+    delay, fmax, rest_c, rest_k, servo_c, servo_k = fol[4], fol[5], fol[6], fol[7], fol[8], fol[9]
     f_meas, f_lp, a_cmd = s[0], s[1], s[2]
     v1, v2, state, x_start, t_mark, quiet = fs[0], fs[1], fs[2], fs[3], fs[4], fs[5]
     nev = int(s[9])
     n = t_list.size
-    code = 0
-    done = n
+    code, done = 0, n
     for j in range(n):
         t = t_list[j]
         x_obj, x_hand, v_obj, v_hand = qpos[rq], qpos[aq], qvel[rv], qvel[av]
-        if no_lp:
-            f_lp = f_meas
-        else:
-            f_lp = f_lp + alpha * (f_meas - f_lp)
-        f_h = -f_lp + m_comp * a_cmd
+        f_lp, f_h = sensed_force(f_meas, f_lp, a_cmd, sen)
         # ---- follower arm (coopcarry.human.FollowerArm.step) ---------------------------
         v1 += felt_alpha * (v_hand - v1)
         v2 += felt_alpha * (v1 - v2)
@@ -294,36 +256,15 @@ def robot_leads_block(  # type: ignore[no-untyped-def]
         ff = -(c * v_hand + k * (x_hand - x_start)) + noise_m[j]
         f_m = fmax if ff > fmax else (-fmax if ff < -fmax else ff)
         x_cmd, v_cmd, a_cmd = x_set[j], v_set[j], a_set[j]
-        # ---- guards, actuate, step ----------------------------------------------------
-        if not (x_cmd * x_cmd + v_cmd * v_cmd + f_m * f_m < 1e18):
-            code, done = 1, j
+        # ---- guards, actuate, step, record ----------------------------------------------
+        code, reading = actuate_step_record(
+            step_ptr, m_ptr, d_ptr, qacc, ctrl, sd, actf, time1, ix, sen, t, x_obj, v_obj,
+            x_hand, v_hand, f_h, x_cmd, v_cmd, f_m, noise_ax[j], rows[j],
+        )  # fmt: skip
+        if code != 0:
+            done = j
             break
-        if not (x_obj * x_obj < 100.0 and x_hand * x_hand < 100.0):
-            code, done = 2, j
-            break
-        ctrl[mc] = x_cmd
-        ctrl[mc + 1] = v_cmd
-        ctrl[mu] = f_m
-        for _ in range(nsub):
-            mj_step(step_ptr, m_ptr, d_ptr)
-        if time1[0] < t_next_min + t:
-            code, done = 3, j
-            break
-        fx, fy, fz = sd[fa], sd[fa + 1], sd[fa + 2]
-        f_meas = u0 * fx + u1 * fy + u2 * fz + bias + noise_ax[j]
-        r = rows[j]
-        r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7] = (
-            x_obj,
-            v_obj,
-            qacc[rv],
-            actf[ma],
-            x_cmd,
-            v_cmd,
-            f_h,
-            x_hand,
-        )
-        r[8], r[9], r[10], r[11], r[12] = v_hand, f_m, fx, fy, fz
-        r[13], r[14], r[15] = sd[ta], sd[ta + 1], sd[ta + 2]
+        f_meas = reading
         rc = rcols[j]
         rc[0], rc[1], rc[2], rc[3] = a_cmd, servo_c, servo_k, 2.0
         rc[4], rc[5], rc[6], rc[7] = c, k, x_start, clock

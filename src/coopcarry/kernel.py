@@ -28,10 +28,21 @@ from typing import Any
 
 import numpy as np
 
+from .roles import ROLE_COLUMNS
+
 #: Runs with at least this many ticks use the compiled loop when it is available (``auto``):
 #: importing numba and loading the compiled code from its cache cost about 0.7 s per process
 #: (measured), which the compiled loop wins back at about 4 us per tick after ~175 000 ticks.
 AUTO_MIN_TICKS = 200_000
+
+#: Transition codes the kernels log, and the words the Python roles log for them.
+_EVENTS = {
+    0: "onset",
+    1: "rest",
+    2: "human felt onset",
+    3: "human schedule clock started",
+    4: "human back at rest",
+}
 
 #: Outcome codes of a block.
 OK, BAD_SETPOINT, DIVERGED, RESET = 0, 1, 2, 3
@@ -245,36 +256,33 @@ class HumanLeadsKernel:
         self, i0: int, i1: int, t_block: np.ndarray, noise_ax: np.ndarray
     ) -> tuple[np.ndarray, dict[str, np.ndarray], int, int]:
         """Step ticks ``i0 <= i < i1``: loop rows, role columns, ticks done and outcome code."""
-        role = self.parts.role
-        inputs = role.inputs(i0, i1)
         n = i1 - i0
         rows = np.empty((n, 16))
-        rcols = np.empty((n, 4))
-        events = np.empty((n + 2, 3))
+        rcols = np.full((n, len(ROLE_COLUMNS)), np.nan)  # columns a role does not fill stay NaN
+        events = np.empty((3 * n + 3, 3))  # at most three transitions per tick
         self.state[9] = 0.0
-        qpos, qvel, qacc, ctrl, sd, actf, time1 = self.views
         done, code = self.kernel(
-            self.step_ptr, self.m_ptr, self.d_ptr, qpos, qvel, qacc, ctrl, sd, actf, time1,
-            self.ix, self.sen,
-            t_block, noise_ax, inputs["x_eq"], inputs["v_eq"], inputs["f_ff"], inputs["noise"],
-            self.ctl, self.law_kind, self.law_p, *self.tab, self.rest_ck, self.move_ck,
-            self.arm, self.adm, self.state, rows, rcols, events,
+            self.step_ptr, self.m_ptr, self.d_ptr, *self.views, self.ix, self.sen, t_block,
+            noise_ax, *self._role_args(self.parts.role.inputs(i0, i1)), self.state, rows,
+            rcols, events,
         )  # fmt: skip
-        ctl = role.controller
+        log = self._events()
         for e in events[: int(self.state[9])]:
-            ctl.events.append((float(e[0]), "onset" if e[1] == 0.0 else "rest", float(e[2])))
-        nan = np.full(done, np.nan)
-        cols = {
-            "command_acceleration": rcols[:done, 0],
-            "damping": rcols[:done, 1],
-            "stiffness": rcols[:done, 2],
-            "state": rcols[:done, 3],
-            "truth_damping": nan,
-            "truth_stiffness": nan,
-            "truth_origin": nan,
-            "truth_schedule_time": nan,
-        }
+            log.append((float(e[0]), _EVENTS[int(e[1])], float(e[2])))
+        cols = {name: rcols[:done, j] for j, name in enumerate(ROLE_COLUMNS)}
         return rows[:done], cols, int(done), int(code)
+
+    def _role_args(self, inputs: dict[str, np.ndarray]) -> tuple[Any, ...]:
+        """The role's part of the kernel's arguments, with the block's inputs."""
+        return (
+            inputs["x_eq"], inputs["v_eq"], inputs["f_ff"], inputs["noise"], self.ctl,
+            self.law_kind, self.law_p, *self.tab, self.rest_ck, self.move_ck, self.arm,
+            self.adm,
+        )  # fmt: skip
+
+    def _events(self) -> list[tuple[float, str, float]]:
+        """Where the role keeps its transitions."""
+        return self.parts.role.controller.events
 
     @staticmethod
     def message(code: int, warnings: str) -> str:
@@ -296,39 +304,16 @@ class RobotLeadsKernel(HumanLeadsKernel):
              a.rest_c, a.rest_k, role._c, role._k]
         )  # fmt: skip
         self.sched = np.array([sc.c0_nspm, sc.c_inf_nspm, sc.k0_npm, sc.k_inf_npm, sc.tau_s])
-        self.fs = np.array(
-            [a._v1, a._v2, float(a.state), a.x_start_m, a.t_mark_s, float(a._quiet), 0, 0, 0, 0]
-        )
+        self.fs = np.array([a._v1, a._v2, float(a.state), a.x_start_m, a.t_mark_s, float(a._quiet)])
 
-    def run_block(
-        self, i0: int, i1: int, t_block: np.ndarray, noise_ax: np.ndarray
-    ) -> tuple[np.ndarray, dict[str, np.ndarray], int, int]:
-        role = self.parts.role
-        inputs = role.inputs(i0, i1)
-        n = i1 - i0
-        rows = np.empty((n, 16))
-        rcols = np.empty((n, 8))
-        events = np.empty((3 * n + 3, 3))
-        self.state[9] = 0.0
-        qpos, qvel, qacc, ctrl, sd, actf, time1 = self.views
-        done, code = self.kernel(
-            self.step_ptr, self.m_ptr, self.d_ptr, qpos, qvel, qacc, ctrl, sd, actf, time1,
-            self.ix, self.sen, t_block, noise_ax, inputs["x"], inputs["v"], inputs["a"],
-            inputs["noise"], self.fol, self.sched, self.fs, self.state, rows, rcols, events,
+    def _role_args(self, inputs: dict[str, np.ndarray]) -> tuple[Any, ...]:
+        return (
+            inputs["x"], inputs["v"], inputs["a"], inputs["noise"], self.fol, self.sched,
+            self.fs,
         )  # fmt: skip
-        kinds = {
-            2.0: "human felt onset",
-            3.0: "human schedule clock started",
-            4.0: "human back at rest",
-        }
-        for e in events[: int(self.state[9])]:
-            role.arm.events.append((float(e[0]), kinds[float(e[1])], float(e[2])))
-        names = (
-            "command_acceleration", "damping", "stiffness", "state", "truth_damping",
-            "truth_stiffness", "truth_origin", "truth_schedule_time",
-        )  # fmt: skip
-        cols = {name: rcols[:done, j] for j, name in enumerate(names)}
-        return rows[:done], cols, int(done), int(code)
+
+    def _events(self) -> list[tuple[float, str, float]]:
+        return self.parts.role.arm.events
 
 
 def kernel_for(parts: Any) -> HumanLeadsKernel | None:

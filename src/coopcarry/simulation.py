@@ -36,6 +36,7 @@ from . import channels as ch
 from .assembly import RunParts, assemble
 from .errors import RunFault
 from .metrics import MetricsAccumulator
+from .roles import ROLE_COLUMNS
 from .scenario import as_loaded
 from .scene import warned_names, warning_count
 
@@ -125,15 +126,10 @@ class Simulation:
             if warning_count(d) > warn0:
                 fault = RunFault(f"MuJoCo warning: {warned_names(d)}", float(t_block[b - 1]))
                 break
-        rows = np.concatenate(parts_rows) if parts_rows else np.zeros((0, 16))
+        rows = np.concatenate(parts_rows) if parts_rows else np.zeros((0, len(_LOOP) + 6))
         cols = {
-            k: np.concatenate([c[k] for c in parts_cols]) if parts_cols else np.zeros(0)
-            for k in (parts_cols[0] if parts_cols else {})
+            k: np.concatenate([c[k] for c in parts_cols] or [np.zeros(0)]) for k in ROLE_COLUMNS
         }
-        if not parts_cols:
-            from .roles import ROLE_COLUMNS
-
-            cols = {k: np.zeros(0) for k in ROLE_COLUMNS}
         return rows, cols, fault
 
     def run(self, sinks: Sequence[BlockSink] = (), *, keep_record: bool = False) -> RunResult:
