@@ -95,8 +95,22 @@ def exponential_schedule(
     return final + (start - final) * exponential_decay(t_s, tau_s)
 
 
+class _FloatFastPath:
+    """A built-in law's float path as one closure set on the instance (the 1 kHz loop calls it
+    three times per tick), and pickling that rebuilds the instance from its fields."""
+
+    def _use_fast_path(self, cls: type, fast: Callable[..., tuple[Any, Any]]) -> None:
+        # Only on the class itself: a subclass's own damping_stiffness must not be shadowed.
+        if type(self).damping_stiffness is cls.damping_stiffness:  # type: ignore[attr-defined]
+            object.__setattr__(self, "damping_stiffness", fast)
+
+    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
+        # The closure is not picklable; __post_init__ remakes it from the fields.
+        return type(self), _init_values(self)
+
+
 @dataclass(frozen=True)
-class ConstantLaw:
+class ConstantLaw(_FloatFastPath):
     """Constant impedance (paper: c = 16 N s/m, k = 0, the lowest values of the proposed model).
 
     Attributes:
@@ -118,13 +132,7 @@ class ConstantLaw:
             o = ones(np.shape(t_s))
             return c * o, k * o
 
-        # Only on the class itself: a subclass's own damping_stiffness must not be shadowed.
-        if type(self).damping_stiffness is ConstantLaw.damping_stiffness:
-            object.__setattr__(self, "damping_stiffness", fast)
-
-    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
-        # Rebuilt from its fields (the fast closure is not picklable; __post_init__ remakes it).
-        return type(self), _init_values(self)
+        self._use_fast_path(ConstantLaw, fast)
 
     def damping_stiffness(
         self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray
@@ -144,7 +152,7 @@ Shape = Literal["exponential", "linear", "table"]
 
 
 @dataclass(frozen=True)
-class ScheduleLaw:
+class ScheduleLaw(_FloatFastPath):
     """A time-only schedule from onset values to final values: the proposed and arbitrary models.
 
     ``shape``:
@@ -215,12 +223,7 @@ class ScheduleLaw:
                     return ci + dc * e, ki + dk * e
                 return general(t_s)
 
-            if type(self).damping_stiffness is ScheduleLaw.damping_stiffness:
-                object.__setattr__(self, "damping_stiffness", fast)
-
-    def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
-        # Rebuilt from its fields (the fast closure is not picklable; __post_init__ remakes it).
-        return type(self), _init_values(self)
+            self._use_fast_path(ScheduleLaw, fast)
 
     def damping_stiffness(
         self, t_s: FloatOrArray, x_m: FloatOrArray, v_mps: FloatOrArray, f_n: FloatOrArray

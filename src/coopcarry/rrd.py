@@ -54,8 +54,36 @@ def _chunks(path: Path, *, require_footer: bool = True) -> Iterator[Any]:
         yield chunk
 
 
+class _RunProperties:
+    """What the recording properties of a coopcarry log tell (shared by the two readers)."""
+
+    properties: dict[str, dict[str, Any]]
+
+    @property
+    def scenario_toml(self) -> str:
+        """The resolved scenario the run was made from (TOML text)."""
+        return str(self.properties["scenario"]["toml"])
+
+    @property
+    def recorded_metrics(self) -> dict[str, Any] | None:
+        """The metrics stored at the end of the run, or ``None`` for a run that faulted."""
+        text = self.properties.get("metrics", {}).get("json")
+        return json.loads(text) if text else None
+
+
+def _check_run_log(path: Path, props: dict[str, Any], entities: Any) -> None:
+    """A coopcarry log has its scenario property and every contract signal."""
+    if "scenario" not in props or "toml" not in props["scenario"]:
+        raise InputFileError(
+            str(path), "not a coopcarry run log (no 'scenario' recording property)"
+        )
+    missing = [e for e in ch.CONTRACT_SIGNALS if e not in entities]
+    if missing:
+        raise InputFileError(str(path), f"coopcarry log without signal {missing[0]!r}")
+
+
 @dataclass
-class RunLog:
+class RunLog(_RunProperties):
     """What a coopcarry ``run.rrd`` holds.
 
     Attributes:
@@ -70,17 +98,6 @@ class RunLog:
     signals: dict[str, tuple[np.ndarray, np.ndarray]]
     properties: dict[str, dict[str, Any]]
     events: list[tuple[float, str, str]] = field(default_factory=list)
-
-    @property
-    def scenario_toml(self) -> str:
-        """The resolved scenario the run was made from (TOML text)."""
-        return str(self.properties["scenario"]["toml"])
-
-    @property
-    def recorded_metrics(self) -> dict[str, Any] | None:
-        """The metrics stored at the end of the run, or ``None`` for a run that faulted."""
-        text = self.properties.get("metrics", {}).get("json")
-        return json.loads(text) if text else None
 
 
 def _decode(
@@ -137,22 +154,18 @@ def read_run(path: str | Path, *, require_footer: bool = True) -> RunLog:
         sig = _decode(chunk, props, events)
         if sig is not None:
             parts.setdefault(sig[0], []).append((sig[1], sig[2]))
-    if "scenario" not in props or "toml" not in props["scenario"]:
-        raise InputFileError(str(p), "not a coopcarry run log (no 'scenario' recording property)")
+    _check_run_log(p, props, parts)
     signals = {}
     for entity, pieces in parts.items():
         t = np.concatenate([q[0] for q in pieces])
         v = np.concatenate([q[1] for q in pieces])
         order = np.argsort(t, kind="stable")
         signals[entity] = (t[order], v[order])
-    missing = [e for e in ch.CONTRACT_SIGNALS if e not in signals]
-    if missing:
-        raise InputFileError(str(p), f"coopcarry log without signal {missing[0]!r}")
     return RunLog(p, signals, props, sorted(events))
 
 
 @dataclass
-class ScannedRun:
+class ScannedRun(_RunProperties):
     """What :func:`scan_run` gathered besides the rows it handed out.
 
     Attributes:
@@ -170,17 +183,6 @@ class ScannedRun:
     entities: list[str]
     rows: int
     last_time_s: float
-
-    @property
-    def scenario_toml(self) -> str:
-        """The resolved scenario the run was made from (TOML text)."""
-        return str(self.properties["scenario"]["toml"])
-
-    @property
-    def recorded_metrics(self) -> dict[str, Any] | None:
-        """The metrics stored at the end of the run, or ``None`` for a run that faulted."""
-        text = self.properties.get("metrics", {}).get("json")
-        return json.loads(text) if text else None
 
 
 RowSink = Callable[[np.ndarray, dict[str, np.ndarray], dict[str, dict[str, Any]]], None]
@@ -248,11 +250,7 @@ def scan_run(path: str | Path, on_rows: RowSink, *, require_footer: bool = True)
         queues.setdefault(entity, []).append((t, v))
         emit(final=False)
     emit(final=True)
-    if "scenario" not in props or "toml" not in props["scenario"]:
-        raise InputFileError(str(p), "not a coopcarry run log (no 'scenario' recording property)")
-    missing = [e for e in ch.CONTRACT_SIGNALS if e not in queues]
-    if missing:
-        raise InputFileError(str(p), f"coopcarry log without signal {missing[0]!r}")
+    _check_run_log(p, props, queues)
     entities = [e for e in ch.SIGNALS if e in queues]
     return ScannedRun(p, props, sorted(events), entities, int(state["rows"]), state["last"])
 

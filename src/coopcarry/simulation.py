@@ -26,7 +26,7 @@ import gc
 import signal
 import threading
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -77,7 +77,6 @@ class RunResult:
     record: np.ndarray | None = None
     subject: Any = None
     dt_s: float = 0.0
-    info: dict[str, Any] = field(default_factory=dict)
 
 
 class Simulation:
