@@ -33,14 +33,29 @@ def mj_step(typingctx, fn, m, d):  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True, nogil=True)
-def law_at(kind, p, tab_t, tab_c, tab_k, t):  # type: ignore[no-untyped-def]
-    # kind 0 exponential, 1 linear, 2 table; p = (c0, c_inf, k0, k_inf, tau, ramp)
+def law_at(kind, p, tab_t, tab_c, tab_k, t, v, f):  # type: ignore[no-untyped-def]
+    """A law's (c, k) at law time ``t`` with the admittance velocity ``v`` and force ``f``.
+
+    kind 0 exponential, 1 linear, 2 table (p = c0, c_inf, k0, k_inf, tau, ramp; the
+    damping-only decay is kind 0 with k0 = k_inf = 0); 3 velocity-switched (p = low, high,
+    switch speed); 4 intention damping (p = nominal, gain, min, max)
+    (coopcarry.impedance, coopcarry.comparison_laws).
+    """
     if kind == 0:
         e = math.exp(-t / p[4]) if t > 0.0 else 1.0
         return p[1] + (p[0] - p[1]) * e, p[3] + (p[2] - p[3]) * e
     if kind == 1:
         s = min(max(t / p[5], 0.0), 1.0)
         return p[0] + (p[1] - p[0]) * s, p[2] + (p[3] - p[2]) * s
+    if kind == 3:
+        slowing = (f - p[0] * v) * v < 0.0
+        return (p[1] if slowing and abs(v) < p[2] else p[0]), 0.0
+    if kind == 4:
+        cn, g = p[0], p[1]
+        e = f - cn * v
+        s = e * v
+        c = cn - g * abs(e) if s > 0.0 else (cn + g * abs(e) if s < 0.0 else cn)
+        return (p[2] if c < p[2] else (p[3] if c > p[3] else c)), 0.0
     n = tab_t.size
     if t <= tab_t[0]:
         return tab_c[0], tab_k[0]
@@ -211,9 +226,10 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
                 tl = t - onset
                 lk, lp, nt = LAW_KIND[c], LAW_P[c], TAB_N[c]
                 tt, tcv, tkv = TAB_T[c, :nt], TAB_C[c, :nt], TAB_K[c, :nt]
-                cc, kk = law_at(lk, lp, tt, tcv, tkv, tl)
-                c1, k1 = law_at(lk, lp, tt, tcv, tkv, tl + 0.5 * h)
-                c2, k2 = law_at(lk, lp, tt, tcv, tkv, tl + h)
+                av_, f_ = adm[1], f_h  # the period's start state, held over it (Admittance.step)
+                cc, kk = law_at(lk, lp, tt, tcv, tkv, tl, av_, f_)
+                c1, k1 = law_at(lk, lp, tt, tcv, tkv, tl + 0.5 * h, av_, f_)
+                c2, k2 = law_at(lk, lp, tt, tcv, tkv, tl + h, av_, f_)
                 integrate(adm, f_h, cc, kk, c1, k1, c2, k2, h, mass)
             x_cmd, v_cmd, a_cmd = adm[3] + adm[0], adm[1], adm[2]
             # ---- leader arm (coopcarry.human.LeaderArm.step) --------------------------

@@ -472,3 +472,7 @@ register_law(
     defaults={"shape": "linear"},
     doc="the paper's arbitrary model: high to low within 0.2 s (Fig. 13)",
 )
+
+# The published comparison laws register themselves in the same registry (they build on the
+# helpers above, hence the import at the end).
+from . import comparison_laws as _comparison_laws  # noqa: E402,F401

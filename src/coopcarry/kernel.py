@@ -7,8 +7,8 @@ through its C entry point, so a block of ticks runs without returning to Python.
 the two to the same records, bit for bit.  It covers the experiments' built-in parts only:
 
 * **human leads**: the equilibrium-point leader arm and the follower controller (Fig. 15 state
-  machine, RK4 admittance) with a ``constant`` law or a ``proposed``/``arbitrary`` schedule of any
-  shape;
+  machine, RK4 admittance) with a ``constant`` law, a ``proposed``/``arbitrary`` schedule of any
+  shape or one of the comparison laws (:mod:`coopcarry.comparison_laws`);
 * **robot leads**: the motor following its set-points and the passive follower arm.
 
 The same kernels step ``N`` carries in one model for sweeps (:class:`BatchKernel`,
@@ -162,6 +162,7 @@ def _build() -> dict[str, Any]:
 
 def supported(parts: Any) -> bool:
     """Whether the compiled loop covers these parts (built-in role, law, arm; exact classes)."""
+    from .comparison_laws import COMPARISON_LAWS
     from .controller import FollowerController
     from .human import FollowerArm, LeaderArm
     from .impedance import ConstantLaw, ScheduleLaw
@@ -179,9 +180,9 @@ def supported(parts: Any) -> bool:
     ctl = role.controller
     if type(ctl) is not FollowerController or type(role.arm) is not LeaderArm:
         return False
-    if type(ctl.rest) is not ConstantLaw or type(ctl.law) not in (ConstantLaw, ScheduleLaw):
+    if type(ctl.rest) is not ConstantLaw:
         return False
-    return True
+    return type(ctl.law) in (ConstantLaw, ScheduleLaw, *COMPARISON_LAWS.values())
 
 
 def role_kind(parts: Any) -> str:
@@ -189,6 +190,27 @@ def role_kind(parts: Any) -> str:
     from .roles import RobotLeads
 
     return "robot" if type(parts.role) is RobotLeads else "human"
+
+
+def _law_code(law: Any) -> tuple[int, list[float]]:
+    """The compiled loop's kind code and parameters of a supported law (:func:`_jit.law_at`)."""
+    from .comparison_laws import DampingDecayLaw, IntentionDampingLaw, VelocitySwitchedLaw
+    from .impedance import ConstantLaw, ScheduleLaw
+
+    if type(law) is ConstantLaw:  # the controller passes its values; the code is unused
+        return 0, []
+    if type(law) is ScheduleLaw:
+        kind = {"exponential": 0, "linear": 1, "table": 2}[law.shape]
+        return kind, [law.c0_nspm, law.c_inf_nspm, law.k0_npm, law.k_inf_npm, law.tau_s,
+                      law.ramp_s]  # fmt: skip
+    if type(law) is DampingDecayLaw:
+        return 0, [law.c0_nspm, law.c_inf_nspm, 0.0, 0.0, law.tau_s, 1.0]
+    if type(law) is VelocitySwitchedLaw:
+        return 3, [law.low_damping_nspm, law.high_damping_nspm, law.switch_speed_mps]
+    if type(law) is IntentionDampingLaw:
+        return 4, [law.nominal_damping_nspm, law.gain_spm, law.min_damping_nspm,
+                   law.max_damping_nspm]  # fmt: skip
+    raise TypeError(f"the compiled loop does not cover {type(law).__name__}")
 
 
 class BatchKernel:
@@ -248,8 +270,6 @@ class BatchKernel:
             self._robot_params()
 
     def _human_params(self) -> None:
-        from .impedance import ConstantLaw
-
         ctls = [p.role.controller for p in self.parts]
         self.ctl = np.array(
             [[float(c._use_f), float(c._use_v), float(c._need_both), c.rule.force_threshold_n,
@@ -264,12 +284,11 @@ class BatchKernel:
         for i, c in enumerate(ctls):
             law = c.law
             tab: tuple[list[float], list[float], list[float]] = ([0.0, 1.0], [0.0, 0.0], [0.0, 0.0])
-            if type(law) is not ConstantLaw:
-                self.law_kind[i] = {"exponential": 0, "linear": 1, "table": 2}[law.shape]
-                self.law_p[i] = [law.c0_nspm, law.c_inf_nspm, law.k0_npm, law.k_inf_npm,
-                                 law.tau_s, law.ramp_s]  # fmt: skip
-                if law.shape == "table":
-                    tab = (list(law.time_s), list(law.damping_nspm), list(law.stiffness_npm))
+            kind, p = _law_code(law)
+            self.law_kind[i] = kind
+            self.law_p[i, : len(p)] = p
+            if kind == 2:
+                tab = (list(law.time_s), list(law.damping_nspm), list(law.stiffness_npm))
             tables.append(tab)
         width = max(len(t[0]) for t in tables)
         self.tab_n = np.array([len(t[0]) for t in tables], dtype=np.int64)

@@ -17,6 +17,7 @@ from typing import Any
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
+from .comparison_laws import COMPARISON_LAWS
 from .impedance import BUILTIN_LAWS, law_entry
 from .scenario import ImpedanceSpec, Scenario
 
@@ -102,7 +103,7 @@ def _rows(model: type[BaseModel], prefix: str) -> Iterator[tuple[str, str, str, 
 
 
 def key_table() -> str:
-    """Markdown table of every scenario key (built-in law sub-tables included)."""
+    """Markdown table of every scenario key (built-in and comparison law sub-tables included)."""
     lines = [
         "| key | default | unit | range | meaning |",
         "|---|---|---|---|---|",
@@ -110,7 +111,7 @@ def key_table() -> str:
     for key, default, unit, rng, doc in _rows(Scenario, ""):
         lines.append(f"| `{key}` | {default} | {unit} | {rng} | {_cell(doc)} |")
         if key == "robot.impedance.rest.stiffness_npm":
-            for law in BUILTIN_LAWS:
+            for law in (*BUILTIN_LAWS, *COMPARISON_LAWS):
                 entry = law_entry(law)
                 for lk, ld, lu, lr, ldoc in _rows(entry.params, f"robot.impedance.{law}."):
                     lines.append(f"| `{lk}` | {ld} | {lu or _unit(lk)} | {lr} | {_cell(ldoc)} |")
@@ -122,7 +123,9 @@ def _cell(text: str) -> str:
 
 
 def _unit(key: str) -> str:
-    for suffix, unit in (("_nspm", "N s/m"), ("_npm", "N/m"), ("_s", "s")):
+    for suffix, unit in (
+        ("_nspm", "N s/m"), ("_npm", "N/m"), ("_mps", "m/s"), ("_spm", "s/m"), ("_s", "s")
+    ):  # fmt: skip
         if key.endswith(suffix):
             return unit
     return ""

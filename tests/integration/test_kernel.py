@@ -43,6 +43,14 @@ CASES = {
         "human.feedforward.model": "robot_law",
     },
     "two physics steps per tick": {"robot.control_period_s": 0.002},
+    "velocity-switched damping": {"robot.impedance.law": "velocity_switched"},
+    "damping decay": {"robot.impedance.law": "damping_decay"},
+    "intention damping, random subject, internal model": {
+        "robot.impedance.law": "intention_damping",
+        "robot.impedance.intention_damping.gain_spm": 12.0,
+        "human.subject": "random",
+        "human.feedforward.model": "robot_law",
+    },
     "unstable admittance (fault)": {"robot.impedance.virtual_mass_kg": 0.05},
 }
 ROBOT_CASES = {

@@ -92,7 +92,7 @@ def test_evaluate_gives_arrays_for_every_law():
 
 
 def test_registry_names_valid_laws():
-    with pytest.raises(KeyError, match="arbitrary, constant, proposed"):
+    with pytest.raises(KeyError, match="arbitrary, constant, damping_decay, intention_damping, "):
         make_law("spring", {})
     law = make_law("constant", {"damping_nspm": 20.0, "stiffness_npm": 1.0})
     assert ds(law, 0.3) == (20.0, 1.0)

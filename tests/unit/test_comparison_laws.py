@@ -1,0 +1,171 @@
+"""The published comparison laws: each switching condition on synthetic state, by hand.
+
+Expected values are worked out from the published descriptions (see
+``coopcarry.comparison_laws``), not from the code: a flipped sign, a dropped ``abs``, a switch on
+the accelerating side or a threshold read as ``<=`` fails one of these.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+import coopcarry
+from coopcarry import channels as ch
+from coopcarry.comparison_laws import DampingDecayLaw, IntentionDampingLaw, VelocitySwitchedLaw
+from coopcarry.controller import ControllerState
+from coopcarry.errors import ScenarioError
+from coopcarry.impedance import make_law, registered_laws
+from coopcarry.simulation import simulate
+
+
+def test_the_comparison_laws_are_registered_under_their_names():
+    laws = registered_laws()
+    assert laws["velocity_switched"].cls is VelocitySwitchedLaw
+    assert laws["damping_decay"].cls is DampingDecayLaw
+    assert laws["intention_damping"].cls is IntentionDampingLaw
+
+
+# --- Ikeura & Inooka 1995: low damping, switched to high on the decelerating side ----------
+
+
+@pytest.mark.parametrize(
+    ("v", "f", "expected", "why"),
+    [
+        (0.0, 0.0, 16.0, "at rest nothing decelerates"),
+        (0.02, 5.0, 16.0, "slow but accelerating (the start): low"),
+        (0.30, 0.0, 16.0, "decelerating but faster than the switch speed: low"),
+        (0.03, 0.2, 100.0, "decelerating below the switch speed: high"),
+        (-0.03, -0.2, 100.0, "the same pushing the other way"),
+        (0.03, 0.48, 16.0, "f = c_low v exactly: neither accelerating nor decelerating"),
+        (0.03, 0.47, 100.0, "just below c_low v: decelerating"),
+        (0.0499, -1.0, 100.0, "just below the switch speed"),
+        (0.0501, -1.0, 16.0, "just above it"),
+        (-0.0501, 1.0, 16.0, "just above it, negative direction"),
+    ],
+)
+def test_velocity_switched_damping_switches_where_published(v, f, expected, why):
+    law = VelocitySwitchedLaw(low_damping_nspm=16.0, high_damping_nspm=100.0, switch_speed_mps=0.05)
+    c, k = law.damping_stiffness(0.3, 0.1, v, f)
+    assert (c, k) == (expected, 0.0), why
+
+
+def test_velocity_switched_damping_ignores_time_and_position():
+    law = make_law("velocity_switched")
+    values = {law.damping_stiffness(t, x, 0.03, 0.2) for t in (0.0, 0.4, 3.0) for x in (-1, 0, 1)}
+    assert values == {(100.0, 0.0)}
+
+
+def test_velocity_switched_damping_rejects_a_high_value_below_the_low_one():
+    with pytest.raises(ValueError, match="high_damping_nspm"):
+        VelocitySwitchedLaw(low_damping_nspm=50.0, high_damping_nspm=20.0)
+
+
+# --- Ikeura & Mizutani 1998: exponential damping, no stiffness ---------------------------------
+
+
+def test_damping_decay_is_the_exponential_with_no_stiffness():
+    law = DampingDecayLaw(c0_nspm=90.0, c_inf_nspm=10.0, tau_s=0.1)
+    assert law.damping_stiffness(-0.5, 0.0, 0.0, 0.0) == (90.0, 0.0)  # before onset: c0
+    assert law.damping_stiffness(0.0, 0.0, 0.0, 0.0) == (90.0, 0.0)
+    c, k = law.damping_stiffness(0.1, 0.2, 0.3, 4.0)
+    assert c == pytest.approx(10.0 + 80.0 / math.e, rel=1e-14) and k == 0.0
+    assert law.damping_stiffness(0.1, -0.3, -1.0, -50.0) == (c, k)  # time only, not state
+    assert law.damping_stiffness(2.0, 0.0, 0.0, 0.0)[0] == pytest.approx(10.0, abs=1e-6)
+    t = np.array([0.0, 0.05, 0.1, 0.4])
+    ca, ka = law.damping_stiffness(t, np.zeros(4), np.ones(4), np.ones(4))
+    np.testing.assert_allclose(ca, 10.0 + 80.0 * np.exp(-t / 0.1), rtol=1e-14)
+    assert np.array_equal(ka, np.zeros(4))
+
+
+# --- Lecours et al. 2012: lower when accelerating, higher when decelerating --------------------
+
+
+@pytest.mark.parametrize(
+    ("v", "f", "expected", "why"),
+    [
+        (0.1, 5.0, 20.0, "e = 5 - 3 = 2 N, accelerating: 30 - 5*2"),
+        (0.1, 1.0, 40.0, "e = 1 - 3 = -2 N, decelerating: 30 + 5*2"),
+        (-0.1, -5.0, 20.0, "accelerating in the negative direction"),
+        (-0.1, -1.0, 40.0, "decelerating in the negative direction"),
+        (0.1, 3.0, 30.0, "e = 0: nominal"),
+        (0.0, 4.0, 30.0, "at rest (v = 0): no direction to read, nominal"),
+        (0.1, 20.0, 10.0, "strong acceleration: clipped at the minimum"),
+        (0.1, -20.0, 100.0, "strong braking: clipped at the maximum"),
+    ],
+)
+def test_intention_damping_follows_the_acceleration_sign(v, f, expected, why):
+    law = IntentionDampingLaw(
+        nominal_damping_nspm=30.0, gain_spm=5.0, min_damping_nspm=10.0, max_damping_nspm=100.0
+    )
+    c, k = law.damping_stiffness(0.2, 0.0, v, f)
+    assert c == pytest.approx(expected, rel=1e-12), why
+    assert k == 0.0
+
+
+def test_intention_damping_needs_its_nominal_inside_its_bounds():
+    with pytest.raises(ValueError, match="nominal"):
+        IntentionDampingLaw(nominal_damping_nspm=5.0, min_damping_nspm=10.0)
+
+
+@pytest.mark.parametrize("name", ["velocity_switched", "intention_damping", "damping_decay"])
+def test_the_array_path_matches_the_float_path(name):
+    """N carries evaluated at once give each carry's own float-path value."""
+    rng = np.random.default_rng(3)
+    law = make_law(name)
+    t = rng.uniform(-0.1, 1.0, 400)
+    x = rng.uniform(-0.2, 0.2, 400)
+    v = rng.uniform(-0.3, 0.3, 400)
+    f = rng.uniform(-10.0, 10.0, 400)
+    ca, ka = law.damping_stiffness(t, x, v, f)
+    for i in range(400):
+        c, k = law.damping_stiffness(float(t[i]), float(x[i]), float(v[i]), float(f[i]))
+        if name == "damping_decay":  # numpy's exp and math.exp may differ in the last bit
+            assert ca[i] == pytest.approx(c, rel=1e-15) and ka[i] == k
+        else:
+            assert (ca[i], ka[i]) == (c, k)
+
+
+def test_a_scenario_table_is_validated_like_every_law():
+    with pytest.raises(ScenarioError, match="velocity_switched"):
+        coopcarry.load_scenario(
+            "exp2_proposed",
+            overrides={
+                "robot.impedance.law": "velocity_switched",
+                "robot.impedance.velocity_switched.switch_speed_mps": -1.0,
+            },
+        )
+
+
+# --- In the loop: the switch acts on the state the controller had --------------------------
+
+
+def _run(law: str, **overrides):
+    sc = coopcarry.load_scenario(
+        "exp2_proposed", overrides={"robot.impedance.law": law, **overrides}, seed=4
+    )
+    rec = simulate(sc).record
+    move = rec[1:, ch.CTRL_STATE] == ControllerState.MOVE
+    v_start = rec[:-1, ch.CMD_V]  # the admittance velocity at the start of each period
+    return rec[1:][move], v_start[move]
+
+
+def test_in_a_run_velocity_switched_damping_is_high_exactly_when_decelerating_slowly():
+    rows, v = _run("velocity_switched")
+    f = rows[:, ch.F_HUMAN]
+    expected = np.where(((f - 16.0 * v) * v < 0.0) & (np.abs(v) < 0.05), 100.0, 16.0)
+    assert np.array_equal(rows[:, ch.IMP_C], expected)
+    share_high = np.mean(expected == 100.0)
+    assert 0.05 < share_high < 0.95  # both values occur: the switch is exercised
+    assert np.all(rows[:, ch.IMP_K] == 0.0)
+
+
+def test_in_a_run_intention_damping_is_lower_while_accelerating():
+    rows, v = _run("intention_damping")
+    f = rows[:, ch.F_HUMAN]
+    e = f - 30.0 * v
+    c = rows[:, ch.IMP_C]
+    accel, decel = e * v > 0, e * v < 0
+    assert accel.sum() > 100 and decel.sum() > 100
+    assert np.all(c[accel] <= 30.0) and np.all(c[decel] >= 30.0)
+    np.testing.assert_allclose(c, np.clip(30.0 - np.sign(e * v) * 5.0 * np.abs(e), 10, 100))
