@@ -166,10 +166,24 @@ def _record(qacc, sd, actf, ix, sen, tmp, noise, row):  # type: ignore[no-untype
 
 
 @nb.njit(cache=True, nogil=True)
+def _delayed(r, ring, delay, s):  # type: ignore[no-untyped-def]
+    """The reading the next tick acts on: ``r`` itself, or the one ``delay`` ticks older from
+    the delay line ``ring`` (position in ``s[10]``), ``r`` taking its place (the Python loop's
+    delay line)."""
+    if delay == 0:
+        return r
+    pos = int(s[10])
+    out = ring[pos]
+    ring[pos] = r
+    s[10] = pos + 1 if pos + 1 < delay else 0
+    return out
+
+
+@nb.njit(cache=True, nogil=True)
 def human_leads_batch(  # type: ignore[no-untyped-def]
     step_ptr, m_ptr, d_ptr, qpos, qvel, qacc, ctrl, sd, actf, time1, nsub, t_next_min, t_list,
-    active, IX, SEN, NOISE_AX, X_EQ, V_EQ, F_FF, NOISE_M, CTL, LAW_KIND, LAW_P, TAB_N, TAB_T,
-    TAB_C, TAB_K, REST_CK, MOVE_CK, ARM, ADM, S, ROWS, RCOLS, EVENTS, DONE, CODE,
+    active, IX, SEN, NOISE_AX, RING, DLY, X_EQ, V_EQ, F_FF, NOISE_M, CTL, LAW_KIND, LAW_P,
+    TAB_N, TAB_T, TAB_C, TAB_K, REST_CK, MOVE_CK, ARM, ADM, S, ROWS, RCOLS, EVENTS, DONE, CODE,
 ):  # fmt: skip
     """Ticks of ``N`` human-leads carries in one model (``N = 1``: a run alone).
 
@@ -177,8 +191,9 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
     sen ``u0 u1 u2 bias alpha no_lp m_comp``; ctl ``use_f use_v need_both f_thr v_thr end_v
     end_f end_ticks min_dur h mass``; rest_ck / move_ck ``(flag, c, k)``; arm ``k c f_max
     alpha``; adm ``x v a origin``; s ``f_meas f_lp a_cmd state onset quiet damping stiffness
-    arm_f nev``.  Each copy runs exactly the arithmetic of the Python loop and roles; the copies
-    meet only in ``mj_step``, where independent carries do not interact.
+    arm_f nev ring_pos``; ring the sensor's delay line of ``dly`` readings.  Each copy runs
+    exactly the arithmetic of the Python loop and roles; the copies meet only in ``mj_step``,
+    where independent carries do not interact.
     """
     N = IX.shape[0]
     n = t_list.size
@@ -256,7 +271,8 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
             if not active[c]:
                 continue
             tc = tmp[c]
-            S[c, 0] = _record(qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
+            r = _record(qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
+            S[c, 0] = _delayed(r, RING[c], DLY[c], S[c])
             rc = RCOLS[c, j]
             rc[0], rc[1], rc[2], rc[3] = tc[_AC], tc[_C], tc[_K], tc[_ST]
             DONE[c] = j + 1
@@ -265,14 +281,14 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
 @nb.njit(cache=True, nogil=True)
 def robot_leads_batch(  # type: ignore[no-untyped-def]
     step_ptr, m_ptr, d_ptr, qpos, qvel, qacc, ctrl, sd, actf, time1, nsub, t_next_min, t_list,
-    active, IX, SEN, NOISE_AX, X_SET, V_SET, A_SET, NOISE_M, FOL, SCHED, FS, S, ROWS, RCOLS,
-    EVENTS, DONE, CODE,
+    active, IX, SEN, NOISE_AX, RING, DLY, X_SET, V_SET, A_SET, NOISE_M, FOL, SCHED, FS, S, ROWS,
+    RCOLS, EVENTS, DONE, CODE,
 ):  # fmt: skip
     """Ticks of ``N`` robot-leads carries in one model (``N = 1``: a run alone).
 
     Per copy: fol ``v_on end_ticks origin_alpha felt_alpha delay f_max rest_c rest_k servo_c
     servo_k``; sched ``c0 c_inf k0 k_inf tau``; fs ``v1 v2 state x_start t_mark quiet``;
-    s ``f_meas f_lp a_cmd . . . . . . nev``; the rest as :func:`human_leads_batch`.
+    s ``f_meas f_lp a_cmd . . . . . . nev ring_pos``; the rest as :func:`human_leads_batch`.
     """
     N = IX.shape[0]
     n = t_list.size
@@ -347,7 +363,8 @@ def robot_leads_batch(  # type: ignore[no-untyped-def]
             if not active[c]:
                 continue
             tc = tmp[c]
-            S[c, 0] = _record(qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
+            r = _record(qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
+            S[c, 0] = _delayed(r, RING[c], DLY[c], S[c])
             rc = RCOLS[c, j]
             fol = FOL[c]
             rc[0], rc[1], rc[2], rc[3] = tc[_AC], fol[8], fol[9], 2.0

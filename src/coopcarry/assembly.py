@@ -231,6 +231,7 @@ def assemble(loaded: LoadedScenario) -> RunParts:
         position_resolution_m=sen.position_resolution_m,
         axis_site=(float(r0[0]), float(r0[1]), float(r0[2])),
         dt_s=dt,
+        delay_ticks=round(sen.delay_s / dt),
     )
     motor_rng = rngs["motor"]
     motor_noise_n = subject.motor_noise_n

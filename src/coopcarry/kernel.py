@@ -260,7 +260,9 @@ class BatchKernel:
               x.handle_mass_compensation_kg] for x in sens]
         )  # fmt: skip
         n = len(parts)
-        self.state = np.zeros((n, 10))
+        self.dly = np.array([x.delay_ticks for x in sens], dtype=np.int64)
+        self.ring = np.zeros((n, max(1, int(self.dly.max()))))
+        self.state = np.zeros((n, 11))
         self.active = np.ones(n, dtype=np.bool_)
         self.done = np.zeros(n, dtype=np.int64)
         self.code = np.zeros(n, dtype=np.int64)
@@ -330,6 +332,8 @@ class BatchKernel:
         for i, f in enumerate(f_meas):
             self.state[i, 0] = f
             self.state[i, 1] = f
+            self.ring[i, :] = f  # the delay line starts full of the initial reading
+            self.state[i, 10] = 0.0
 
     def run_block(
         self, i0: int, i1: int, t_block: np.ndarray, noise_ax: np.ndarray
@@ -354,7 +358,8 @@ class BatchKernel:
         ]
         common = (
             self.step_ptr, self.m_ptr, self.d_ptr, *self.views, self.nsub, self.t_next_min,
-            t_block, self.active, self.ix, self.sen, np.ascontiguousarray(noise_ax), *stacked,
+            t_block, self.active, self.ix, self.sen, np.ascontiguousarray(noise_ax), self.ring,
+            self.dly, *stacked,
         )  # fmt: skip
         was_active = self.active.copy()
         if self.kind == "human":

@@ -272,6 +272,10 @@ class SensorSpec(_Model):
     position_resolution_m: float = _f(
         1e-6, "m", "encoder quantisation (0 = exact) [L: linear encoder]", ge=0.0, le=0.01
     )
+    delay_s: float = _f(
+        0.0, "s", "transport delay of the force reading on top of the 1 ms of the loop, in "
+        "whole control periods (0 = none)", ge=0.0, le=0.5,
+    )  # fmt: skip
 
 
 class LogSpec(_Model):
@@ -513,10 +517,16 @@ def _check_cross_fields(src: str, sc: Scenario) -> None:
     if pert.kind != "none":
         if plan.leader != "robot":
             raise ScenarioError(src, "plan.perturbation.kind", "needs plan.leader = 'robot'")
-    if not sc.robot.present and plan.leader != "human":
-        raise ScenarioError(src, "robot.present", "false needs plan.leader = 'human'")
         if not pert.band_hz[0] < pert.band_hz[1]:
             raise ScenarioError(src, "plan.perturbation.band_hz", "must be [low, high], low < high")
+    if not sc.robot.present and plan.leader != "human":
+        raise ScenarioError(src, "robot.present", "false needs plan.leader = 'human'")
+    dt = sc.robot.control_period_s
+    ticks = sc.sensor.delay_s / dt
+    if abs(ticks - round(ticks)) > 1e-6:
+        raise ScenarioError(
+            src, "sensor.delay_s", f"must be a whole number of control periods ({dt:g} s)"
+        )
     imp = sc.robot.impedance
     if imp.virtual_mass_kg == 0.0:
         law = law_entry(imp.law).build(imp.selected)

@@ -16,6 +16,10 @@ position; this module adds what a real sensor adds, in one frame, the sensor's o
 
 The loop passes each reading to the controller one tick after the state it belongs to: MuJoCo's
 sensor data after ``mj_step`` belong to the state the step started from, a natural 1 ms delay.
+``delay_ticks`` more control periods of transport delay (a bus, a filter's group delay, a
+remote controller) hold each reading back further: the controller at tick ``i`` acts on the
+reading of tick ``i - 1 - delay_ticks``; before the run has that many readings, on the initial
+one.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ class SensorModel:
         position_resolution_m: Encoder resolution (0 = exact) [m].
         axis_site: Motion axis (world +x) in the sensor frame, shape ``(3,)`` [-].
         dt_s: Control period [s].
+        delay_ticks: Extra transport delay of the force reading [control periods].
     """
 
     noise_n: float
@@ -48,6 +53,7 @@ class SensorModel:
     position_resolution_m: float
     axis_site: tuple[float, float, float]
     dt_s: float
+    delay_ticks: int = 0
 
     @property
     def alpha(self) -> float:

@@ -59,6 +59,11 @@ _ROLE = {
 }
 
 
+_Carry = tuple[float, float, float, list[float], int]
+"""What the Python loop carries from block to block: reading, low-passed reading, commanded
+acceleration, the sensor's delay line and its position."""
+
+
 @dataclass
 class RunResult:
     """How a run ended and what the metrics need of it.
@@ -169,7 +174,8 @@ class Simulation:
         mujoco.mj_forward(m, d)
         warn0 = warning_count(d)
         f_meas = initial_reading(p)
-        carry = (f_meas, f_meas, 0.0)  # reading, low-passed reading, commanded acceleration
+        # reading, low-passed reading, commanded acceleration, delay line and its position
+        carry: _Carry = (f_meas, f_meas, 0.0, [f_meas] * sensor.delay_ticks, 0)
         compiled = self.kernel
         if compiled is not None:
             compiled.start(f_meas)
@@ -223,8 +229,8 @@ class Simulation:
         noise6: np.ndarray,
         stop: list[str],
         warn0: int,
-        carry: tuple[float, float, float],
-    ) -> tuple[np.ndarray, dict[str, np.ndarray], RunFault | None, tuple[float, float, float]]:
+        carry: _Carry,
+    ) -> tuple[np.ndarray, dict[str, np.ndarray], RunFault | None, _Carry]:
         """Ticks ``i0 <= i < i1`` in Python: loop rows, role columns, fault, carried state."""
         p = self.parts
         sce, role, sensor = p.scene, p.role, p.sensor
@@ -246,7 +252,8 @@ class Simulation:
         # sets it back (a quarter of a physics step of slack for the summed increments).
         t_next_min = p.info.control_period_s - 0.25 * sce.timestep_s
         warn_every = WARNING_CHECK_TICKS
-        f_meas, f_lp, a_cmd = carry
+        f_meas, f_lp, a_cmd, line, pos = carry
+        delay = len(line)
 
         role.begin_block(i0, i1)
         noise_ax = sensor.axial_noise(noise6).tolist()
@@ -288,6 +295,9 @@ class Simulation:
                 s = sd.tolist()
                 fx, fy, fz = s[fa], s[fa + 1], s[fa + 2]
                 f_meas = u0 * fx + u1 * fy + u2 * fz + bias + noise_ax[j]
+                if delay:  # the delay line: the next tick acts on the reading `delay` ticks older
+                    f_meas, line[pos] = line[pos], f_meas
+                    pos = pos + 1 if pos + 1 < delay else 0
                 rows.append(
                     (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
                      v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2])
@@ -304,7 +314,7 @@ class Simulation:
             fault = RunFault(f"{type(exc).__name__}: {exc} (unstable?)", t_list[j])
         loop = np.array(rows) if rows else np.zeros((0, len(_LOOP) + 6))
         rc = role.end_block()
-        return loop, rc, fault, (f_meas, f_lp, a_cmd)
+        return loop, rc, fault, (f_meas, f_lp, a_cmd, line, pos)
 
 
 def place_at_start(p: RunParts) -> None:

@@ -38,6 +38,10 @@ def test_human_leads_copies_equal_their_runs_alone_to_the_bit(tmp_path):
                       "robot.impedance.proposed.time_s": [0.0, 0.1, 0.3],
                       "robot.impedance.proposed.damping_nspm": [90.0, 40.0, 16.0],
                       "robot.impedance.proposed.stiffness_npm": [60.0, 10.0, 0.0]}, 3))  # fmt: skip
+    # The comparison laws and sensor delays of different lengths, side by side in one model.
+    variants += [({"robot.impedance.law": law, "sensor.delay_s": delay}, 5)
+                 for law, delay in (("velocity_switched", 0.004), ("damping_decay", 0.0),
+                                    ("intention_damping", 0.012))]  # fmt: skip
     batch, alone = _both(_points("exp2_proposed", variants), tmp_path)
     for (b, shared), a in zip(batch, alone, strict=True):
         assert not shared and b.fault is None

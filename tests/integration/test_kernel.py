@@ -44,6 +44,8 @@ CASES = {
     },
     "two physics steps per tick": {"robot.control_period_s": 0.002},
     "velocity-switched damping": {"robot.impedance.law": "velocity_switched"},
+    "sensor delay 5 ms": {"sensor.delay_s": 0.005},
+    "sensor delay of one period, low-pass": {"sensor.delay_s": 0.001, "sensor.lowpass_hz": 30.0},
     "damping decay": {"robot.impedance.law": "damping_decay"},
     "intention damping, random subject, internal model": {
         "robot.impedance.law": "intention_damping",
@@ -54,7 +56,8 @@ CASES = {
     "unstable admittance (fault)": {"robot.impedance.virtual_mass_kg": 0.05},
 }
 ROBOT_CASES = {
-    "diverging palm (fault)": {"scene.grip_stiffness_npm": 4e5, "scene.grip_damping_nspm": 100.0}
+    "robot leads, sensor delay 3 ms": {"sensor.delay_s": 0.003},
+    "diverging palm (fault)": {"scene.grip_stiffness_npm": 4e5, "scene.grip_damping_nspm": 100.0},
 }
 
 

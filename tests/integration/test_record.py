@@ -197,3 +197,28 @@ def test_a_log_with_rows_missing_from_one_signal_is_rejected(tmp_path):
     assert r.ok
     with pytest.raises(InputFileError, match="different lengths"):
         inspect_log(bad)
+
+
+@pytest.mark.parametrize("delay_ticks", [1, 7])
+def test_a_sensor_delay_holds_each_reading_back_by_whole_periods(delay_ticks):
+    """``sensor.delay_s``: tick i acts on the reading of tick i - 1 - d, the initial one before."""
+    rec, _, _ = _run({**QUIET, "sensor.delay_s": delay_ticks * 1e-3})
+    d = delay_ticks
+    f_h = rec[:, ch.F_HUMAN]
+    assert np.array_equal(f_h[1 + d :], -rec[: -1 - d, ch.FT0])
+    assert np.all(f_h[: 1 + d] == 0.0)  # the initial state's reading: at rest, no force
+    # Not one tick off either way.
+    for wrong in (d - 1, d + 1):
+        assert np.max(np.abs(f_h[1 + wrong :] + rec[: -1 - wrong, ch.FT0])) > 1e-3
+    # The same run without the delay differs: the delay changed what the controller did.
+    rec0, _, _ = _run(QUIET)
+    assert np.max(np.abs(rec0[:, ch.CMD_X] - rec[:, ch.CMD_X])) > 1e-6
+
+
+def test_a_sensor_delay_must_be_whole_control_periods():
+    from coopcarry.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"sensor\.delay_s: must be a whole number"):
+        coopcarry.load_scenario("exp2_proposed", overrides={"sensor.delay_s": 0.0015})
+    with pytest.raises(ScenarioError, match=r"sensor\.delay_s"):
+        coopcarry.load_scenario("exp2_proposed", overrides={"sensor.delay_s": -0.001})

@@ -285,3 +285,11 @@ def test_readme_key_table_is_the_schema():
     )
     for key in ("`robot.impedance.proposed.tau_s`", "`sensor.force_noise_n`", "`log.chunk_steps`"):
         assert key in readme
+
+
+def test_a_perturbation_band_must_be_increasing():
+    with pytest.raises(ScenarioError, match=r"plan\.perturbation\.band_hz: must be \[low, high\]"):
+        load(
+            SCENARIOS / "exp1_follower_perturbed.toml",
+            overrides=["plan.perturbation.band_hz=[12, 3]"],
+        )
