@@ -12,19 +12,17 @@ after the true onset is printed. Bad input: exit 2 with one line naming file, co
 from __future__ import annotations
 
 import argparse
-import itertools
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # numpy is imported by the commands: building the CLI's parser needs none
     import numpy as np
     from numpy.typing import NDArray
 
+    from .identification.scoring import TruthError
+
 from .errors import ScenarioError
 
 EXIT_OK = 0
-#: Window after onset over which errors against the ground truth are reported [s].
-TRUTH_WINDOW_S = (0.02, 0.4)
-NAMES = ("mass_kg", "damping_nspm", "stiffness_npm")
 
 
 #: The CLI's choices and defaults, kept here so that building the parser (``coopcarry list``)
@@ -102,23 +100,12 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ScenarioError("--horizon-s", "horizon", f"must be > 0, got {args.horizon_s}")
 
 
-def _true_onsets(truth: dict[str, NDArray[np.float64]], starts: list[int]) -> list[int | None]:
-    """First sample of each segment where the logged damping leaves its segment-start value."""
-    import numpy as np
+def _print_errors(label: str, err: TruthError) -> None:
+    """One line: RMS errors against the truth and what they are relative to."""
+    from .identification.scoring import NAMES, TRUTH_WINDOW_S
 
-    c = truth["damping_nspm"]
-    bounds = [*starts, c.size]
-    out: list[int | None] = []
-    for a, b in itertools.pairwise(bounds):
-        moved = np.flatnonzero(np.abs(c[a:b] - c[a]) > 1e-9)
-        out.append(a + int(moved[0]) if moved.size else None)
-    return out
-
-
-def _print_errors(label: str, err: NDArray[np.float64], truth_ref: NDArray[np.float64]) -> None:
-    """``err`` (3,) RMS errors; ``truth_ref`` (3,): true m and peak c, k in the window."""
     parts = []
-    for name, e, ref in zip(NAMES, err, truth_ref, strict=True):
+    for name, e, ref in zip(NAMES, err.rms, err.reference, strict=True):
         what = "true" if name == "mass_kg" else "peak"
         parts.append(f"{name} {e:.4g} ({100 * e / ref:.1f} % of {what} {ref:.4g})")
     lo, hi = TRUTH_WINDOW_S
@@ -159,6 +146,8 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 def _run_samples(args, records, identify_samples, write_csv) -> None:  # type: ignore[no-untyped-def]
     import numpy as np
 
+    from .identification.scoring import NAMES, sample_errors
+
     cols: dict[str, list[NDArray[np.generic]]] = {}
     for i, rec in enumerate(records):
         res = identify_samples(
@@ -188,28 +177,16 @@ def _run_samples(args, records, identify_samples, write_csv) -> None:  # type: i
         for name, arr in parts:
             cols.setdefault(name, []).append(arr)
         if rec.truth is not None:
-            starts = [int(np.searchsorted(res.segment, s)) for s in np.unique(res.segment)]
-            onsets = _true_onsets(rec.truth, starts)
-            mask = np.zeros(res.time_s.size, dtype=bool)
-            peak_mask = mask.copy()
-            for on in onsets:
-                if on is None:
-                    continue
-                since = res.time_s - res.time_s[on]
-                mask |= (since >= TRUTH_WINDOW_S[0]) & (since <= TRUTH_WINDOW_S[1])
-                peak_mask |= (since >= 0.0) & (since <= TRUTH_WINDOW_S[1])
-            if mask.any():
-                truth = np.column_stack([rec.truth[n] for n in NAMES])
-                err = np.sqrt(np.nanmean((res.physical[mask] - truth[mask]) ** 2, axis=0))
-                peak = np.max(truth[peak_mask, 1:], axis=0)
-                ref = np.array([np.mean(truth[mask, 0]), *peak])
-                _print_errors(f"{rec.source} ({args.method}, {args.regressor})", err, ref)
+            err = sample_errors(res.time_s, res.physical, res.segment, rec.truth)
+            if err is not None:
+                _print_errors(f"{rec.source} ({args.method}, {args.regressor})", err)
     write_csv(args.out, [(n, np.concatenate(v)) for n, v in cols.items()])
 
 
 def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-untyped-def]
     import numpy as np
 
+    from .identification.scoring import profile_errors, truth_profile
     from .identification.segmentation import segment_movements
 
     ens = est.fit.ensemble
@@ -235,7 +212,7 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
     )
     # Ground truth: each trial's truth aligned at its true onset, averaged per time.
     g = ens.time_since_onset_s
-    rows = []
+    with_truth = []
     for rec in records:
         if rec.truth is None:
             continue
@@ -243,22 +220,12 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
         starts = [0]
         if args.onset_s is None:  # the same split as the estimator's
             starts = [mv.start for mv in segment_movements(t, rec.trial.position_m)]
-        for on in _true_onsets(rec.truth, starts):
-            if on is None:
-                continue
-            rows.append(
-                np.column_stack(
-                    [np.interp(t[on] + g, t, rec.truth[n], right=np.nan) for n in NAMES]
-                )
-            )
-    if not rows:
+        with_truth.append((t, rec.truth, starts))
+    truth = truth_profile(with_truth, g)
+    if truth is None:
         return
-    truth = np.nanmean(np.stack(rows), axis=0)
     est_arr = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
-    w = (g >= TRUTH_WINDOW_S[0]) & (g <= TRUTH_WINDOW_S[1])
-    err = np.sqrt(np.nanmean((est_arr[w] - truth[w]) ** 2, axis=0))
-    peak = np.nanmax(truth[g <= TRUTH_WINDOW_S[1], 1:], axis=0)
-    _print_errors("ensemble", err, np.array([np.nanmean(truth[w, 0]), *peak]))
+    _print_errors("ensemble", profile_errors(g, est_arr, truth))
 
 
 def _write_proposed(args: argparse.Namespace, est: Any) -> None:

@@ -162,3 +162,107 @@ def test_alignment_errors() -> None:
         align_trials([trials[0], other], onsets_s=[0.25, 0.01])
     with pytest.raises(IdentificationError, match="no movement"):
         detect_onset(Trial(np.arange(100) * T, np.zeros(100), np.zeros(100)))
+
+
+@pytest.mark.parametrize("window", [0, 3])
+def test_the_stacked_solver_is_least_squares_at_every_time(window: int) -> None:
+    """The ensemble solves all times at once; each must be batch_least_squares of its rows."""
+    from coopcarry.identification import AlignedTrials, batch_least_squares, ensemble_from_aligned
+
+    rng = np.random.default_rng(5)
+    n, J = 9, 60
+    acc, vel, pos = rng.normal(size=(3, n, J))
+    force = 1.5 * acc + 20.0 * vel + 300.0 * pos + rng.normal(scale=0.3, size=(n, J))
+    vel[2, 10:25] = np.nan  # a trial that ends early or has a gap: rows left out
+    force[5, 40:] = np.nan
+    al = AlignedTrials(np.arange(J) * 1e-3, pos, vel, acc, force, np.zeros(n), 1e-3)
+    res = ensemble_from_aligned(al, window=window)
+    phi = np.stack([acc, vel, pos], axis=-1)
+    for j in range(J):
+        lo, hi = max(0, j - window), min(J, j + window + 1)
+        ref = batch_least_squares(phi[:, lo:hi].reshape(-1, 3), force[:, lo:hi].ravel())
+        got = np.array([res.mass_kg[j], res.damping_nspm[j], res.stiffness_npm[j]])
+        np.testing.assert_allclose(got, ref.theta, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(res.std_error[j], ref.std_error, rtol=1e-9)
+        assert res.condition_number[j] == pytest.approx(ref.cond_scaled, rel=1e-9)
+        assert res.n_rows[j] == ref.n_rows
+
+
+def _aligned_with_origins(seed: int, n: int = 12, J: int = 500, *, from_onset: bool = False):
+    from coopcarry.identification import AlignedTrials
+
+    rng = np.random.default_rng(seed)
+    t = np.arange(J) * T
+    acc, vel, pos = rng.normal(size=(3, n, J)) * np.array([1.0, 0.1, 0.01])[:, None, None]
+    if from_onset:  # as align_trials makes them: every position 0 at the onset itself
+        pos[:, 0] = 0.0
+    origins = rng.uniform(-0.004, 0.004, n)
+    c = 5.0 + 30.0 * np.exp(-t / 0.1)
+    k = 40.0 + 400.0 * np.exp(-t / 0.1)
+    force = 1.6 * acc + c * vel + k * (pos - origins[:, None])
+    force += rng.normal(scale=0.02, size=force.shape)
+    return AlignedTrials(t, pos, vel, acc, force, np.zeros(n), T), origins
+
+
+@pytest.mark.parametrize("from_onset", [False, True])
+def test_the_origin_fit_recovers_known_origins_and_matches_scipy(from_onset: bool) -> None:
+    """The fitted stiffness origins: the truth of a synthetic set, and scipy's optimum; also
+    when the positions are all 0 at the onset (as aligned trials are), where o = 0 is singular."""
+    import scipy.optimize
+
+    from coopcarry.identification.origin import _per_time, ensemble_with_origins
+
+    al, truth = _aligned_with_origins(2, from_onset=from_onset)
+    fit = ensemble_with_origins(al, fit_window_s=(0.0, 0.5))
+    # One stiffness per time, shared by the trials, pins each trial's offset.
+    np.testing.assert_allclose(fit.origins_m, truth, atol=2e-5)
+    # A second optimiser on the same variable-projection problem (scipy's MINPACK LM with the
+    # Kaufman Jacobian, the previous implementation) reaches the same optimum.
+    sel = (al.time_since_onset_s <= 0.5) & (np.abs(al.position_m).max(axis=0) > 1e-12)
+    A, V, X, F = (a[:, sel] for a in (al.acceleration_mps2, al.velocity_mps, al.position_m,
+                                      al.force_n))  # fmt: skip
+    ok = al.valid[:, sel]
+    n = A.shape[0]
+
+    def rows(o):
+        return np.stack([A, V, X - o[:, None]], axis=-1)
+
+    def fun(o):
+        return _per_time(rows(o), F, ok)[1].ravel()
+
+    def jac(o):
+        phi = rows(o)
+        theta, _, Ginv = _per_time(phi, F, ok)
+        Q = np.einsum("ijk,jkl,mjl->jim", phi, Ginv, phi)
+        Jm = theta[:, 2][:, None, None] * (np.eye(n)[None] - Q)
+        return Jm.transpose(1, 0, 2).reshape(-1, n)
+
+    ref = scipy.optimize.least_squares(fun, np.zeros(n), jac=jac, x_scale=0.01, method="lm",
+                                       xtol=1e-14, ftol=1e-14, gtol=1e-14)  # fmt: skip
+    np.testing.assert_allclose(fit.origins_m, ref.x, atol=1e-9)
+    assert fit.residual_rms_n == pytest.approx(np.sqrt(np.mean(ref.fun**2)), rel=1e-8)
+
+
+def test_the_batched_onset_costs_are_the_least_squares_of_each_candidate() -> None:
+    """Onset detection solves every candidate at once through normal equations; each cost must
+    be the residual of that candidate's own least-squares fit (numpy's lstsq, the reference)."""
+    from coopcarry.identification.segmentation import _onset_cost, _onset_costs
+
+    rng = np.random.default_rng(7)
+    n = 1500
+    t = np.arange(n) * T
+    x = np.cumsum(rng.normal(size=n)) * 1e-4
+    v = np.gradient(x, T)
+    a = np.gradient(v, T)
+    e = np.where(t >= 0.8, np.exp(-(t - 0.8) / 0.1), 0.0)
+    f = 1.6 * a + (5 + 40 * e) * v + (10 + 300 * e) * (x - 0.01) + rng.normal(size=n) * 0.05
+    cols = np.stack([a, v, x])
+    cands = t[50:1450:7]
+    for tau in (0.03, 0.12):
+        ref = np.array([_onset_cost(t - s, cols, f, tau)[0] for s in cands])
+        got = _onset_costs(t, cols, f, cands, tau)
+        np.testing.assert_allclose(got, ref, rtol=1e-7)
+        assert cands[np.argmin(got)] == cands[np.argmin(ref)]
+    # and the true onset is the best candidate
+    costs = _onset_costs(t, cols, f, cands, 0.1)
+    assert abs(cands[np.argmin(costs)] - 0.8) <= 7 * T

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .batch import batch_least_squares
 from .errors import IdentificationError
 from .trials import AlignedTrials, Trial, align_trials
 
@@ -92,23 +91,27 @@ def ensemble_from_aligned(aligned: AlignedTrials, *, window: int = 0) -> Ensembl
     )  # (n_trials, J, 3)
     f = aligned.force_n
     ok = aligned.valid
-    est = np.full((J, 3), np.nan)
-    se = np.full((J, 3), np.nan)
-    cond = np.full(J, np.inf)
-    n_rows = np.zeros(J, dtype=np.int64)
-    for j in range(J):
-        lo, hi = max(0, j - window), min(J, j + window + 1)
-        mask = ok[:, lo:hi]
-        A = phi[:, lo:hi][mask]
-        b = f[:, lo:hi][mask]
-        n_rows[j] = b.size
-        if b.size < 4:
-            continue
-        try:
-            res = batch_least_squares(A, b)
-        except IdentificationError:
-            continue
-        est[j], se[j], cond[j] = res.theta, res.std_error, res.cond_scaled
+    # Every time's rows in one stack, invalid rows zeroed: a zero row changes neither the
+    # solution nor the singular values, so each time's fit is the least squares of its valid
+    # rows (batch_least_squares, solved for all times at once through a stacked SVD).
+    offsets = range(-window, window + 1)
+    A = np.zeros((J, len(offsets) * phi.shape[0], 3))
+    b = np.zeros((J, A.shape[1]))
+    used = np.zeros((J, A.shape[1]), dtype=bool)
+    idx = np.arange(J)
+    for i, off in enumerate(offsets):
+        src = idx + off
+        inside = (src >= 0) & (src < J)
+        rows = slice(i * phi.shape[0], (i + 1) * phi.shape[0])
+        m = np.zeros((J, phi.shape[0]), dtype=bool)
+        m[inside] = ok[:, src[inside]].T
+        m &= np.isfinite(f[:, np.clip(src, 0, J - 1)].T)
+        m &= np.isfinite(phi[:, np.clip(src, 0, J - 1)]).all(axis=-1).T
+        vals = np.where(m[..., None], np.transpose(phi[:, np.clip(src, 0, J - 1)], (1, 0, 2)), 0.0)
+        A[:, rows] = vals
+        b[:, rows] = np.where(m, f[:, np.clip(src, 0, J - 1)].T, 0.0)
+        used[:, rows] = m
+    est, se, cond, n_rows = _stacked_least_squares(A, b, used.sum(axis=1))
     return EnsembleResult(
         time_since_onset_s=aligned.time_since_onset_s,
         mass_kg=est[:, 0],
@@ -119,6 +122,50 @@ def ensemble_from_aligned(aligned: AlignedTrials, *, window: int = 0) -> Ensembl
         n_rows=n_rows,
         onsets_s=aligned.onsets_s,
     )
+
+
+def _stacked_least_squares(
+    A: FloatArray, b: FloatArray, n_rows: NDArray[np.int64]
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """:func:`~coopcarry.identification.batch.batch_least_squares` for a stack of problems.
+
+    Args:
+        A: Regressors, shape ``(J, R, n)``, invalid rows zero.
+        b: Targets, shape ``(J, R)``, invalid rows zero.
+        n_rows: Valid rows of each problem, shape ``(J,)``.
+
+    Returns:
+        Estimates and standard errors ``(J, n)``, scaled condition numbers ``(J,)`` (``inf``
+        where not solved) and ``n_rows``; NaN estimates where a problem has fewer than
+        ``n + 1`` rows, a zero column or is rank deficient (where the plain function raises).
+    """
+    J, R, n = A.shape
+    est = np.full((J, n), np.nan)
+    se = np.full((J, n), np.nan)
+    cond = np.full(J, np.inf)
+    scale = np.sqrt(np.einsum("jri,jri->ji", A, A))
+    solvable = (n_rows >= n + 1) & (scale > 0.0).all(axis=1)
+    if not solvable.any():
+        return est, se, cond, n_rows
+    Aj, bj, sc = A[solvable], b[solvable], scale[solvable]
+    As = Aj / sc[:, None, :]
+    u, sv, vt = np.linalg.svd(As, full_matrices=False)
+    # numpy.linalg.lstsq's default cut-off (rcond=None): eps * max(M, N) * largest value.
+    tol = np.finfo(float).eps * max(R, n) * sv[:, :1]
+    full = (sv > tol).all(axis=1)
+    coef = np.einsum("jri,jr->ji", u, bj) / sv
+    sol = np.einsum("jik,ji->jk", vt, coef)
+    theta = sol / sc
+    r = bj - np.einsum("jri,ji->jr", Aj, theta)
+    nr = n_rows[solvable]
+    sigma2 = np.einsum("jr,jr->j", r, r) / (nr - n)
+    inv_s = np.einsum("jki,jk,jkl->jil", vt, 1.0 / sv**2, vt)
+    var = sigma2[:, None] * np.einsum("jii->ji", inv_s) / sc**2
+    where = np.flatnonzero(solvable)[full]
+    est[where] = theta[full]
+    se[where] = np.sqrt(var[full])
+    cond[where] = (sv[:, 0] / sv[:, -1])[full]
+    return est, se, cond, n_rows
 
 
 def ensemble_least_squares(

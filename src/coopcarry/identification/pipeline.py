@@ -260,10 +260,11 @@ def identify_ensemble(
     fit = ensemble_with_origins(aligned, fit_window_s=origin_window_s, window=window)
     ons = np.array(onsets)
     if onset_s is None:
+        kept = [filtered_signals(tr, cut) for tr in trials] if refine_iterations else None
         for _ in range(refine_iterations):
             new = refine_onsets(
                 trials, ons, fit, cutoff_hz=cut, max_shift_s=refine_max_shift_s,
-                fit_window_s=origin_window_s,
+                fit_window_s=origin_window_s, filtered=kept,
             )  # fmt: skip
             if np.array_equal(new, ons):
                 break
@@ -275,6 +276,16 @@ def identify_ensemble(
     return EnsembleEstimates(fit, ons, np.array(owner, dtype=np.int64), aligned, float(cut))
 
 
+def filtered_signals(tr: Trial, cutoff_hz: float) -> tuple[FloatArray, ...]:
+    """A trial's low-passed position (from its first sample), velocity, acceleration and force
+    as :func:`refine_onsets` compares them."""
+    T = tr.sample_time_s
+    x, v, a = central_derivatives(
+        tr.position_m - tr.position_m[0], sample_time_s=T, cutoff_hz=cutoff_hz
+    )
+    return x, v, a, lowpass(tr.force_n, sample_time_s=T, cutoff_hz=cutoff_hz)
+
+
 def refine_onsets(
     trials: Sequence[Trial],
     onsets_s: FloatArray,
@@ -283,6 +294,7 @@ def refine_onsets(
     cutoff_hz: float,
     max_shift_s: float = 0.03,
     fit_window_s: tuple[float, float] = (0.0, 0.5),
+    filtered: Sequence[tuple[FloatArray, ...]] | None = None,
 ) -> FloatArray:
     r"""Shift each trial's onset to best match the ensemble profile (template alignment).
 
@@ -299,6 +311,8 @@ def refine_onsets(
         cutoff_hz: Low-pass used for the fit [Hz].
         max_shift_s: Largest shift tried [s].
         fit_window_s: Times since onset compared [s].
+        filtered: :func:`filtered_signals` of each trial, when the caller keeps them across
+            rounds (they do not depend on the onsets).
 
     Returns:
         The refined onsets [s].
@@ -313,23 +327,22 @@ def refine_onsets(
     w = round(max_shift_s / T)
     shifts = np.zeros(len(trials))
     for i, (tr, on) in enumerate(zip(trials, onsets_s, strict=True)):
-        x, v, a = central_derivatives(
-            tr.position_m - tr.position_m[0], sample_time_s=T, cutoff_hz=cutoff_hz
-        )
-        f = lowpass(tr.force_n, sample_time_s=T, cutoff_hz=cutoff_hz)
+        x, v, a, f = filtered[i] if filtered is not None else filtered_signals(tr, cutoff_hz)
         i0 = round((on - tr.time_s[0]) / T)
-        best = (np.inf, 0)
-        for d in range(-w, w + 1):
-            idx = i0 + d + j
-            if i0 + d < 1 or idx[-1] >= tr.time_s.size - 1:
-                continue
-            r0 = f[idx] - m * a[idx] - c * v[idx] - k * (x[idx] - x[i0 + d])
-            ok = good & np.isfinite(r0)
-            kk, rr = k[ok], r0[ok]
-            o = -float(kk @ rr) / float(kk @ kk) if kk.size else 0.0
-            cost = float(np.sum((rr + kk * o) ** 2))
-            if cost < best[0]:
-                best = (cost, d)
-        shifts[i] = best[1]
+        # Every shift at once: rows are shifts d = -w..w, columns the compared times.
+        ds = np.arange(-w, w + 1)
+        keep = (i0 + ds >= 1) & (i0 + ds + j[-1] < tr.time_s.size - 1)
+        if not keep.any():
+            continue
+        ds = ds[keep]
+        idx = i0 + ds[:, None] + j[None, :]
+        r0 = f[idx] - m * a[idx] - c * v[idx] - k * (x[idx] - x[i0 + ds][:, None])
+        ok = good[None, :] & np.isfinite(r0)
+        kk = np.where(ok, k[None, :], 0.0)
+        rr = np.where(ok, r0, 0.0)
+        kk2 = np.einsum("dj,dj->d", kk, kk)
+        o = np.where(kk2 > 0.0, -np.einsum("dj,dj->d", kk, rr) / np.where(kk2 > 0, kk2, 1.0), 0.0)
+        cost = np.einsum("dj,dj->d", rr + kk * o[:, None], rr + kk * o[:, None])
+        shifts[i] = ds[int(np.argmin(cost))]  # the first of equal costs, as a loop would
     shifts -= np.round(np.mean(shifts))
     return np.asarray(onsets_s + shifts * T, dtype=float)

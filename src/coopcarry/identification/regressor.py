@@ -21,6 +21,7 @@ of ``physical``) are NaN; the estimators skip them.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Literal
 
@@ -104,6 +105,15 @@ def _check_signals(
     return t, x, f, sample_time(t)
 
 
+@functools.lru_cache(maxsize=64)
+def _butter_sos(order: int, cutoff_hz: float, fs_hz: float) -> FloatArray:
+    """The Butterworth design in second-order sections (cached: an ensemble filters hundreds
+    of trials with one design, and the design costs more than the filtering)."""
+    sos = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+    sos.setflags(write=False)
+    return np.asarray(sos)
+
+
 def lowpass(
     signal: ArrayLike, *, sample_time_s: float, cutoff_hz: float, order: int = 4
 ) -> FloatArray:
@@ -135,7 +145,7 @@ def lowpass(
         )
     if order < 1:
         raise IdentificationError(f"filter order must be >= 1, got {order}")
-    sos = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs, output="sos")
+    sos = _butter_sos(order, float(cutoff_hz), fs).copy()  # scipy wants a writable array
     # sosfiltfilt's default padding: 3 * (2 * n_sections + 1 - min(zeros at origin)) samples.
     padlen = 3 * (2 * len(sos) + 1)
     if s.shape[0] <= padlen:
