@@ -2,7 +2,6 @@
 
 Usage::
 
-    pip install ".[plot]"   # matplotlib
     python scripts/make_figures.py [--out docs/figures]
 
 Runs the three bundled Experiment 2 scenarios (and, with ``--feedforward``, the same with a

@@ -224,9 +224,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the baseline from this run instead of checking (deliberate)",
     )
     c.set_defaults(func=_cmd_check)
-    from . import identify_cli, sweep_cli
+    from . import identify_cli, reproduce_cli, sweep_cli
 
     sweep_cli.add_parser(sub)
+    reproduce_cli.add_parser(sub)
     identify_cli.add_parser(sub)
     return p
 

@@ -90,11 +90,26 @@ def point_id(values: dict[str, Any], seed: int) -> str:
 
 @dataclass(frozen=True)
 class Point:
-    """One run of a sweep: grid values (dotted key -> value) and a seed."""
+    """One run of a sweep: grid values (dotted key -> value) and a seed.
+
+    Attributes:
+        id: Stable folder name (:func:`point_id`).
+        values: The point's value of each grid key (the columns of ``summary.csv``).
+        seed: The run's seed.
+        overrides: Scenario overrides of the point when they are not ``values`` themselves: a
+            study whose grid keys are labels (``model = "proposed (fitted)"``) for what they
+            set (:mod:`coopcarry.reproduce`); ``None``: ``values`` are scenario keys.
+    """
 
     id: str
     values: dict[str, Any]
     seed: int
+    overrides: dict[str, Any] | None = None
+
+    @property
+    def settings(self) -> dict[str, Any]:
+        """What the point sets in the scenario (dotted key -> value)."""
+        return self.values if self.overrides is None else self.overrides
 
 
 def expand(axes: Sequence[tuple[str, list[Any]]], seeds: Sequence[int]) -> list[Point]:
@@ -178,7 +193,7 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
         try:
             loaded = load(
                 task.scenario,
-                overrides={**task.overrides, **task.point.values},
+                overrides={**task.overrides, **task.point.settings},
                 seed=task.point.seed,
             )
             parts = assemble(loaded)
@@ -334,6 +349,9 @@ class Sweep:
         logs: Keep each run's ``run.rrd``.
         overrides: ``--set`` values applied to every point (the grid's values win).
         pair_keys: Grid keys that identify a block for paired comparisons (with the seed).
+        points: The points; by default the Cartesian product of ``axes`` and ``seeds``
+            (:func:`expand`). Given explicitly, each point's ``values`` hold every key of
+            ``axes``.
     """
 
     scenario: Path
@@ -343,10 +361,17 @@ class Sweep:
     logs: bool = True
     overrides: dict[str, Any] = field(default_factory=dict)
     pair_keys: tuple[str, ...] = ("human.subject",)
-    points: list[Point] = field(init=False)
+    points: list[Point] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.points = expand(self.axes, self.seeds)
+        if not self.points:
+            self.points = expand(self.axes, self.seeds)
+        ids = [p.id for p in self.points]
+        if len(set(ids)) != len(ids):
+            raise ValueError("two points of the sweep share an id")
+        for p in self.points:
+            if set(p.values) != set(self.keys):
+                raise ValueError(f"point {p.id}: its values must hold exactly the grid keys")
 
     @property
     def keys(self) -> list[str]:
@@ -422,7 +447,7 @@ class Sweep:
         if self.logs and not (self.run_dir(p) / "run.rrd").is_file():
             return False
         try:
-            ld = load(self.scenario, overrides={**self.overrides, **p.values}, seed=p.seed)
+            ld = load(self.scenario, overrides={**self.overrides, **p.settings}, seed=p.seed)
         except Exception:  # the point does not validate: let the worker report it
             return False
         sc = doc.get("scenario", {})

@@ -1,0 +1,68 @@
+"""``coopcarry reproduce --quick``: the whole study end to end, every figure and table kind."""
+
+import csv
+import re
+import tomllib
+
+import pytest
+
+import coopcarry
+from coopcarry.cli import main
+from coopcarry.reproduce import FITTED, HUMAN_ALONE, LAWS, QUICK, exp1_points, exp2_points
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "study"
+    code = main(["reproduce", "--quick", "--out", str(out), "--jobs", "1"])
+    return code, out
+
+
+def test_the_quick_study_completes_and_logs_every_run(study):
+    code, out = study
+    assert code == 0
+    n1 = len(exp1_points(QUICK))
+    n2 = len(exp2_points(QUICK, {}))  # with the fitted model
+    assert len(list((out / "exp1" / "runs").glob("*/run.rrd"))) == n1
+    assert len(list((out / "exp2" / "runs").glob("*/run.rrd"))) == n2
+    with open(out / "exp2" / "summary.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == n2 and all(r["status"] == "complete" for r in rows)
+    assert {r["model"] for r in rows} == {FITTED, *LAWS, HUMAN_ALONE}
+
+
+def test_the_report_holds_every_figure_and_table_kind(study):
+    _, out = study
+    text = (out / "report.md").read_text()
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    kinds = {"fig04", "fig10_11", "fig12", "fig16_velocity_none", "fig16_velocity_robot_law"}
+    assert {k for k in kinds if any(k in i for i in images)} == kinds
+    for img in images:
+        data = (out / img).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, img
+    for leader in QUICK.leader_models:
+        assert f"### Leader model `{leader}`" in text
+    assert text.count("Ranking by the fitted-shape error") == len(QUICK.leader_models)
+    # The identification table names every recursive variant and the ensemble.
+    for name in ("| ff (recursive) | paper", "| kf (recursive) | paper", "| ensemble"):
+        assert name in text
+
+
+def test_the_fitted_model_is_a_scenario_table_that_loads_and_is_the_one_run(study):
+    _, out = study
+    path = out / "identification" / "proposed_fitted.toml"
+    table = tomllib.loads(path.read_text())["robot"]["impedance"]["proposed"]
+    loaded = coopcarry.load_scenario(
+        "exp2_proposed", overrides={f"robot.impedance.proposed.{k}": v for k, v in table.items()}
+    )
+    law = loaded.scenario.robot.impedance.laws["proposed"]
+    assert law.c0_nspm == table["c0_nspm"] and law.tau_s == table["tau_s"]
+    # The Experiment 2 runs of the fitted model used exactly these values.
+    run = next((out / "exp2" / "runs").glob("model-proposed-fitted_*"))
+    used = tomllib.loads((run / "scenario.toml").read_text())["robot"]["impedance"]["proposed"]
+    assert {k: used[k] for k in table} == table
+    # A physically sensible arm: the identified mass of the simulated arm (1.6 kg for s2).
+    with open(out / "identification" / "ensemble.csv") as fh:
+        ens = list(csv.DictReader(fh))
+    masses = [float(r["mass_kg"]) for r in ens if 0.3 <= float(r["time_since_onset_s"]) <= 0.8]
+    assert 1.0 < sum(masses) / len(masses) < 2.5
