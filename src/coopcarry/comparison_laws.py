@@ -60,6 +60,13 @@ def accelerating_force(f_n: FloatOrArray, v_mps: FloatOrArray, c_ref_nspm: float
     return f_n - c_ref_nspm * v_mps
 
 
+def _state_arrays(t_s: Any, v_mps: Any, f_n: Any) -> tuple[Any, Any, tuple[int, ...]]:
+    """Velocity and force as float arrays, and the shape the law's result takes."""
+    v = np.asarray(v_mps, dtype=float)
+    f = np.asarray(f_n, dtype=float)
+    return v, f, np.broadcast_shapes(np.shape(t_s), v.shape, f.shape)
+
+
 @dataclass(frozen=True)
 class VelocitySwitchedLaw(_FloatFastPath):
     """Velocity-switched damping (Ikeura & Inooka 1995): low, then high "in a moment" on the
@@ -99,9 +106,7 @@ class VelocitySwitchedLaw(_FloatFastPath):
         self._use_fast_path(VelocitySwitchedLaw, fast)
 
     def _array(self, t_s: Any, v_mps: Any, f_n: Any) -> tuple[Any, Any]:
-        v = np.asarray(v_mps, dtype=float)
-        f = np.asarray(f_n, dtype=float)
-        shape = np.broadcast_shapes(np.shape(t_s), v.shape, f.shape)
+        v, f, shape = _state_arrays(t_s, v_mps, f_n)
         lo, hi = self.low_damping_nspm, self.high_damping_nspm
         slowing = accelerating_force(f, v, lo) * v < 0.0
         c = np.where(slowing & (np.abs(v) < self.switch_speed_mps), hi, lo)
@@ -209,9 +214,7 @@ class IntentionDampingLaw(_FloatFastPath):
         self._use_fast_path(IntentionDampingLaw, fast)
 
     def _array(self, t_s: Any, v_mps: Any, f_n: Any) -> tuple[Any, Any]:
-        v = np.asarray(v_mps, dtype=float)
-        f = np.asarray(f_n, dtype=float)
-        shape = np.broadcast_shapes(np.shape(t_s), v.shape, f.shape)
+        v, f, shape = _state_arrays(t_s, v_mps, f_n)
         e = accelerating_force(f, v, self.nominal_damping_nspm)
         c = self.nominal_damping_nspm - np.sign(e * v) * self.gain_spm * np.abs(e)
         c = np.clip(c, self.min_damping_nspm, self.max_damping_nspm)

@@ -263,16 +263,9 @@ class AveragedFit:
 
     def law(self) -> Any:
         """The averaged model as the robot's ``proposed`` law (values clipped at 0)."""
-        from .impedance import ScheduleLaw
+        from .identification.parametric import proposed_law
 
-        return ScheduleLaw(
-            shape="exponential",
-            c0_nspm=max(self.damping0_nspm, 0.0),
-            c_inf_nspm=max(self.damping_inf_nspm, 0.0),
-            k0_npm=max(self.stiffness0_npm, 0.0),
-            k_inf_npm=max(self.stiffness_inf_npm, 0.0),
-            tau_s=self.tau_s,
-        )
+        return proposed_law(self)
 
 
 def _fit_subjects(subjects: dict[str, SubjectEnsemble], warnings: list[str]) -> AveragedFit:

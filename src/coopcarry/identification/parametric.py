@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.optimize
@@ -124,14 +125,21 @@ class ProposedModelFit:
         a final value slightly below).  The arm mass is not part of the law: the robot's
         virtual mass is ``robot.impedance.virtual_mass_kg``.
         """
-        return ScheduleLaw(
-            shape="exponential",
-            c0_nspm=max(self.damping0_nspm, 0.0),
-            c_inf_nspm=max(self.damping_inf_nspm, 0.0),
-            k0_npm=max(self.stiffness0_npm, 0.0),
-            k_inf_npm=max(self.stiffness_inf_npm, 0.0),
-            tau_s=self.tau_s,
-        )
+        return proposed_law(self)
+
+
+def proposed_law(fit: Any) -> ScheduleLaw:
+    """A fit's proposed model (anything with ``damping0_nspm``, ``damping_inf_nspm``,
+    ``stiffness0_npm``, ``stiffness_inf_npm``, ``tau_s``) as the robot's ``proposed`` law, the
+    damping and stiffness clipped at 0 (a law's values are non-negative)."""
+    return ScheduleLaw(
+        shape="exponential",
+        c0_nspm=max(fit.damping0_nspm, 0.0),
+        c_inf_nspm=max(fit.damping_inf_nspm, 0.0),
+        k0_npm=max(fit.stiffness0_npm, 0.0),
+        k_inf_npm=max(fit.stiffness_inf_npm, 0.0),
+        tau_s=fit.tau_s,
+    )
 
     def damping_nspm(self, time_s: ArrayLike) -> FloatArray:
         """:math:`c(t)` at times since onset ``time_s`` [s] → [N s/m] (unclipped)."""

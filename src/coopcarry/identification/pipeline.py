@@ -119,9 +119,9 @@ def fit_proposed(
 
     The window starts at 40 ms: the ensemble's low-pass filter (6 Hz by default) smears the
     force step where the arm's schedule starts over about that long, and the exponential model
-    cannot follow the smear (on the 18-run acceptance set, a window from 0 returns c0 = 1.5
-    N s/m for a true 35; from 40 ms, 37). The 95 % intervals are statistical only: the filter's
-    bias is larger (k0 +21 %, tau -10 % on that set).
+    cannot follow the smear (on the 18-run acceptance set, a window from 0 returns c0 = -9.6
+    N s/m for a true 35; from 40 ms, 32.7). The 95 % intervals are statistical only: the
+    filter's bias is larger (k0 +18 %, tau -11 % on that set).
 
     Returns:
         :class:`coopcarry.identification.parametric.ProposedModelFit` with 95 % intervals.
