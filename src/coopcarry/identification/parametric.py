@@ -127,20 +127,6 @@ class ProposedModelFit:
         """
         return proposed_law(self)
 
-
-def proposed_law(fit: Any) -> ScheduleLaw:
-    """A fit's proposed model (anything with ``damping0_nspm``, ``damping_inf_nspm``,
-    ``stiffness0_npm``, ``stiffness_inf_npm``, ``tau_s``) as the robot's ``proposed`` law, the
-    damping and stiffness clipped at 0 (a law's values are non-negative)."""
-    return ScheduleLaw(
-        shape="exponential",
-        c0_nspm=max(fit.damping0_nspm, 0.0),
-        c_inf_nspm=max(fit.damping_inf_nspm, 0.0),
-        k0_npm=max(fit.stiffness0_npm, 0.0),
-        k_inf_npm=max(fit.stiffness_inf_npm, 0.0),
-        tau_s=fit.tau_s,
-    )
-
     def damping_nspm(self, time_s: ArrayLike) -> FloatArray:
         """:math:`c(t)` at times since onset ``time_s`` [s] → [N s/m] (unclipped)."""
         t = np.asarray(time_s, dtype=float)
@@ -184,6 +170,20 @@ def _model_parts(
         aligned.velocity_mps[sel],
         aligned.position_m[sel],
         aligned.force_n[sel],
+    )
+
+
+def proposed_law(fit: Any) -> ScheduleLaw:
+    """A fit's proposed model (anything with ``damping0_nspm``, ``damping_inf_nspm``,
+    ``stiffness0_npm``, ``stiffness_inf_npm``, ``tau_s``) as the robot's ``proposed`` law, the
+    damping and stiffness clipped at 0 (a law's values are non-negative)."""
+    return ScheduleLaw(
+        shape="exponential",
+        c0_nspm=max(fit.damping0_nspm, 0.0),
+        c_inf_nspm=max(fit.damping_inf_nspm, 0.0),
+        k0_npm=max(fit.stiffness0_npm, 0.0),
+        k_inf_npm=max(fit.stiffness_inf_npm, 0.0),
+        tau_s=fit.tau_s,
     )
 
 
