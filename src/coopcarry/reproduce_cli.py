@@ -51,10 +51,11 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
         print(f"{stage} ...", file=sys.stderr, flush=True)
         return progress_printer()
 
-    command = "coopcarry reproduce " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    command = "coopcarry reproduce --out " + shlex.quote(str(out))
+    command += f" --jobs {args.jobs}" if args.jobs else ""
+    command += " --quick" if args.quick else ""
     try:
-        res = reproduce(out, design=design, jobs=args.jobs, progress=progress,
-                        command=command.strip())  # fmt: skip
+        res = reproduce(out, design=design, jobs=args.jobs, progress=progress, command=command)
     except KeyboardInterrupt:
         print(
             f"coopcarry: reproduce interrupted; rerun the same command to resume into {out}",

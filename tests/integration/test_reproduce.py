@@ -40,6 +40,7 @@ def test_the_report_holds_every_figure_and_table_kind(study):
     for img in images:
         data = (out / img).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000, img
+    assert f"Made by `coopcarry reproduce --out {out} --jobs 1 --quick`" in text
     for leader in QUICK.leader_models:
         assert f"### Leader model `{leader}`" in text
     assert text.count("Ranking by the fitted-shape error") == len(QUICK.leader_models)
