@@ -191,7 +191,7 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
     sen ``u0 u1 u2 bias alpha no_lp m_comp``; ctl ``use_f use_v need_both f_thr v_thr end_v
     end_f end_ticks min_dur h mass``; rest_ck / move_ck ``(flag, c, k)``; arm ``k c f_max
     alpha``; adm ``x v a origin``; s ``f_meas f_lp a_cmd state onset quiet damping stiffness
-    arm_f nev ring_pos``; ring the sensor's delay line of ``dly`` readings.  Each copy runs
+    activation nev ring_pos``; ring the sensor's delay line of ``dly`` readings.  Each copy runs
     exactly the arithmetic of the Python loop and roles; the copies meet only in ``mj_step``,
     where independent carries do not interact.
     """
@@ -248,11 +248,13 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
                 integrate(adm, f_h, cc, kk, c1, k1, c2, k2, h, mass)
             x_cmd, v_cmd, a_cmd = adm[3] + adm[0], adm[1], adm[2]
             # ---- leader arm (coopcarry.human.LeaderArm.step) --------------------------
-            u = arm[0] * (X_EQ[c, j] - x_hand) + arm[1] * (V_EQ[c, j] - v_hand) + F_FF[c, j]
-            fa_ = s[8] + arm[3] * (u + NOISE_M[c, j] - s[8])
+            kh, ch_ = arm[0], arm[1]
+            u = kh * X_EQ[c, j] + ch_ * V_EQ[c, j] + F_FF[c, j] + NOISE_M[c, j]
+            act = s[8] + arm[3] * (u - s[8])  # only the neural command is filtered
+            fa_ = act - kh * x_hand - ch_ * v_hand
             fmax = arm[2]
             arm_f = fmax if fa_ > fmax else (-fmax if fa_ < -fmax else fa_)
-            s[2], s[3], s[4], s[5], s[8], s[9] = a_cmd, state, onset, quiet, arm_f, nev
+            s[2], s[3], s[4], s[5], s[8], s[9] = a_cmd, state, onset, quiet, act, nev
             code = _guard(x_cmd, v_cmd, arm_f, x_obj, x_hand)
             if code != 0:
                 CODE[c], DONE[c], active[c] = code, j, False

@@ -263,7 +263,9 @@ def assemble(loaded: LoadedScenario) -> RunParts:
             return {"x_eq": x_ref, "v_eq": v_ref, "f_ff": f_ff, "noise": noise}
 
     if sc.plan.leader == "human" and not sc.robot.present:
-        role: Any = HumanAlone(arm=LeaderArm(subject=subject, dt_s=dt), inputs=leader_inputs)
+        role: Any = HumanAlone(
+            arm=LeaderArm(subject=subject, dt_s=dt, start_m=plan.start_m), inputs=leader_inputs
+        )
     elif sc.plan.leader == "human":
         onset, end = sc.robot.onset, sc.robot.end
         controller = FollowerController(
@@ -282,7 +284,7 @@ def assemble(loaded: LoadedScenario) -> RunParts:
         )
         role = HumanLeads(
             controller=controller,
-            arm=LeaderArm(subject=subject, dt_s=dt),
+            arm=LeaderArm(subject=subject, dt_s=dt, start_m=plan.start_m),
             inputs=leader_inputs,
             virtual_mass_kg=imp.virtual_mass_kg,
         )

@@ -10,10 +10,11 @@ Tolerances (:data:`GATED`): on one build and CPU a run is bit-identical; across 
 without AVX-512) and MuJoCo patch releases the floating-point paths differ and these integral
 metrics drift by far less than 0.1 % (docs/design.md, section 4).  The tolerances are 10x above
 that drift and below the effect of a real change, measured on ``exp2_constant`` (metrics v2):
-one extra N s/m of constant damping moves ``summary.velocity_error_fitted_mean`` by 3.3 %,
-``velocity_rmse_vs_plan_mps`` by 2.0 %, ``position_rmse_vs_plan_m`` by 4.2 %,
-``load_share_human`` by 4.2 %, ``internal_force_rms_n`` by 7.1 % and the peak human force by
-5.2 %; swapping in the proposed law moves them by 18-38 %.  SPARC hardly moves with damping
+one extra N s/m of constant damping moves ``summary.velocity_error_fitted_mean`` by -6.2 %,
+``velocity_rmse_vs_plan_mps`` by 1.6 %, ``position_rmse_vs_plan_m`` by 2.5 %,
+``load_share_human`` by 4.5 %, ``internal_force_rms_n`` by 7.3 % and the peak human force by
+5.1 %; swapping in the proposed law moves them by 7-34 % (0.3.0, after the leader's activation
+fix).  SPARC hardly moves with damping
 (0.19 %), so it is gated at 0.1 %, where it still catches a change of the movements' shape.
 """
 

@@ -5,12 +5,18 @@ the hand's own mass supplies the inertial term.  Sign: forces along world +x (to
 
 Leader (Experiment 2), an equilibrium-point arm (Flash 1987)::
 
-    u      = k_h (x_eq - x) + c_h (v_eq - v) + f_ff + noise (spring-damper, feedforward, noise)
-    f      = clip(activation(u), -f_max, f_max)             (tau_a f' = u - f)
+    n      = k_h x_eq + c_h v_eq + f_ff + noise     (the neural command: equilibrium shift,
+                                                     feedforward and motor noise)
+    a      = activation(n)                          (tau_a a' = n - a)
+    f      = clip(a - k_h x - c_h v, -f_max, f_max)  (intrinsic impedance, at once)
 
-The leader's spring-damper stands for intrinsic muscle impedance, which acts without a reaction
-delay (a 0.1-0.2 s delay inside this loop would be a delayed reflex and makes it unstable); the
-subject's ``reaction_delay_s`` is used by the follower, which has to feel a movement first.
+Only the neural command goes through the activation dynamics; the spring-damper on the hand's
+own position and velocity stands for intrinsic muscle impedance, which acts at once (no
+activation lag and no reaction delay: filtering it through the 30-50 ms activation lag, as an
+earlier version did, turned a stiff arm's spring into negative damping, and 18 of 20 random
+subjects carrying the object alone did not come to rest; a 0.1-0.2 s delay inside this loop
+would be a delayed reflex). At rest and settled, ``f = k_h (x_eq - x) + c_h (v_eq - v) + f_ff``.
+The subject's ``reaction_delay_s`` is used by the follower, which has to feel a movement first.
 
 with ``x_eq`` the human's planned minimum-jerk movement.  ``f_ff`` is an internal model of the
 load the human expects to move: none, a constant mass + damping, or the robot's own law
@@ -46,9 +52,16 @@ class LeaderArm:
         f_ff_n: Feedforward force per tick [N], shape ``(nstep,)``.
         noise_n: Motor noise per tick [N], shape ``(nstep,)`` (already scaled).
         dt_s: Control period [s].
+        start_m: Position the arm rests at when the run starts [m]: the activation starts
+            settled on the command that holds it there.
 
     The inputs may also be given block by block with :meth:`set_inputs` (tick indices of
     :meth:`step` then count from the block's first tick).
+
+    Attributes:
+        activation_n: The activation state ``a`` [N] (the filtered neural command).
+        command_n: The neural command ``n`` of the last tick [N].
+        force_n: The force on the hand of the last tick [N].
     """
 
     def __init__(
@@ -60,13 +73,15 @@ class LeaderArm:
         v_eq_mps: np.ndarray | None = None,
         f_ff_n: np.ndarray | None = None,
         noise_n: np.ndarray | None = None,
+        start_m: float = 0.0,
     ) -> None:
         self.k = subject.stiffness_npm
         self.c = subject.damping_nspm
         self.f_max = subject.max_force_n
         self.alpha = first_order_alpha(time_constant_s=subject.activation_tau_s, dt_s=dt_s)
         self.force_n = 0.0
-        self.command_n = 0.0
+        self.activation_n = self.k * start_m
+        self.command_n = self.activation_n
         empty = np.zeros(0)
         self.set_inputs(
             empty if x_eq_m is None else x_eq_m,
@@ -86,9 +101,11 @@ class LeaderArm:
 
     def step(self, i: int, x_m: float, v_mps: float) -> float:
         """Force on the hand [N] for tick ``i`` given hand position [m] and velocity [m/s]."""
-        u = self.k * (self.x_eq[i] - x_m) + self.c * (self.v_eq[i] - v_mps) + self.f_ff[i]
-        self.command_n = u
-        f = self.force_n + self.alpha * (u + self.noise[i] - self.force_n)
+        k, c = self.k, self.c
+        n = k * self.x_eq[i] + c * self.v_eq[i] + self.f_ff[i] + self.noise[i]
+        a = self.activation_n + self.alpha * (n - self.activation_n)
+        self.command_n, self.activation_n = n, a
+        f = a - k * x_m - c * v_mps
         f_max = self.f_max
         self.force_n = f_max if f > f_max else (-f_max if f < -f_max else f)
         return self.force_n

@@ -307,9 +307,10 @@ class BatchKernel:
         arms = [p.role.arm for p in self.parts]
         self.arm = np.array([[a.k, a.c, a.f_max, a.alpha] for a in arms])
         self.adm = np.array([[c.adm.x_m, c.adm.v_mps, c.adm.a_mps2, c.adm.origin_m] for c in ctls])
-        for i, c in enumerate(ctls):
+        for i, (c, a) in enumerate(zip(ctls, arms, strict=True)):
             self.state[i, 3] = float(c.state)
             self.state[i, 6], self.state[i, 7] = c.damping_nspm, c.stiffness_npm
+            self.state[i, 8] = a.activation_n
 
     def _robot_params(self) -> None:
         roles = [p.role for p in self.parts]

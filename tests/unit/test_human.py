@@ -110,3 +110,30 @@ def test_leader_saturates_both_ways():
         forces = np.array([arm.step(i, 0.0, 0.0) for i in range(n)])
         assert forces[-1] == sign * s.max_force_n
         assert np.all(np.abs(forces) <= s.max_force_n)
+
+
+def test_leader_intrinsic_impedance_acts_at_once_and_only_the_command_lags():
+    """A hand displaced from a settled equilibrium meets -k dx - c v on that very tick (intrinsic
+    muscle impedance has no activation lag); a shift of the equilibrium (a neural command)
+    builds up through the activation's first-order lag."""
+    s = BUNDLED["s2"].with_overrides({"max_force_n": 1e4})
+    n = 300
+    x0 = 0.05
+    arm = LeaderArm(subject=s, x_eq_m=np.full(n, x0), v_eq_mps=np.zeros(n), f_ff_n=np.zeros(n),
+                    noise_n=np.zeros(n), dt_s=DT, start_m=x0)  # fmt: skip
+    assert arm.step(0, x0, 0.0) == 0.0  # settled at the start: no force
+    # The hand pushed 1 cm and moving at 0.2 m/s: the full spring-damper force at once.
+    f = arm.step(1, x0 + 0.01, 0.2)
+    assert f == pytest.approx(-s.stiffness_npm * 0.01 - s.damping_nspm * 0.2, rel=1e-12)
+    # Back at the equilibrium and at rest: no force left over (nothing was filtered).
+    assert arm.step(2, x0, 0.0) == pytest.approx(0.0, abs=1e-12)
+    # An equilibrium step of 1 cm with the hand held: the force rises with the activation lag.
+    x_eq = np.concatenate([np.full(10, x0), np.full(n - 10, x0 + 0.01)])
+    arm = LeaderArm(subject=s, x_eq_m=x_eq, v_eq_mps=np.zeros(n), f_ff_n=np.zeros(n),
+                    noise_n=np.zeros(n), dt_s=DT, start_m=x0)  # fmt: skip
+    forces = np.array([arm.step(i, x0, 0.0) for i in range(n)])
+    alpha = first_order_alpha(time_constant_s=s.activation_tau_s, dt_s=DT)
+    k_step = np.arange(1, n - 10 + 1)
+    expected = s.stiffness_npm * 0.01 * (1 - (1 - alpha) ** k_step)
+    np.testing.assert_allclose(forces[10:], expected, rtol=1e-9)
+    assert np.all(forces[:10] == 0.0)
