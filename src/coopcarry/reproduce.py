@@ -406,7 +406,7 @@ def identify_experiment1(
             w.writerow([m, r, len(sums[(m, r)]), *(repr(float(x)) for x in e)])
     records = [(p, read_run(sweep.run_dir(p))) for p in chosen]
     # One ensemble per subject (the estimator assumes one arm), their profiles averaged (the
-    # paper's Fig. 12), and the proposed model fitted to every subject's trials at once.
+    # paper's Fig. 12), the proposed model fitted per subject and the fits averaged.
     subjects = list(dict.fromkeys(p.values["subject"] for p, _ in records))
     for subject in subjects:
         mine = [rec for p, rec in records if p.values["subject"] == subject]
