@@ -136,6 +136,20 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 def _cmd_check(args: argparse.Namespace) -> int:
     from . import gate
 
+    try:
+        return _check(args)
+    except (CoopCarryError, IncompleteRun) as exc:
+        # CI needs its report most when the gate could not compare: a run that faulted, a
+        # missing baseline.  The error still ends the command as it would (exit 1 or 2).
+        if args.junit and not args.write_baseline:
+            gate.junit_error(suite="coopcarry.check", name=str(args.run),
+                             message=str(exc), path=Path(args.junit))  # fmt: skip
+        raise
+
+
+def _check(args: argparse.Namespace) -> int:
+    from . import gate
+
     metrics = _load_metrics(Path(args.run))
     name = metrics["scenario"]["name"]
     baseline_path = Path(args.baseline) if args.baseline else gate.default_baseline(name)

@@ -159,6 +159,18 @@ def compare(metrics: dict[str, Any], baseline: dict[str, Any]) -> list[Check]:
     return out
 
 
+def junit_error(*, suite: str, name: str, message: str, path: Path) -> None:
+    """Write a JUnit XML report of a gate that could not compare: one ``error`` testcase.
+
+    What CI needs most is a report when the run faulted or the baseline is missing, not only
+    when the comparison ran.
+    """
+    root = ET.Element("testsuite", name=suite, tests="1", failures="0", errors="1")
+    case = ET.SubElement(root, "testcase", classname=suite, name=name)
+    ET.SubElement(case, "error", message=message).text = message
+    _write_xml(root, path)
+
+
 def junit_xml(checks: list[Check], *, suite: str, path: Path) -> None:
     """Write the checks as a JUnit XML report (one testcase per check)."""
     root = ET.Element(
@@ -174,4 +186,8 @@ def junit_xml(checks: list[Check], *, suite: str, path: Path) -> None:
             ET.SubElement(case, "system-out").text = c.message
         else:
             ET.SubElement(case, "failure", message=c.message).text = c.message
+    _write_xml(root, path)
+
+
+def _write_xml(root: ET.Element, path: Path) -> None:
     ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)

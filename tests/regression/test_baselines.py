@@ -81,3 +81,26 @@ def test_check_bad_input_exits_2(tmp_path):
     run_cli("run", "exp2_constant", "--out", str(tmp_path / "r"))
     res = run_cli("check", str(tmp_path / "r"), "--baseline", str(bad))
     assert res.returncode == 2 and "not a coopcarry baseline" in res.stderr
+
+
+def test_check_writes_junit_when_it_cannot_compare(tmp_path):
+    """A faulted run (exit 1) and a missing baseline (exit 2) still leave a JUnit report with
+    one error: that is when CI needs the report most."""
+    bad = run_cli("run", "exp2_proposed", "--out", str(tmp_path / "bad"),
+                  "--set", "robot.impedance.virtual_mass_kg=0.05")  # fmt: skip
+    assert bad.returncode == 1, bad.stderr  # diverges within 0.1 s (README)
+    res = run_cli("check", str(tmp_path / "bad"), "--junit", str(tmp_path / "fault.xml"))
+    assert res.returncode == 1
+    suite = ET.parse(tmp_path / "fault.xml").getroot()
+    assert (suite.get("tests"), suite.get("errors"), suite.get("failures")) == ("1", "1", "0")
+    error = suite.find("testcase/error")
+    assert error is not None and "did not complete" in error.get("message")
+    # A complete run whose scenario has no baseline: bad input, and a report naming it.
+    ok = run_cli("run", "exp2_proposed", "--out", str(tmp_path / "ok"))
+    assert ok.returncode == 0, ok.stderr
+    missing = tmp_path / "nowhere.json"
+    res = run_cli("check", str(tmp_path / "ok"), "--baseline", str(missing),
+                  "--junit", str(tmp_path / "missing.xml"))  # fmt: skip
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    error = ET.parse(tmp_path / "missing.xml").getroot().find("testcase/error")
+    assert error is not None and "nowhere.json" in error.get("message")
