@@ -120,7 +120,12 @@ def _load_metrics(target: Path) -> dict[str, Any]:
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .inspection import inspect_log, report
 
-    log, metrics = inspect_log(Path(args.rrd), csv_path=Path(args.csv) if args.csv else None)
+    target = Path(args.rrd)
+    if target.is_dir():  # a run folder, as check and identify take it
+        if not (target / "run.rrd").is_file():
+            raise InputFileError(str(target), "not a run folder (no run.rrd)")
+        target = target / "run.rrd"
+    log, metrics = inspect_log(target, csv_path=Path(args.csv) if args.csv else None)
     if args.csv:
         print(f"wrote {log.rows} rows to {args.csv}", file=sys.stderr)
     if args.json:
@@ -165,10 +170,14 @@ def _check(args: argparse.Namespace) -> int:
         )
     baseline = gate.read_baseline(baseline_path)
     checks = gate.compare(metrics, baseline)
-    if baseline.get("versions") != metrics.get("versions"):
-        print(
-            f"note: versions differ from the baseline's {baseline.get('versions')}", file=sys.stderr
+    mine, theirs = metrics.get("versions") or {}, baseline.get("versions") or {}
+    if mine != theirs:
+        diff = ", ".join(
+            f"{k} {theirs.get(k, '-')} -> {mine.get(k, '-')}"
+            for k in sorted({*mine, *theirs})
+            if mine.get(k) != theirs.get(k)
         )
+        print(f"note: versions differ from the baseline's: {diff}", file=sys.stderr)
     for c in checks:
         print(("  ok    " if c.ok else "  FAIL  ") + c.message)
     if args.junit:
@@ -181,9 +190,23 @@ def _check(args: argparse.Namespace) -> int:
     return EXIT_FAILED if failed else EXIT_OK
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the package version (read only when asked: it costs ~35 ms)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> None:
+        import coopcarry
+
+        print(f"coopcarry {coopcarry.__version__}")
+        parser.exit(EXIT_OK)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``coopcarry`` argument parser."""
     p = _Parser(prog="coopcarry", description=__doc__.splitlines()[0] if __doc__ else None)
+    p.add_argument("--version", action=_VersionAction, help="print coopcarry's version and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="simulate a scenario and write run.rrd, metrics.json")
     r.add_argument(
@@ -224,7 +247,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=_cmd_validate)
     sub.add_parser("list", help="list the bundled scenarios").set_defaults(func=_cmd_list)
     i = sub.add_parser("inspect", help="scenario, versions and metrics of a run.rrd, from the log")
-    i.add_argument("rrd", help="a run.rrd")
+    i.add_argument("rrd", help="a run.rrd, or a run folder (its run.rrd)")
     i.add_argument("--json", action="store_true", help="print the metrics.json structure")
     i.add_argument("--csv", metavar="FILE", help="export every signal to a CSV file")
     i.set_defaults(func=_cmd_inspect)

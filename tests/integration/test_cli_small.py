@@ -1,0 +1,39 @@
+"""Small things a new user tries first: --version, inspect of a run folder, readable notes."""
+
+import json
+from importlib.metadata import version
+
+from ..conftest import run_cli
+
+
+def test_version_prints_the_installed_version():
+    res = run_cli("--version")
+    assert res.returncode == 0 and res.stderr == ""
+    assert res.stdout.strip() == f"coopcarry {version('coopcarry')}"
+
+
+def test_inspect_takes_a_run_folder_like_check_and_identify(tmp_path):
+    assert run_cli("run", "exp2_constant", "--out", str(tmp_path / "r")).returncode == 0
+    by_folder = run_cli("inspect", str(tmp_path / "r"), "--json")
+    by_file = run_cli("inspect", str(tmp_path / "r" / "run.rrd"), "--json")
+    assert by_folder.returncode == 0 == by_file.returncode, by_folder.stderr
+    assert json.loads(by_folder.stdout) == json.loads(by_file.stdout)
+    (tmp_path / "empty").mkdir()
+    res = run_cli("inspect", str(tmp_path / "empty"))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and "no run.rrd" in res.stderr
+
+
+def test_check_names_the_versions_that_differ_in_words(tmp_path):
+    assert run_cli("run", "exp2_constant", "--out", str(tmp_path / "r")).returncode == 0
+    mine = tmp_path / "b.json"
+    assert run_cli("check", str(tmp_path / "r"), "--write-baseline", "--baseline",
+                   str(mine)).returncode == 0  # fmt: skip
+    doc = json.loads(mine.read_text())
+    real = doc["versions"]["mujoco"]
+    doc["versions"]["mujoco"] = "4.0.0"
+    mine.write_text(json.dumps(doc))
+    res = run_cli("check", str(tmp_path / "r"), "--baseline", str(mine))
+    assert res.returncode == 0
+    assert f"versions differ from the baseline's: mujoco 4.0.0 -> {real}" in res.stderr
+    assert "{" not in res.stderr  # not a Python dict
