@@ -23,8 +23,8 @@ def add_parser(sub: Any) -> None:
         "leads; 3 subjects x 3 amplitudes x 6 durations), identification of the follower's "
         "impedance and the fitted proposed model, Experiment 2 (the robot follows) for every "
         "robot model and leader model over 20 random subjects plus the human alone, then "
-        "DIR/report.md with the figures and tables. Every run's log stays under DIR. Rerun "
-        "into the same DIR to resume.",
+        "DIR/report.md with the figures and tables. Every run's log stays under DIR (about "
+        "2.8 GB for the whole study). Rerun into the same DIR to resume.",
     )
     r.add_argument("--out", default="reproduce", metavar="DIR",
                    help="study folder (default: ./reproduce)")  # fmt: skip

@@ -241,7 +241,7 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
                 alone(task, loaded)
             continue
         for (task, loaded, _), (out, shared) in zip(members, outs, strict=True):
-            if shared and out.fault is not None and out.fault.startswith("interrupted ("):
+            if shared and out.fault is not None and _is_interrupt(out.fault):
                 interrupted = True
                 record(task, out)
             elif shared:
@@ -260,9 +260,14 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
 OnResult = Callable[[PointResult], None]
 
 
+def _is_interrupt(fault: str) -> bool:
+    """Whether a run's fault text is a stop signal's (``run fault at sim_time T s: interrupted
+    (SIGINT)``), not a fault of the run itself."""
+    return "interrupted (" in fault
+
+
 def _interrupted(results: Sequence[PointResult]) -> bool:
-    return any(r.reason == "interrupted" or r.reason.startswith("run failed: interrupted (")
-               for r in results)  # fmt: skip
+    return any(r.reason == "interrupted" or _is_interrupt(r.reason) for r in results)
 
 
 def run_inline(groups: Sequence[Sequence[Task]], on_result: OnResult) -> None:

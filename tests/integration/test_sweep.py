@@ -184,3 +184,18 @@ def test_process_and_dask_on_loopback_give_the_same_summary_as_batch(swept, tmp_
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "d" / "summary.csv").read_text() == want
     assert json.loads(next((tmp_path / "d" / "runs").glob("*/metrics.json")).read_text())
+
+
+def test_an_interrupt_is_recognised_in_the_fault_text_runs_really_give():
+    """A stop signal that lands inside a batch ends its copies with a fault like 'run fault at
+    sim_time 2.000 s: interrupted (SIGINT)'; the sweep must stop on it, not rerun the copies
+    alone (which swallowed a Ctrl-C: the interrupted-sweep test above found it, 5 times in 8)."""
+    from coopcarry.errors import RunFault
+    from coopcarry.sweep import PointResult, _interrupted, _is_interrupt
+
+    text = str(RunFault("interrupted (SIGINT)", 2.0))
+    assert not text.startswith("interrupted")  # the shape the old check missed
+    assert _is_interrupt(text) and _is_interrupt(str(RunFault("interrupted (SIGTERM)", 0.1)))
+    assert not _is_interrupt(str(RunFault("FloatingPointError: diverged (unstable?)", 0.4)))
+    assert _interrupted([PointResult("a", "failed", f"run failed: {text}")])
+    assert not _interrupted([PointResult("a", "failed", "run failed: MuJoCo warning: ...")])
