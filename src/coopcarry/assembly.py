@@ -32,10 +32,18 @@ from .subjects import Subject, make_subject
 from .trajectory import MovementPlan
 
 #: Order in which the per-source generators are spawned from the scenario seed.
-RANDOM_SOURCES = ("subject", "sensor", "motor", "perturbation", "perception")
+RANDOM_SOURCES = ("subject", "sensor", "motor", "perturbation", "perception", "partner")
 
 #: The law a run without a robot reports (``robot.present = false``).
 NO_ROBOT_LAW = "none (human alone)"
+#: The law a run with a second human in the robot's place reports (``human.partner``).
+HUMAN_PARTNER_LAW = "none (human partner)"
+
+
+def _law_name(sc: Scenario, law: str) -> str:
+    if not sc.robot.present:
+        return NO_ROBOT_LAW
+    return HUMAN_PARTNER_LAW if sc.human.partner.model != "none" else law
 
 
 @dataclass(frozen=True)
@@ -79,7 +87,8 @@ class RunInfo:
 
 
 def plan_of(sc: Scenario) -> MovementPlan:
-    """The leader's intended minimum-jerk plan."""
+    """The leader's intended minimum-jerk plan (every trial: ``human.leader.trials`` repeats of
+    the protocol, ``duration_s`` apart)."""
     p = sc.plan
     return MovementPlan.from_segments(
         start_s=p.start_s,
@@ -87,7 +96,28 @@ def plan_of(sc: Scenario) -> MovementPlan:
         targets_m=[m.to_m for m in p.movements],
         durations_s=[m.duration_s for m in p.movements],
         holds_s=[m.hold_s for m in p.movements],
-    )
+    ).repeated(sc.human.leader.trials, sc.duration_s)
+
+
+def run_duration_s(sc: Scenario) -> float:
+    """Simulated time of a run: ``duration_s`` per trial [s]."""
+    return sc.duration_s * sc.human.leader.trials
+
+
+def trial_schedule(
+    sc: Scenario, object_mass_kg: float, dt_s: float
+) -> tuple[tuple[int, float], ...]:
+    """``(first tick, object body mass [kg])`` of each trial whose object mass changes
+    (``scene.object_added_mass_by_trial_kg``; empty: none)."""
+    added = sc.scene.object_added_mass_by_trial_kg
+    out: list[tuple[int, float]] = []
+    last = object_mass_kg
+    for k, extra in enumerate(added):
+        mass = object_mass_kg + float(extra)
+        if k == 0 or mass != last:
+            out.append((round(k * sc.duration_s / dt_s), mass))
+        last = mass
+    return tuple(out)
 
 
 def run_info(loaded: LoadedScenario, subject_name: str) -> RunInfo:
@@ -97,13 +127,13 @@ def run_info(loaded: LoadedScenario, subject_name: str) -> RunInfo:
         name=sc.name,
         seed=sc.seed,
         leader=sc.plan.leader,
-        law=sc.robot.impedance.law if sc.robot.present else NO_ROBOT_LAW,
+        law=_law_name(sc, sc.robot.impedance.law),
         subject=subject_name,
         sha256=loaded.sha256,
         source=loaded.source,
         toml=to_toml(sc),
         resolved_toml=loaded.to_toml(),
-        duration_s=sc.duration_s,
+        duration_s=run_duration_s(sc),
         control_period_s=sc.robot.control_period_s,
         chunk_steps=sc.log.chunk_steps,
         world_rate_hz=sc.log.world_rate_hz,
@@ -145,7 +175,7 @@ def logged_run(toml_text: str, *, source: str) -> LoggedRun:
     sc = validate(data, source=f"{source} (scenario property)")
     return LoggedRun(
         plan_of(sc), sc.name, sc.seed, sc.plan.leader,
-        (logged_law or sc.robot.impedance.law) if sc.robot.present else NO_ROBOT_LAW,
+        _law_name(sc, logged_law or sc.robot.impedance.law),
         sc.log.chunk_steps,
     )  # fmt: skip
 
@@ -162,6 +192,7 @@ def scene_source(loaded: LoadedScenario, hand_mass_kg: float) -> tuple[Any, dict
         "grip_stiffness_npm": sc.scene.grip_stiffness_npm,
         "grip_damping_nspm": sc.scene.grip_damping_nspm,
         "robot_present": sc.robot.present,
+        "carriage_massless": sc.human.partner.model != "none",
     }
     return resolve_model_path(sc.scene.model, relative_to=model_dir), values
 
@@ -180,6 +211,10 @@ class RunParts:
     nstep: int
     substeps: int
     sensor_rng: np.random.Generator
+    #: ``(first tick, mass [kg])``: the object body's mass from that tick on (changed loads).
+    object_mass_schedule: tuple[tuple[int, float], ...] = ()
+    #: ``(time_s, kind, position_m)`` events of the protocol (trial starts).
+    protocol_events: tuple[tuple[float, str, float], ...] = ()
 
 
 def assemble(loaded: LoadedScenario) -> RunParts:
@@ -191,8 +226,8 @@ def assemble(loaded: LoadedScenario) -> RunParts:
     """
     from .admittance import Admittance
     from .controller import FollowerController, OnsetRule
-    from .human import ActiveFollowerArm, FollowerArm, LeaderArm, PartnerModel
-    from .roles import HumanAlone, HumanLeads, RobotLeads
+    from .human import FeedbackErrorLearner, LeaderArm, PartnerModel
+    from .roles import HumanAlone, HumanLeads, HumanPair, RobotLeads
     from .scene import load_scene
     from .sensor import SensorModel
 
@@ -201,7 +236,7 @@ def assemble(loaded: LoadedScenario) -> RunParts:
         zip(
             RANDOM_SOURCES,
             # spawn(n)'s first children do not depend on n: adding a source changed no other
-            (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(5)),
+            (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(6)),
             strict=True,
         )
     )
@@ -218,7 +253,7 @@ def assemble(loaded: LoadedScenario) -> RunParts:
             "robot.control_period_s",
             f"must be a whole multiple of the model time step {scene.timestep_s:g} s",
         )
-    nstep = round(sc.duration_s / dt) + 1
+    nstep = round(run_duration_s(sc) / dt) + 1
     plan = plan_of(sc)
     imp = sc.robot.impedance
     law = law_entry(imp.law).build(imp.selected)
@@ -275,16 +310,39 @@ def assemble(loaded: LoadedScenario) -> RunParts:
         def leader_arm() -> Any:
             if hum.leader.model == "ofc":
                 return _ofc_arm(sc, scene, subject, plan, law, dt, nstep, rngs["perception"])
+            ad = hum.leader.adaptation
+            learner = None
+            if ad.model == "feedback_error":
+                period = round(sc.duration_s / dt)
+                _, v_ref, a_ref = plan.evaluate_ticks(0, period, dt)
+                learner = FeedbackErrorLearner(
+                    basis=np.column_stack([a_ref, v_ref]), rate=ad.rate, retention=ad.retention
+                )
             return LeaderArm(
                 subject=subject,
                 dt_s=dt,
                 start_m=plan.start_m,
                 partner=partner,
                 anticipate_activation=ff.anticipate_activation,
+                learner=learner,
             )
 
     if sc.plan.leader == "human" and not sc.robot.present:
         role: Any = HumanAlone(arm=leader_arm(), inputs=leader_inputs)
+    elif sc.plan.leader == "human" and hum.partner.model != "none":
+        partner_rng = rngs["partner"]
+        mate = make_subject(hum.partner.subject, partner_rng, {})
+        mate_arm = _follower_arm(sc, mate, dt, x0)
+        role = HumanPair(
+            arm=leader_arm(),
+            inputs=leader_inputs,
+            partner=mate_arm,
+            partner_noise=lambda i0, i1: partner_rng.standard_normal(i1 - i0),
+            admittance=Admittance(
+                mass_kg=mate.hand_mass_kg + sc.scene.object_mass_kg, dt_s=dt, origin_m=x0
+            ),
+            partner_mass_kg=mate.hand_mass_kg,
+        )
     elif sc.plan.leader == "human":
         onset, end = sc.robot.onset, sc.robot.end
         controller = FollowerController(
@@ -319,26 +377,8 @@ def assemble(loaded: LoadedScenario) -> RunParts:
                 a_ref = a_ref + pert[2][i0:i1]
             return {"x": x_ref, "v": v_ref, "a": a_ref, "noise": noise}
 
-        fol = hum.follower
-        felt: dict[str, Any] = {
-            "onset_velocity_mps": fol.onset_velocity_mps,
-            "end_hold_s": fol.end_hold_s,
-            "rest_origin_tau_s": fol.rest_origin_tau_s,
-            "felt_lowpass_hz": fol.felt_lowpass_hz,
-            "start_m": x0,
-        }
-        if fol.model == "active":
-            follower: Any = ActiveFollowerArm(
-                subject=subject,
-                dt_s=dt,
-                constant_impedance=fol.impedance == "constant",
-                tracking_lowpass_hz=fol.tracking_lowpass_hz,
-                **felt,
-            )
-        else:
-            follower = FollowerArm(subject=subject, dt_s=dt, **felt)
         role = RobotLeads(
-            arm=follower,
+            arm=_follower_arm(sc, subject, dt, x0),
             inputs=robot_inputs,
             servo_mass_kg=scene.robot_mass_kg,
             servo_damping_nspm=scene.motor_kv_nspm,
@@ -356,7 +396,35 @@ def assemble(loaded: LoadedScenario) -> RunParts:
         nstep=nstep,
         substeps=substeps,
         sensor_rng=rngs["sensor"],
+        object_mass_schedule=trial_schedule(sc, sc.scene.object_mass_kg, dt),
+        protocol_events=tuple(
+            (k * sc.duration_s, f"trial {k + 1} of {plan.trials} starts", plan.start_m)
+            for k in range(plan.trials if plan.trials > 1 else 0)
+        ),
     )
+
+
+def _follower_arm(sc: Scenario, subject: Subject, dt: float, x0: float) -> Any:
+    """A follower arm of the ``[human.follower]`` model (Experiment 1's, or the partner's)."""
+    from .human import ActiveFollowerArm, FollowerArm
+
+    fol = sc.human.follower
+    felt: dict[str, Any] = {
+        "onset_velocity_mps": fol.onset_velocity_mps,
+        "end_hold_s": fol.end_hold_s,
+        "rest_origin_tau_s": fol.rest_origin_tau_s,
+        "felt_lowpass_hz": fol.felt_lowpass_hz,
+        "start_m": x0,
+    }
+    if fol.model == "active":
+        return ActiveFollowerArm(
+            subject=subject,
+            dt_s=dt,
+            constant_impedance=fol.impedance == "constant",
+            tracking_lowpass_hz=fol.tracking_lowpass_hz,
+            **felt,
+        )
+    return FollowerArm(subject=subject, dt_s=dt, **felt)
 
 
 def _human_like_law(sc: Scenario) -> Any:
@@ -380,6 +448,7 @@ def _ofc_arm(
 ) -> Any:
     """The optimal-feedback-control leader of a scenario (``human.leader.model = "ofc"``)."""
     from .impedance import uses_rest_state
+    from .ofc import TimeCost
     from .ofc_leader import OFCLeaderArm, PartnerBelief, build_segments
 
     ld = sc.human.leader
@@ -418,6 +487,9 @@ def _ofc_arm(
         estimator=ld.estimator,
         rng=rng,
         start_m=plan.start_m,
+        time_cost=TimeCost(ld.cost_of_time.weight, ld.cost_of_time.rate_per_s)
+        if ld.cost_of_time.weight > 0.0
+        else None,
     )
 
 

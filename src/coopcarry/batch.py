@@ -48,8 +48,8 @@ MAX_BATCH = 64
 
 def batch_key(parts: RunParts) -> tuple[Any, ...] | None:
     """Runs with equal keys can share a model; ``None``: this one runs alone."""
-    if not supported(parts):
-        return None
+    if not supported(parts) or parts.object_mass_schedule:
+        return None  # a load that changes between trials changes the shared model: alone
     info = parts.info
     return (role_kind(parts), info.control_period_s, parts.substeps, parts.nstep,
             info.chunk_steps, float(parts.scene.timestep_s))  # fmt: skip
@@ -183,8 +183,9 @@ class BatchSimulation:
                         shared[c] = True
         outcomes = []
         for c, p in enumerate(ps):
+            role_events = sorted([*p.role.events(), *p.protocol_events], key=lambda e: e[0])
             events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m")
-                      for t_e, kind, x_e in p.role.events()]  # fmt: skip
+                      for t_e, kind, x_e in role_events]  # fmt: skip
             events += limits[c].events
             fault = faults[c]
             if fault is not None:

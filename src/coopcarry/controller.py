@@ -31,6 +31,8 @@ class ControllerState(enum.IntEnum):
     """The robot leads (Experiment 1): its position servo, no admittance."""
     NO_ROBOT = 3
     """No robot: the human carries the object alone (the human-alone reference)."""
+    HUMAN_PARTNER = 4
+    """A second human holds the object in the robot's place (the motor renders its hand)."""
 
 
 @dataclass(frozen=True)

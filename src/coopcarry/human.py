@@ -128,6 +128,72 @@ class PartnerModel:
         )  # fmt: skip
 
 
+class FeedbackErrorLearner:
+    """Feedback-error learning of an internal model of the load over repeated trials.
+
+    The arm's intrinsic feedback force about its plan, ``f_fb = k_h (x_eq - x) + c_h (v_eq -
+    v)``, is the teaching signal (Kawato, Furukawa & Suzuki 1987): what the spring-damper had to
+    correct is what the internal model lacked.  The model is linear in its parameters, a mass
+    and a damping on the plan, ``f_ff(t) = theta . phi(t)`` with ``phi = [a_plan, v_plan]``, so
+    the human learns the dynamics of what it carries rather than a force-time profile (Conditt,
+    Gandolfo & Mussa-Ivaldi 1997).  After each trial ``j``::
+
+        theta_(j+1) = retention theta_j + rate argmin_theta sum_t (f_fb,j(t) - theta . phi(t))^2
+
+    the least-squares projection of the trial's feedback force on the model, with a slow
+    forgetting (``retention < 1``) as in Franklin et al.'s (2008) trial-by-trial model.  A
+    force-time profile learned tick by tick is unstable here: above the resonance of the arm's
+    stiffness with the load (about 1 Hz for a 300 N/m arm and 8 kg) the feedback force lags the
+    command by more than 90 degrees, and such a profile grew an oscillation from trial to trial
+    (measured: the object at rest oscillated at 75 mm/s after 8 trials with a 4 kg load added).
+    Learning happens between trials: trial ``j`` uses ``theta_j`` throughout.
+
+    Args:
+        basis: ``phi`` over one trial, shape ``(period_ticks, 2)``: the plan's acceleration
+            [m/s^2] and velocity [m/s] per tick (every trial repeats the same plan).
+        rate: Part of the projected correction learned per trial (0, 1].
+        retention: Part of the model kept from one trial to the next [0, 1].
+
+    Attributes:
+        trial: Index of the current trial (0-based).
+        theta: The model of the current trial: ``[mass_kg, damping_nspm]``.
+        history: ``theta`` of every trial so far, trial 0 first.
+    """
+
+    def __init__(self, *, basis: np.ndarray, rate: float, retention: float) -> None:
+        phi = np.asarray(basis, dtype=float)
+        if phi.ndim != 2 or phi.shape[1] != 2 or phi.shape[0] < 1:
+            raise ValueError("basis must have shape (period_ticks, 2)")
+        self.phi = phi
+        self.period = phi.shape[0]
+        self.rate, self.retention = float(rate), float(retention)
+        self.theta = np.zeros(2)
+        self.history: list[np.ndarray] = [self.theta.copy()]
+        self._ff = (phi @ self.theta).tolist()
+        self._fb = [0.0] * self.period
+        self._tick = 0
+        self.trial = 0
+
+    def update(self, feedback_n: np.ndarray) -> None:
+        """End a trial whose feedback force per tick was ``feedback_n`` [N]."""
+        fb = np.asarray(feedback_n, dtype=float)
+        step, *_ = np.linalg.lstsq(self.phi, fb, rcond=None)
+        self.theta = self.retention * self.theta + self.rate * step
+        self.history.append(self.theta.copy())
+        self._ff = (self.phi @ self.theta).tolist()
+        self.trial += 1
+
+    def step(self, feedback_n: float) -> float:
+        """The learned feedforward of this tick [N], recording this tick's feedback force."""
+        p = self._tick
+        if p == self.period:  # the previous tick ended a trial
+            self.update(np.array(self._fb))
+            p = 0
+        self._fb[p] = feedback_n
+        self._tick = p + 1
+        return self._ff[p]
+
+
 class LeaderArm:
     """Equilibrium-point arm following equilibrium samples given per block of ticks.
 
@@ -145,6 +211,9 @@ class LeaderArm:
         anticipate_activation: Send the planned command ``u`` through the inverse of the
             (known) activation filter, ``n_i = u_(i-1) + (u_i - u_(i-1)) / alpha``, so the
             activation follows the plan without the 30-50 ms lag; the noise is not inverted.
+        learner: Feedback-error learning over repeated trials (``None``: no learning): its
+            feedforward is added to ``u`` and it is taught the intrinsic feedback force
+            ``k_h (x_eq - x) + c_h (v_eq - v)`` of every tick.
 
     The inputs may also be given block by block with :meth:`set_inputs` (tick indices of
     :meth:`step` then count from the block's first tick).
@@ -154,7 +223,8 @@ class LeaderArm:
         command_n: The neural command ``n`` of the last tick [N].
         planned_n: The planned command ``u`` of the last tick [N] (before the inverse and noise).
         force_n: The force on the hand of the last tick [N].
-        events: ``(time_s, kind, position_m)``: the internal model's clock starts.
+        events: ``(time_s, kind, position_m)``: the internal model's clock starts, and the load
+            model learned after each trial.
     """
 
     def __init__(
@@ -169,7 +239,9 @@ class LeaderArm:
         start_m: float = 0.0,
         partner: PartnerModel | None = None,
         anticipate_activation: bool = False,
+        learner: FeedbackErrorLearner | None = None,
     ) -> None:
+        self.learner = learner
         self.k = subject.stiffness_npm
         self.c = subject.damping_nspm
         self.f_max = subject.max_force_n
@@ -250,6 +322,16 @@ class LeaderArm:
         u = k * x_eq + c * v_eq + self.f_ff[i]
         if self.partner is not None:
             u += self._partner_force(t_s, x_m, v_object_mps, f_hand_n, x_eq, v_eq)
+        lr = self.learner
+        if lr is not None:
+            trial = lr.trial
+            u += lr.step(k * (x_eq - x_m) + c * (v_eq - v_mps))
+            if lr.trial != trial:
+                m_l, c_l = lr.theta
+                self.events.append(
+                    (t_s, f"human learned load model mass {m_l:.3f} kg damping {c_l:.2f} N s/m",
+                     x_m)
+                )  # fmt: skip
         n = self.planned_n + (u - self.planned_n) / self.alpha if self.anticipate else u
         self.planned_n = u
         n += self.noise[i] * motor_noise_sd(self.noise_floor_n, self.noise_cv, self.force_n)

@@ -183,6 +183,8 @@ def supported(parts: Any) -> bool:
     ctl = role.controller
     if type(ctl) is not FollowerController or type(role.arm) is not LeaderArm:
         return False
+    if role.arm.learner is not None:
+        return False  # learning from trial to trial runs in Python
     if role.arm.partner is not None and role.arm.partner.law is not ctl.law:
         return False  # the kernel models the partner with the controller's own law
     if type(ctl.rest) is not ConstantLaw:

@@ -6,10 +6,10 @@ partners; the intended plan serves only to cut the record into movement windows 
 errors named ``..._vs_plan``.
 
 * **Windows.**  Movement ``j`` is looked at from the middle of the hold before it (the first
-  one from half-way between ``t = 0`` and its start, at most 0.5 s before it) to the end of its
-  hold, the next movement's planned start.  The **plan window** runs from ``plan.start_s`` to
-  the last movement's planned end plus its hold: the summary is computed over it, so it does not
-  depend on ``duration_s``.
+  one, and the first of every repeated trial, from half-way between its trial's start and its
+  own start, at most 0.5 s before it) to the end of its hold.  The **plan window** runs from
+  ``plan.start_s`` to the last movement's planned end plus its hold: the summary is computed
+  over it, so it does not depend on ``duration_s``.
 * **Fit.**  A least-squares minimum-jerk movement with free onset, duration, start and
   amplitude is fitted to the measured object position over the movement's window
   (:mod:`coopcarry.minjerk_fit`): ``fit.onset_s``, ``fit.duration_s``, ``fit.amplitude_m``.
@@ -76,9 +76,11 @@ def movement_windows(plan: MovementPlan) -> list[tuple[float, float]]:
     """``(start_s, end_s)`` of each movement's window (see the module docstring)."""
     out = []
     mvs = plan.movements
+    per = plan.per_trial
     for j, mv in enumerate(mvs):
-        if j == 0:
-            lo = mv.start_time_s - min(0.5 * mv.start_time_s, FIRST_LEAD_S)
+        if j % per == 0:  # a trial's first movement, measured from the trial's start
+            lead = mv.start_time_s - (j // per) * plan.trial_period_s
+            lo = mv.start_time_s - min(0.5 * lead, FIRST_LEAD_S)
         else:
             lo = mv.start_time_s - 0.5 * mvs[j - 1].hold_s
         out.append((lo, mv.end_time_s + mv.hold_s))
@@ -140,15 +142,41 @@ class MetricsAccumulator:
         return dict(zip(_COLUMNS, self._parts[0], strict=True))
 
     def result(self) -> dict[str, Any]:
-        """``{"summary": ..., "movements": [...]}`` of everything added so far."""
+        """``{"summary": ..., "movements": [...]}`` of everything added so far, and for a plan of
+        repeated trials ``"trials"``: the summary of each trial's movements over its own plan
+        window (``trial``, 0-based, and ``first_movement`` name it)."""
         a = self._arrays()
         t = a["t"]
         dt = float(t[1] - t[0]) if t.size > 1 else math.nan
         movements = [self._movement(j, a, dt) for j in range(len(self._windows))]
-        i0, i1 = np.searchsorted(
-            t, [self.plan.movements[0].start_time_s if self.plan.movements else 0.0,
-                self.plan.window_end_s], side="left",
-        )  # fmt: skip
+        out: dict[str, Any] = {
+            "summary": {
+                **self._summary(a, dt, movements, self.plan.movements),
+                "samples": int(self._count),
+            },
+            "movements": movements,
+        }
+        plan = self.plan
+        if plan.trials > 1:
+            n = plan.per_trial
+            out["trials"] = [
+                {
+                    "trial": k,
+                    "first_movement": k * n,
+                    **self._summary(a, dt, movements[k * n : (k + 1) * n], plan.trial_movements(k)),
+                }
+                for k in range(plan.trials)
+            ]
+        return out
+
+    def _summary(
+        self, a: dict[str, np.ndarray], dt: float, movements: list[dict[str, Any]], planned: Any
+    ) -> dict[str, Any]:
+        """The summary of ``movements`` (their entries) over the window of the planned ones."""
+        t = a["t"]
+        end = planned[-1].end_time_s + planned[-1].hold_s if planned else 0.0
+        i0, i1 = np.searchsorted(t, [planned[0].start_time_s if planned else 0.0, end],
+                                 side="left")  # fmt: skip
         w = slice(int(i0), int(i1))
         fh, fr = a["fh"][w], a["fr"][w]
         summary: dict[str, Any] = {}
@@ -174,10 +202,9 @@ class MetricsAccumulator:
             peak_human_force_n=float(np.max(np.abs(fh))) if fh.size else math.nan,
             internal_force_rms_n=rms(internal_force(fh, fr)),
             load_share_human=load_share(fh, fr),
-            plan_window_s=[float(t[i0]) if i1 > i0 else math.nan, self.plan.window_end_s],
-            samples=int(self._count),
+            plan_window_s=[float(t[i0]) if i1 > i0 else math.nan, end],
         )
-        return {"summary": summary, "movements": movements}
+        return summary
 
     def _movement(self, j: int, a: dict[str, np.ndarray], dt: float) -> dict[str, Any]:
         mv = self.plan.movements[j]

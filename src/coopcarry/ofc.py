@@ -31,7 +31,9 @@ a small cost on the control, and after ``D`` the error of the load at the target
     J = sum_k  q_f (df/dt)_k^2 dt + r w_k^2
              + [k >= D/dt] (w_p (x_o - x_T)^2 + w_v (v_o^2 + v_h^2)) dt
 
-solved backwards (finite-horizon LQR) for gains ``w_k = -L_k z_k``.
+solved backwards (finite-horizon LQR) for gains ``w_k = -L_k z_k``.  With a **cost of time**
+(:class:`TimeCost`, Shadmehr et al. 2010) the duration ``D`` is not given: the controller picks
+the one that minimises the optimal ``J`` plus the discounted reward, :func:`choose_duration`.
 
 **The estimator** sees ``y_k = [x_h, v_h, f_hand, x_o, v_o]`` of ``d`` steps ago plus sensor
 noise (proprioception, the force at the hand, vision of the object), and the efference copy of
@@ -43,6 +45,7 @@ acts in the simulation, not in the design, whose motor noise is additive).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -149,10 +152,13 @@ class Segment:
     Attributes:
         a: ``(n, NZ, NZ)`` transitions per step.
         gains: ``(n, NZ)`` LQR gains ``L_k`` (``w_k = -L_k z_k``).
+        cost: ``(NZ, NZ)`` cost-to-go at the first step: the segment's optimal cost from state
+            ``z`` is ``z^T cost z`` (the constant in ``z`` carries the target).
     """
 
     a: np.ndarray
     gains: np.ndarray
+    cost: np.ndarray
 
 
 def plan_segment(
@@ -171,11 +177,14 @@ def plan_segment(
     w = weights or Weights()
     a = np.empty((steps, NZ, NZ))
     g = np.empty((steps, NZ))
+    last: tuple[float, float] | None = None
     for k in range(steps):
         c_p, k_p = partner(k * dt_s)
-        f = continuous(model, c_p, k_p, x_start_m)
-        a[k] = discretize(f, dt_s)
-        g[k] = force_rate_row(model, f)
+        if (c_p, k_p) != last:  # the same partner impedance: the same transition
+            f = continuous(model, c_p, k_p, x_start_m)
+            ak, gk = discretize(f, dt_s), force_rate_row(model, f)
+            last = (c_p, k_p)
+        a[k], g[k] = ak, gk
     e = np.eye(NZ)
     err = e[XO] - target_m * e[ONE]
     hold = w.position * np.outer(err, err) + w.velocity * (
@@ -194,7 +203,80 @@ def plan_segment(
         gains[k] = lk
         p = q + ak.T @ p @ (ak - np.outer(bk, lk))
         p = 0.5 * (p + p.T)
-    return Segment(a=a, gains=gains)
+    return Segment(a=a, gains=gains, cost=p)
+
+
+@dataclass(frozen=True)
+class TimeCost:
+    """A cost of time, so that the controller chooses its movement's duration (Shadmehr, Orban
+    de Xivry, Xu-Wilson & Shih 2010): the reward of reaching the target is discounted
+    hyperbolically with the time it takes, ``J_T(D) = weight (1 - 1 / (1 + rate D))``, and the
+    duration minimises ``J(D) + J_T(D)`` with ``J(D)`` the optimal cost of the movement
+    (effort and accuracy) planned with duration ``D``.
+
+    Attributes:
+        weight: Value of the reward [cost units of :class:`Weights`].
+        rate_per_s: Hyperbolic discount rate [1/s].
+        shortest_s / longest_s: Durations considered [s] (the longest also leaves a tenth of
+            the segment for the hold).
+    """
+
+    weight: float
+    rate_per_s: float = 1.0
+    shortest_s: float = 0.2
+    longest_s: float = 4.0
+
+    def __call__(self, duration_s: float) -> float:
+        """``J_T`` of a movement of ``duration_s`` [s]."""
+        return self.weight * (1.0 - 1.0 / (1.0 + self.rate_per_s * duration_s))
+
+
+def choose_duration(
+    model: ArmModel,
+    z0: np.ndarray,
+    *,
+    dt_s: float,
+    steps: int,
+    target_m: float,
+    x_start_m: float,
+    time_cost: TimeCost,
+    partner: Callable[[float], PartnerLaw] | None = None,
+    weights: Weights | None = None,
+) -> tuple[float, Segment]:
+    """The duration [s] that minimises the movement's optimal cost plus the cost of time, from
+    state ``z0``, and the segment planned with it: a golden-section search over whole control
+    steps (the total is unimodal in ``D``: a falling optimal cost plus a rising, concave cost
+    of time), ended by a scan of the neighbours of its best.
+
+    Args:
+        partner: ``duration -> PartnerLaw`` (the partner model's schedule depends on the
+            movement's duration); ``None``: no partner.
+    """
+    lo = max(1, round(time_cost.shortest_s / dt_s))
+    hi = max(lo, min(round(time_cost.longest_s / dt_s), int(0.9 * steps)))
+    memo: dict[int, tuple[float, Segment]] = {}
+
+    def total(n: int) -> float:
+        if n not in memo:
+            law = partner(n * dt_s) if partner is not None else no_partner
+            seg = plan_segment(model, dt_s=dt_s, steps=steps, move_steps=n, target_m=target_m,
+                               x_start_m=x_start_m, partner=law, weights=weights)  # fmt: skip
+            memo[n] = (float(z0 @ seg.cost @ z0) + time_cost(n * dt_s), seg)
+        return memo[n][0]
+
+    inv_phi = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = lo, hi
+    while b - a > 3:
+        c = round(b - inv_phi * (b - a))
+        d = round(a + inv_phi * (b - a))
+        if c == d:
+            d = c + 1
+        if total(c) <= total(d):
+            b = d
+        else:
+            a = c
+    best = min(range(max(lo, a - 1), min(hi, b + 1) + 1), key=total)
+    return best * dt_s, memo[best][1]
 
 
 @dataclass(frozen=True)
@@ -280,7 +362,9 @@ __all__ = [
     "DelayedKalman",
     "Noise",
     "Segment",
+    "TimeCost",
     "Weights",
+    "choose_duration",
     "continuous",
     "discretize",
     "force_rate_row",

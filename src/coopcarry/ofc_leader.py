@@ -43,7 +43,9 @@ from .ofc import (
     Noise,
     PartnerLaw,
     Segment,
+    TimeCost,
     Weights,
+    choose_duration,
     no_partner,
     observation_rows,
     plan_segment,
@@ -142,8 +144,13 @@ class OFCLeaderArm:
         rng: Generator of the sensory noise (derived from the scenario seed).
         start_m: The hand's position at the start [m] (settled there).
         weights / noise: Cost weights and the estimator's noise model.
+        time_cost: A cost of time (``None``: every movement takes its planned duration): the
+            arm then chooses each movement's duration when the movement starts
+            (:func:`coopcarry.ofc.choose_duration`, from its current estimate).
 
     Attributes:
+        chosen_durations_s: The duration chosen for each movement [s] (the planned one without
+            a cost of time).
         force_n: Force on the hand of the last tick [N].
         activation_n / command_n: Activation and neural command of the last tick [N].
         latencies_s: The partner-response latency felt on each movement [s] (NaN: not felt),
@@ -169,7 +176,10 @@ class OFCLeaderArm:
         start_m: float,
         weights: Weights | None = None,
         noise: Noise | None = None,
+        time_cost: TimeCost | None = None,
     ) -> None:
+        self.time_cost = time_cost
+        self.chosen_durations_s: list[float] = []
         ratio = control_period_s / dt_s
         self.ratio = round(ratio)
         if self.ratio < 1 or abs(ratio - self.ratio) > 1e-9:
@@ -278,6 +288,19 @@ class OFCLeaderArm:
         learned = [x for x in self.latencies_s if x == x]
         latency = learned[-1] if learned else 0.0
         steps = max(1, round((sp.end_s - sp.start_s) / self.dt_c))
+        if self.time_cost is not None and sp.duration_s > 0.0:
+            z0 = self.kalman.current if self.estimator else self._z_open
+            duration, self._plan = choose_duration(
+                self.model, z0, dt_s=self.dt_c, steps=steps, target_m=sp.target_m,
+                x_start_m=sp.start_m, time_cost=self.time_cost, weights=self.weights,
+                partner=lambda d: self.partner.partner_law(latency, d),
+            )  # fmt: skip
+            self.chosen_durations_s.append(duration)
+            self.events.append((sp.start_s, f"human chose a duration of {duration:.2f} s",
+                                sp.start_m))  # fmt: skip
+            return
+        if sp.duration_s > 0.0:
+            self.chosen_durations_s.append(sp.duration_s)
         self._plan = plan_segment(
             self.model,
             dt_s=self.dt_c,

@@ -6,6 +6,9 @@ A role owns the robot's side and the human's side of one kind of run:
   follows with the variable-impedance controller (law + Fig. 15 state machine + admittance).
 * :class:`RobotLeads` (Experiment 1): the motor follows the plan (plus an optional perturbation);
   a passive follower arm with known, time-varying impedance holds the handle.
+* :class:`HumanAlone`: the leader carries the object alone (the reference floor).
+* :class:`HumanPair`: the leader and a second human, whose hand the motor renders (the
+  human-human reference).
 
 The loop calls, per block of ticks, :meth:`Role.begin_block` (the role's per-tick inputs for those
 ticks), then per tick :meth:`Role.tick`, which returns the motor set-point and the muscle force,
@@ -20,6 +23,7 @@ from typing import Protocol
 
 import numpy as np
 
+from .admittance import Admittance
 from .controller import ControllerState, FollowerController
 from .human import FollowerArm, LeaderArm
 
@@ -178,6 +182,90 @@ class HumanAlone:
 
     def events(self) -> list[tuple[float, str, float]]:
         return list(self.arm.events)
+
+
+class HumanPair:
+    """The human-human reference: the leader, and a second human's arm in the robot's place.
+
+    The second human holds the object at the carriage (a rigid grip on its side).  The carriage
+    has no mass of its own (``scene`` built with ``carriage_massless``) and the motor renders the
+    partner's hand: each tick the object and the partner's hand move as one body of mass
+    ``m_f + M_o`` under the leader's force at the handle (the F/T estimate ``f_h``, as a robot
+    would measure it) and the partner's muscle force ``f_p``::
+
+        (m_f + M_o) x'' = f_h + f_p
+
+    integrated (RK4, :class:`coopcarry.admittance.Admittance`) into the servo's set-points.  The
+    partner is an Experiment 1 follower arm (passive or active), sensing its own hand, which is
+    the carriage.  The motor force is then the partner's hand's force on the object,
+    ``f_p - m_f x''`` (plus the handle's inertia): the robot-force columns and the load-sharing
+    metrics read as the partner's.  The impedance columns hold the partner's own impedance.
+
+    Args:
+        arm: The leader's arm.
+        inputs: Per-block leader inputs, as for :class:`HumanLeads`.
+        partner: The second human's follower arm.
+        partner_noise: Per-block unit-variance motor noise samples of the partner.
+        admittance: The rendered body, its mass ``m_f + M_o`` [kg].
+        partner_mass_kg: The partner's hand mass ``m_f`` [kg] (logged as the impedance mass).
+    """
+
+    leader = "human"
+    truth_mass_kg = math.nan
+
+    def __init__(
+        self,
+        *,
+        arm: LeaderArm,
+        inputs: Block,
+        partner: FollowerArm,
+        partner_noise: Callable[[int, int], np.ndarray],
+        admittance: Admittance,
+        partner_mass_kg: float,
+    ) -> None:
+        self.arm = arm
+        self.inputs = inputs
+        self.partner = partner
+        self.partner_noise = partner_noise
+        self.admittance = admittance
+        self.impedance_mass_kg = partner_mass_kg
+        self.partner_force_n = 0.0
+        self._rows: list[tuple[float, ...]] = []
+
+    def begin_block(self, i0: int, i1: int) -> None:
+        b = self.inputs(i0, i1)
+        self.arm.set_inputs(b["x_eq"], b["v_eq"], b["f_ff"], b["noise"])
+        self.partner.set_inputs(self.partner_noise(i0, i1))
+        self._rows = []
+
+    @staticmethod
+    def _free(t_s: float, x_m: float, v_mps: float, f_n: float) -> tuple[float, float]:
+        return 0.0, 0.0
+
+    def tick(
+        self, j: int, t_s: float, x_obj: float, v_obj: float, x_hand: float, v_hand: float,
+        f_h: float, f_hand: float,
+    ) -> tuple[float, float, float, float]:  # fmt: skip
+        p = self.partner
+        f_p = p.step(j, t_s, x_obj, v_obj)  # its hand is the carriage
+        self.partner_force_n = f_p
+        adm = self.admittance
+        adm.step(f_h + f_p, self._free, t_s)
+        f_m = self.arm.step(j, t_s, x_hand, v_hand, f_hand, x_obj, v_obj)
+        nan = math.nan
+        self._rows.append(
+            (adm.a_mps2, p.damping_nspm, p.stiffness_npm, ControllerState.HUMAN_PARTNER,
+             nan, nan, nan, nan)
+        )  # fmt: skip
+        return adm.position_m, adm.v_mps, adm.a_mps2, f_m
+
+    def end_block(self) -> dict[str, np.ndarray]:
+        return _columns(self._rows)
+
+    def events(self) -> list[tuple[float, str, float]]:
+        leader = list(self.arm.events)
+        partner = [(t, f"partner: {kind}", x) for t, kind, x in self.partner.events]
+        return sorted(leader + partner, key=lambda e: e[0])
 
 
 class RobotLeads:

@@ -76,6 +76,12 @@ class SceneSpec(_Model):
         3000.0, "N/m", "palm compliance between hand and handle [I]", gt=0.0, le=1e6
     )
     grip_damping_nspm: float = _f(30.0, "N s/m", "palm damping [I]", ge=0.0, le=1e4)
+    object_added_mass_by_trial_kg: list[Annotated[float, Field(ge=0.0, le=50.0)]] = Field(
+        [],
+        description="mass added to the object in each trial (one per human.leader.trials; "
+        "empty: none): a changed load to adapt to, and its removal",
+        json_schema_extra={"unit": "kg"},
+    )
 
 
 class MovementSpec(_Model):
@@ -285,6 +291,37 @@ class HumanLikeSpec(_Model):
     tau_s: float = _f(0.09, "s", "decay time constant", gt=0.0)
 
 
+class AdaptationSpec(_Model):
+    """``[human.leader.adaptation]``: how the equilibrium-point leader learns from trial to
+    trial (feedback-error learning of its feedforward, docs/humans.md)."""
+
+    model: Literal["none", "feedback_error"] = Field(
+        "none",
+        description="none, or feedback_error (a mass and damping on the plan, learned from the "
+        "feedback force of each trial; Kawato 1987, Franklin et al. 2008)",
+    )
+    rate: float = _f(
+        0.2, "1", "part of the trial's correction learned [L: 0.02-0.21, Smith et al. 2006]",
+        gt=0.0, le=1.0,
+    )  # fmt: skip
+    retention: float = _f(
+        0.99, "1", "part of the model kept to the next trial [L: 0.59-0.99, Smith et al. 2006]",
+        ge=0.0, le=1.0,
+    )  # fmt: skip
+
+
+class CostOfTimeSpec(_Model):
+    """``[human.leader.cost_of_time]``: the OFC leader chooses each movement's duration
+    (Shadmehr et al. 2010, docs/humans.md)."""
+
+    weight: float = _f(
+        0.0, "1", "value of the reward, discounted hyperbolically with the duration (0: every "
+        "movement takes its planned duration; 5000 gives about 1 s for 0.15 m) [I]", ge=0.0,
+    )  # fmt: skip
+    rate_per_s: float = _f(1.0, "1/s", "hyperbolic discount rate of the reward [I]", gt=0.0,
+                           le=100.0)  # fmt: skip
+
+
 class LeaderSpec(_Model):
     """``[human.leader]``: which model leads when the human leads."""
 
@@ -308,6 +345,30 @@ class LeaderSpec(_Model):
         True, description="ofc: act on the Kalman estimate (false: on the delayed senses)"
     )
     human_like: HumanLikeSpec = _table(HumanLikeSpec)
+    trials: int = Field(
+        1,
+        ge=1,
+        le=100,
+        description="repeat the protocol: each trial lasts duration_s and the run simulates "
+        "trials x duration_s; metrics.json reports each trial under trials[k]",
+    )
+    adaptation: AdaptationSpec = _table(AdaptationSpec)
+    cost_of_time: CostOfTimeSpec = _table(CostOfTimeSpec)
+
+
+class PartnerSpec(_Model):
+    """``[human.partner]``: a second simulated human in the robot's place (the human-human
+    reference, docs/humans.md)."""
+
+    model: Literal["none", "follower"] = Field(
+        "none",
+        description="none (the robot follows with its law) or follower (a second human's arm, "
+        "the [human.follower] model, holds the object at the carriage; the motor renders its "
+        "hand and the robot law is not used)",
+    )
+    subject: Literal["s1", "s2", "s3", "random"] = Field(
+        "s1", description="the second human: bundled subject or random (its own random source)"
+    )
 
 
 class HumanSpec(_Model):
@@ -320,6 +381,7 @@ class HumanSpec(_Model):
     follower: FollowerSpec = _table(FollowerSpec)
     feedforward: FeedforwardSpec = _table(FeedforwardSpec)
     leader: LeaderSpec = _table(LeaderSpec)
+    partner: PartnerSpec = _table(PartnerSpec)
 
 
 class SensorSpec(_Model):
@@ -568,6 +630,59 @@ def validate(data: Mapping[str, Any], *, source: str = "<scenario>") -> Scenario
     return sc
 
 
+def _check_trials(src: str, sc: Scenario) -> None:
+    """Rules of repeated trials and adaptation."""
+    ld, plan = sc.human.leader, sc.plan
+    if ld.trials > 1:
+        if plan.leader != "human":
+            raise ScenarioError(src, "human.leader.trials", "needs plan.leader = 'human'")
+        if plan.movements[-1].to_m != plan.start_m:
+            raise ScenarioError(
+                src, "human.leader.trials",
+                f"needs a plan that ends where it starts (plan.start_m = {plan.start_m:g}, "
+                f"last to_m = {plan.movements[-1].to_m:g})",
+            )  # fmt: skip
+    if sc.human.partner.model != "none":
+        if plan.leader != "human":
+            raise ScenarioError(src, "human.partner.model", "needs plan.leader = 'human'")
+        if not sc.robot.present:
+            raise ScenarioError(
+                src, "human.partner.model",
+                "needs robot.present = true (the motor renders the partner's hand)",
+            )  # fmt: skip
+        if ld.model == "ofc" and ld.partner_model == "actual_law":
+            raise ScenarioError(
+                src, "human.leader.partner_model",
+                "actual_law has no law to model with a human partner (use none or human_like)",
+            )  # fmt: skip
+        if sc.human.feedforward.model == "robot_law":
+            raise ScenarioError(
+                src, "human.feedforward.model",
+                "robot_law has no law to model with a human partner (use human_like)",
+            )  # fmt: skip
+    if ld.cost_of_time.weight > 0.0 and ld.model != "ofc":
+        raise ScenarioError(
+            src, "human.leader.cost_of_time.weight",
+            "applies to the ofc leader (the equilibrium-point leader follows its plan)",
+        )  # fmt: skip
+    added = sc.scene.object_added_mass_by_trial_kg
+    if added and len(added) != ld.trials:
+        raise ScenarioError(
+            src, "scene.object_added_mass_by_trial_kg",
+            f"needs one value per trial (human.leader.trials = {ld.trials}), got {len(added)}",
+        )  # fmt: skip
+    if ld.adaptation.model != "none":
+        if ld.model != "equilibrium_point":
+            raise ScenarioError(
+                src, "human.leader.adaptation.model",
+                "applies to the equilibrium_point leader (the ofc leader does not learn)",
+            )  # fmt: skip
+        if ld.trials < 2:
+            raise ScenarioError(
+                src, "human.leader.adaptation.model", "needs human.leader.trials >= 2"
+            )
+
+
 def _check_cross_fields(src: str, sc: Scenario) -> None:
     plan = sc.plan
     t = plan.start_s
@@ -621,6 +736,7 @@ def _check_cross_fields(src: str, sc: Scenario) -> None:
             )  # fmt: skip
     if not sc.robot.present and plan.leader != "human":
         raise ScenarioError(src, "robot.present", "false needs plan.leader = 'human'")
+    _check_trials(src, sc)
     dt = sc.robot.control_period_s
     ticks = sc.sensor.delay_s / dt
     if abs(ticks - round(ticks)) > 1e-6:

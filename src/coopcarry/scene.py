@@ -58,6 +58,7 @@ class Scene:
         robot_mass_kg: Mass moved by the motor: carriage, object and handle [kg].
         motor_kp_npm / motor_kv_nspm: The position servo's stiffness [N/m] and damping
             [N s/m] (the robot's impedance while it leads).
+        object_body: Body id of the carried object (its mass may change between trials).
     """
 
     model: mujoco.MjModel
@@ -83,6 +84,7 @@ class Scene:
     robot_mass_kg: float
     motor_kp_npm: float
     motor_kv_nspm: float
+    object_body: int = -1
 
     @property
     def timestep_s(self) -> float:
@@ -108,6 +110,7 @@ def scene_spec(
     grip_stiffness_npm: float,
     grip_damping_nspm: float,
     robot_present: bool = True,
+    carriage_massless: bool = False,
 ) -> mujoco.MjSpec:
     """The scene's MJCF as an ``MjSpec`` with the scenario's masses and grip applied.
 
@@ -120,6 +123,8 @@ def scene_spec(
         robot_present: ``False``: no robot (the human-alone reference): the carriage geom gets
             no mass and the motor no gains, so the object (and handle) is a free body on the
             rail.
+        carriage_massless: The carriage geom gets no mass, the motor keeps its gains: the motor
+            renders a second human's hand holding the object (``human.partner``).
 
     Raises:
         SceneError: The file does not load or lacks a name it needs.
@@ -133,6 +138,11 @@ def scene_spec(
         if g is None:
             raise SceneError(f"{path}: geom {geom!r} missing (needed to set its mass)")
         g.mass = float(mass)
+    if carriage_massless and robot_present:
+        carriage = spec.geom("carriage_geom")
+        if carriage is None:
+            raise SceneError(f"{path}: geom 'carriage_geom' is needed")
+        carriage.mass = 0.0
     if not robot_present:
         carriage, motor = spec.geom("carriage_geom"), spec.actuator("motor")
         if carriage is None or motor is None:
@@ -247,6 +257,7 @@ def resolve(model: mujoco.MjModel, data: mujoco.MjData, *, source: str, prefix: 
         # pid actuator: force = kp (x_des - x) + kv (v_des - v), stored as -biasprm[1:3].
         motor_kp_npm=float(-model.actuator_biasprm[motor, 1]),
         motor_kv_nspm=float(-model.actuator_biasprm[motor, 2]),
+        object_body=ids["body", "object"],
     )
 
 

@@ -23,6 +23,7 @@ after a MuJoCo warning; the record up to the fault reaches the sinks.
 from __future__ import annotations
 
 import gc
+import itertools
 import signal
 import threading
 from collections.abc import Callable, Sequence
@@ -183,8 +184,11 @@ class Simulation:
         kept: list[np.ndarray] = []
         limits = _LimitEpisodes(sce.rail_range_m, sce.motor_force_limit_n)
         nrows = 0
-        for i0 in range(0, n, chunk):
-            i1 = min(i0 + chunk, n)
+        changes = dict(p.object_mass_schedule)
+        bounds = sorted({*range(0, n, chunk), *(i for i in changes if 0 < i < n), n})
+        for i0, i1 in itertools.pairwise(bounds):
+            if i0 in changes:
+                set_object_mass(sce, changes[i0])
             noise6 = sensor.draw_noise(p.sensor_rng, i1 - i0)
             t_block = np.arange(i0, i1) * dt
             if compiled is not None:
@@ -212,7 +216,8 @@ class Simulation:
             if fault is not None:
                 break
 
-        events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m") for t_e, kind, x_e in role.events()]
+        role_events = sorted([*role.events(), *p.protocol_events], key=lambda e: e[0])
+        events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m") for t_e, kind, x_e in role_events]
         events += limits.events
         if fault is not None:
             events.append((fault.sim_time_s, "ERROR", str(fault)))
@@ -317,6 +322,15 @@ class Simulation:
         loop = np.array(rows) if rows else np.zeros((0, len(_LOOP) + 6))
         rc = role.end_block()
         return loop, rc, fault, (f_meas, f_lp, a_cmd, line, pos)
+
+
+def set_object_mass(scene: Any, mass_kg: float) -> None:
+    """Give the carried object the mass ``mass_kg`` [kg] from the next step on (a changed load
+    between trials); the model's derived constants are recomputed on a scratch copy of the
+    data, so the run's state is untouched."""
+    m = scene.model
+    m.body_mass[scene.object_body] = mass_kg
+    mujoco.mj_setConst(m, mujoco.MjData(m))
 
 
 def place_at_start(p: RunParts) -> None:

@@ -155,6 +155,17 @@ class PointResult:
     wall_s: float = 0.0
 
 
+def point_summary(doc: dict[str, Any]) -> dict[str, Any]:
+    """A point's row of metrics from its ``metrics.json``: the summary, and for a run of
+    repeated trials the printed metrics of each trial as ``trial<k>.<key>`` (``k`` from 1), so
+    a study pairs, and ranks, trial 1 and the adapted trials like any metric."""
+    out = dict(doc["summary"])
+    for tr in doc.get("trials", []):
+        for key in PRINTED_METRICS:
+            out[f"trial{int(tr['trial']) + 1}.{key}"] = tr.get(key)
+    return out
+
+
 def completed(run_dir: Path) -> dict[str, Any] | None:
     """The ``metrics.json`` of a complete run folder, or ``None``."""
     try:
@@ -216,7 +227,7 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
             )
         else:
             results[pid] = PointResult(
-                pid, "complete", "", dict(out.metrics["summary"]), out.wall_time_s
+                pid, "complete", "", point_summary(out.metrics), out.wall_time_s
             )
 
     def alone(task: Task, loaded: Any) -> None:
@@ -407,7 +418,7 @@ class Sweep:
         for p in self.points:
             doc = completed(self.run_dir(p))
             if doc is not None and self._is_this_run(p, doc):
-                results[p.id] = PointResult(p.id, "skipped", "", dict(doc["summary"]))
+                results[p.id] = PointResult(p.id, "skipped", "", point_summary(doc))
             else:
                 tasks.append(Task(str(self.scenario), self.overrides, p, str(self.run_dir(p)),
                                   self.logs))  # fmt: skip
@@ -595,7 +606,7 @@ def study_statistics(
                                         versus=b, metric=m, n=pc.diff.n, mean=pc.diff.mean,
                                         ci_low=pc.diff.low, ci_high=pc.diff.high,
                                         p_value=pc.p_value, a_better=pc.a_better))  # fmt: skip
-                if m == RANKING_METRIC or m in PRINTED_METRICS:
+                if m.rsplit(".", 1)[-1] in PRINTED_METRICS:  # also trial<k>.<key>
                     rk = ranking(table)
                     out.append(dict(kind="ranking", factor=factor, within=within, metric=m,
                                     n=rk.blocks, order=" < ".join(rk.order),

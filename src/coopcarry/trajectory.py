@@ -94,9 +94,14 @@ class MovementPlan:
     Attributes:
         movements: Movements in time order, non-overlapping, each starting where the previous one
             ended.
+        trials: Number of repeated trials the movements fall into, equally many in each
+            (:meth:`repeated`).
+        trial_period_s: Time from one trial's start to the next [s] (0 for one trial).
     """
 
     movements: tuple[Movement, ...]
+    trials: int = 1
+    trial_period_s: float = 0.0
 
     @classmethod
     def from_segments(
@@ -126,6 +131,30 @@ class MovementPlan:
             t += float(dur) + float(hold)
             x = float(target)
         return cls(tuple(moves))
+
+    def repeated(self, trials: int, period_s: float) -> MovementPlan:
+        """The plan repeated ``trials`` times, trial ``k`` shifted by ``k * period_s`` [s] (the
+        plan must end where it starts and fit in ``period_s``)."""
+        if trials == 1:
+            return self
+        if self.trials != 1:
+            raise ValueError("the plan is already repeated")
+        moves = tuple(
+            Movement(mv.start_time_s + k * period_s, mv.start_m, mv.end_m, mv.duration_s, mv.hold_s)
+            for k in range(trials)
+            for mv in self.movements
+        )
+        return MovementPlan(moves, trials, float(period_s))
+
+    @property
+    def per_trial(self) -> int:
+        """Movements per trial."""
+        return len(self.movements) // self.trials
+
+    def trial_movements(self, k: int) -> tuple[Movement, ...]:
+        """The movements of trial ``k`` (0-based)."""
+        n = self.per_trial
+        return self.movements[k * n : (k + 1) * n]
 
     @property
     def start_m(self) -> float:

@@ -114,3 +114,56 @@ def test_an_active_follower_looks_time_varying_unless_perturbed():
         else:
             assert c_b == pytest.approx(c_true, rel=0.10)
             assert k_b == pytest.approx(k_true, rel=0.10)
+
+
+def test_two_humans_carry_the_object_and_the_motor_renders_the_partners_hand():
+    """The human-human reference: the object and the partner's hand move as one body under the
+    leader's force and the partner's muscle force (Newton, on the measured velocity: the
+    servo really follows the rendering), the motor force is the partner hand's force on the
+    object, and the partner feels each movement after the leader starts it."""
+    from scipy.signal import butter, filtfilt
+
+    from coopcarry import channels as ch
+    from coopcarry.roles import HumanPair
+
+    parts = assemble(coopcarry.load_scenario("exp2_human_pair"))
+    role = parts.role
+    assert isinstance(role, HumanPair) and parts.info.law == "none (human partner)"
+    forces: list[float] = []
+    tick = role.tick
+
+    def logged(*args):
+        out = tick(*args)
+        forces.append(role.partner_force_n)
+        return out
+
+    role.tick = logged
+    res = Simulation(parts).run(keep_record=True)
+    assert res.fault is None
+    rec = res.record
+    f_p = np.array(forces)
+    # The integrated acceleration and the motor force the integrator applied.  MuJoCo's
+    # implicitfast integrator takes the servo's velocity gain kv implicitly: the applied force
+    # is actuator_force - kv dv, and qacc (the logged acceleration) is the explicit one.
+    dv = np.append(np.diff(rec[:, ch.OBJ_V]), 0.0)
+    a = dv / 1e-3
+    f_motor = rec[:, ch.MOTOR_F] - parts.scene.motor_kv_nspm * dv
+    b, a_ = butter(2, 10.0 / 500.0)
+    lp = lambda x: filtfilt(b, a_, x)  # noqa: E731
+    rms = lambda x: float(np.sqrt(np.mean(lp(x) ** 2)))  # noqa: E731
+    m_f = role.impedance_mass_kg
+    mass = m_f + 2.0  # partner's hand + object
+    assert rms(mass * a - rec[:, ch.F_HUMAN] - f_p) < 0.01 * rms(mass * a)
+    # the motor's force on the object and handle: the partner hand's force, the handle's
+    # inertia, and what the F/T estimate the rendering acted on missed of the true force at the
+    # handle (noise, its 1 ms delay, the compensation's commanded acceleration)
+    missed = rec[:, ch.F_HUMAN] - rec[:, ch.F_HUMAN_TRUE]
+    m_handle = parts.scene.handle_mass_kg
+    assert rms(f_motor - (f_p - m_f * a + m_handle * a + missed)) < 0.01 * rms(f_motor)
+    felt = [t for t, kind, _ in role.events() if kind == "partner: human felt onset"]
+    starts = [mv.start_time_s for mv in parts.plan.movements]
+    assert len(felt) == 4
+    assert all(0.0 < f - s < 0.3 for f, s in zip(felt, starts, strict=True)), (felt, starts)
+    m = coopcarry.run("exp2_human_pair").metrics
+    assert m["scenario"]["law"] == "none (human partner)"
+    assert all(abs(mv["fit"]["amplitude_m"]) > 0.12 for mv in m["movements"])

@@ -142,3 +142,25 @@ def test_periods_must_be_whole_multiples(key, value):
 def test_settings_the_ofc_leader_cannot_use_are_refused(overrides, key):
     with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
         coopcarry.load_scenario("exp2_proposed", overrides={**OFC, **overrides})
+
+
+def test_with_a_cost_of_time_the_leader_takes_longer_for_longer_movements():
+    """Fitts-like: alone, with a cost of time, the OFC leader chooses its durations; the fitted
+    duration of the measured object grows with the amplitude (0.05 m against 0.25 m, the
+    planned durations equal), and the movements stay near minimum jerk."""
+    small = {"to_m": 0.05, "duration_s": 1.0, "hold_s": 2.5}
+    large = {"to_m": 0.25, "duration_s": 1.0, "hold_s": 2.5}
+    back = {"to_m": 0.0, "duration_s": 1.0, "hold_s": 2.5}
+    r = coopcarry.run(
+        "exp2_human_alone",
+        overrides={**OFC, "human.leader.cost_of_time.weight": 5000.0, "duration_s": 15.0,
+                   "plan.movements": [small, back, large, back]},
+    )  # fmt: skip
+    chose = [e for e in r.events if "human chose a duration" in e[2]]
+    assert len(chose) == 4
+    mv = r.metrics["movements"]
+    dur = [m["fit"]["duration_s"] for m in mv]
+    assert max(dur[0], dur[1]) * 1.8 < min(dur[2], dur[3])
+    assert all(m["velocity_error_fitted"] < 0.1 for m in mv)
+    amp = [abs(m["fit"]["amplitude_m"]) for m in mv]
+    assert amp == pytest.approx([0.05, 0.05, 0.25, 0.25], rel=0.05)

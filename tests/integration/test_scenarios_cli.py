@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import coopcarry
 from coopcarry.metrics import rms
 from coopcarry.rrd import read_properties, read_signals
 from coopcarry.scenario import load, scenario_hash
@@ -121,8 +122,14 @@ def test_switching_law_from_the_command_line_runs(tmp_path, name):
     )
     assert res.returncode == 0, res.stderr
     m = json.loads((tmp_path / "r" / "metrics.json").read_text())
-    # Without a robot there is no law to switch: the run says so.
-    assert m["scenario"]["law"] == ("none (human alone)" if "alone" in name else "constant")
+    # Without a robot, or with a human in its place, there is no law to switch: the run says so.
+    sc = coopcarry.load_scenario(name).scenario
+    if not sc.robot.present:
+        assert m["scenario"]["law"] == "none (human alone)"
+    elif sc.human.partner.model != "none":  # a second human in the robot's place: no law
+        assert m["scenario"]["law"] == "none (human partner)"
+    else:
+        assert m["scenario"]["law"] == "constant"
 
 
 def test_default_run_from_an_empty_folder(tmp_path):

@@ -199,3 +199,35 @@ def test_an_interrupt_is_recognised_in_the_fault_text_runs_really_give():
     assert not _is_interrupt(str(RunFault("FloatingPointError: diverged (unstable?)", 0.4)))
     assert _interrupted([PointResult("a", "failed", f"run failed: {text}")])
     assert not _interrupted([PointResult("a", "failed", "run failed: MuJoCo warning: ...")])
+
+
+def test_a_sweep_of_repeated_trials_reports_and_ranks_each_trial(tmp_path):
+    """Each trial's printed metrics are columns of summary.csv equal to the run's trials[k],
+    and stats.csv ranks the levels on them like on the summary."""
+    out = tmp_path / "tr"
+    res = run_cli(
+        "sweep", "exp2_load_adaptation",
+        "--grid", 'human.leader.adaptation.model=["none","feedback_error"]',
+        "--set", "human.leader.trials=2", "--set", "scene.object_added_mass_by_trial_kg=[4.0, 4.0]",
+        "--logs", "none", "--out", str(out),
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    rows = list(csv.DictReader((out / "summary.csv").read_text().splitlines()))
+    assert len(rows) == 2
+    for row in rows:
+        run = json.loads((out / "runs" / row["id"] / "metrics.json").read_text())
+        for k in (1, 2):
+            for key in ("velocity_error_fitted_mean", "velocity_rmse_vs_plan_mps"):
+                assert float(row[f"trial{k}.{key}"]) == run["trials"][k - 1][key]
+    learned = next(r for r in rows if r["human.leader.adaptation.model"] == "feedback_error")
+    fixed = next(r for r in rows if r["human.leader.adaptation.model"] == "none")
+    # trial 1 is the same with and without learning (nothing is learned yet); trial 2 is not
+    assert (
+        learned["trial1.velocity_error_fitted_mean"] == fixed["trial1.velocity_error_fitted_mean"]
+    )
+    assert float(learned["trial2.velocity_error_fitted_mean"]) < float(
+        fixed["trial2.velocity_error_fitted_mean"]
+    )
+    stats = list(csv.DictReader((out / "stats.csv").read_text().splitlines()))
+    ranked = {r["metric"] for r in stats if r["kind"] == "ranking"}
+    assert {"trial1.velocity_error_fitted_mean", "trial2.velocity_error_fitted_mean"} <= ranked

@@ -6,6 +6,7 @@ import pytest
 from coopcarry.filters import first_order_alpha
 from coopcarry.human import FollowerArm, LeaderArm
 from coopcarry.subjects import BUNDLED, RANDOM_RANGES, make_subject, random_subject
+from coopcarry.trajectory import MovementPlan
 
 DT = 1e-3
 
@@ -330,3 +331,51 @@ def test_active_follower_with_the_schedule_takes_the_passive_schedule():
         )
         x += v * DT
     assert active.events == passive.events and len(active.events) == 3
+
+
+def test_feedback_error_learner_projects_the_feedback_on_its_load_model():
+    """A feedback force that is exactly m a + c v of known m, c is learned as rate * (m, c) in
+    one trial (the least-squares projection), forgotten by ``retention`` without feedback, and
+    used from the first tick of the next trial on, not a tick earlier or later."""
+    from coopcarry.human import FeedbackErrorLearner
+
+    t = np.arange(0, 3.0, 1e-3)
+    _, v, a = MovementPlan.from_segments(
+        start_s=0.5, start_m=0.0, targets_m=[0.15], durations_s=[1.0], holds_s=[1.5]
+    ).evaluate(t)
+    m_true, c_true = 3.7, 11.0
+    fb = m_true * a + c_true * v
+    lr = FeedbackErrorLearner(basis=np.column_stack([a, v]), rate=0.5, retention=0.9)
+    out = [lr.step(f) for f in fb]  # trial 0: nothing learned yet
+    assert out == [0.0] * t.size
+    assert lr.trial == 0
+    first = lr.step(0.0)  # first tick of trial 1: the update happened just before it
+    assert lr.trial == 1
+    np.testing.assert_allclose(lr.theta, [0.5 * m_true, 0.5 * c_true], rtol=1e-9)
+    assert first == pytest.approx(0.5 * (m_true * a[0] + c_true * v[0]), abs=1e-12)
+    second = [lr.step(0.0) for _ in range(t.size - 1)]
+    np.testing.assert_allclose(second, (0.5 * (m_true * a + c_true * v))[1:], atol=1e-9)
+    lr.step(0.0)  # trial 2 after a trial with no feedback: only forgetting
+    np.testing.assert_allclose(lr.theta, [0.45 * m_true, 0.45 * c_true], rtol=1e-9)
+    assert len(lr.history) == 3
+
+
+def test_learning_leader_adds_its_model_and_learns_from_its_feedback_force():
+    """The arm adds the learner's feedforward to its command and teaches it the intrinsic
+    feedback force k (x_eq - x) + c (v_eq - v) of each tick (a sign error fails here)."""
+    from coopcarry.human import FeedbackErrorLearner
+
+    s = BUNDLED["s2"]
+    n = 4
+    basis = np.array([[1.0, 0.0]] * n)  # constant "acceleration" 1: theta[0] is the force
+    lr = FeedbackErrorLearner(basis=basis, rate=1.0, retention=1.0)
+    arm = LeaderArm(subject=s, dt_s=1e-3, learner=lr)
+    x_eq = np.full(2 * n, 0.01)
+    arm.set_inputs(x_eq, np.zeros(2 * n), np.zeros(2 * n), np.zeros(2 * n))
+    for i in range(n):
+        arm.step(i, i * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0)  # held at 0: feedback k * 0.01
+    planned_before = arm.planned_n
+    arm.step(n, n * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0)
+    assert lr.theta[0] == pytest.approx(s.stiffness_npm * 0.01)
+    assert arm.planned_n - planned_before == pytest.approx(s.stiffness_npm * 0.01)
+    assert any("learned load model" in e[1] for e in arm.events)

@@ -221,3 +221,37 @@ def test_rest_velocity_is_the_rms_over_the_end_of_each_hold():
     for got in m["movements"]:
         assert got["rest_velocity_rms_mps"] == pytest.approx(0.01 / math.sqrt(2), rel=1e-2)
     assert m["summary"]["rest_velocity_rms_max_mps"] == pytest.approx(0.01 / math.sqrt(2), rel=1e-2)
+
+
+def test_each_trial_of_a_repeated_plan_is_summarised_as_that_trial_alone():
+    """``trials[k]`` of a plan repeated three times, 6 s apart, equals the summary of the same
+    samples with a plan of that trial alone (built independently, from its own start), and the
+    trial with an error (the second, slowed down) is the one that reports it."""
+    one = MovementPlan.from_segments(
+        start_s=1.0, start_m=0.0, targets_m=[0.15, 0.0], durations_s=[1.0, 0.8], holds_s=[1.5, 1.6]
+    )  # the last hold's middle is before the next trial's 0.5 s lead: windows must not use it
+    plan = one.repeated(3, 6.0)
+    assert plan.trials == 3 and len(plan.movements) == 6
+    assert plan.movements[2].start_time_s == pytest.approx(7.0)
+    t = np.arange(0, 18.0, DT)
+    x, v, _ = plan.evaluate(t)
+    slow = (t >= 6.0) & (t < 12.0)
+    x = np.where(slow, 0.9 * x, x)
+    v = np.where(slow, 0.9 * v, v)
+    m = _metrics(x, v, plan, t)
+    assert [tr["trial"] for tr in m["trials"]] == [0, 1, 2]
+    assert [tr["first_movement"] for tr in m["trials"]] == [0, 2, 4]
+    for k, tr in enumerate(m["trials"]):
+        alone = MovementPlan.from_segments(
+            start_s=1.0 + 6.0 * k, start_m=0.0, targets_m=[0.15, 0.0], durations_s=[1.0, 0.8],
+            holds_s=[1.5, 1.6],
+        )  # fmt: skip
+        ref = _metrics(x, v, alone, t)["summary"]
+        for key, val in ref.items():
+            if key == "samples":
+                continue
+            assert tr[key] == pytest.approx(val, nan_ok=True), (k, key)
+    errs = [tr["velocity_rmse_vs_plan_mps"] for tr in m["trials"]]
+    assert errs[0] == pytest.approx(0.0, abs=1e-12) and errs[2] == pytest.approx(0.0, abs=1e-12)
+    assert errs[1] > 0.01
+    assert "trials" not in _metrics(*one.evaluate(t)[:2], one, t)

@@ -114,6 +114,9 @@ def test_the_gains_minimise_the_cost_of_the_segment():
         add(weight, row, steps, off)
     u_direct = np.linalg.lstsq(np.array(rows), np.array(rhs), rcond=None)[0]
     np.testing.assert_allclose(u_closed, u_direct, rtol=1e-5, atol=1e-6 * np.abs(u_direct).max())
+    # The cost-to-go the recursion reports is the minimum of that sum of squares.
+    residual = np.array(rows) @ u_direct - np.array(rhs)
+    assert z0 @ seg.cost @ z0 == pytest.approx(float(residual @ residual), rel=1e-6)
 
 
 def test_a_free_movement_in_the_model_is_near_minimum_jerk():
@@ -202,3 +205,37 @@ def test_the_arm_applies_its_command_when_its_model_says():
             gaps.append(arm.activation_n - arm.predicted_state[A])
     assert np.abs(arm.activation_n) > 1.0  # the commands did change
     np.testing.assert_allclose(gaps, 0.0, atol=1e-9)
+
+
+def test_the_chosen_duration_minimises_cost_plus_time_and_grows_with_amplitude():
+    """With a cost of time the duration is the minimiser of the movement's optimal cost plus
+    the discounted reward (checked against every whole step), it grows with the amplitude
+    (Fitts-like; Shadmehr et al. 2010) and falls when the reward is worth more."""
+    from coopcarry.ofc import TimeCost, choose_duration
+
+    z0 = np.zeros(NZ)
+    z0[ONE] = 1.0
+    dt, steps = 0.02, 80
+    tc = TimeCost(5000.0)
+
+    def total(n, amp, cost=tc):
+        seg = plan_segment(MODEL, dt_s=dt, steps=steps, move_steps=n, target_m=amp,
+                           x_start_m=0.0)  # fmt: skip
+        return z0 @ seg.cost @ z0 + cost(n * dt)
+
+    d, seg = choose_duration(MODEL, z0, dt_s=dt, steps=steps, target_m=0.15, x_start_m=0.0,
+                             time_cost=tc)  # fmt: skip
+    brute = min(range(10, 73), key=lambda n: total(n, 0.15))
+    assert d == pytest.approx(brute * dt)
+    assert z0 @ seg.cost @ z0 + tc(d) == pytest.approx(total(brute, 0.15))
+    chosen = [
+        choose_duration(MODEL, z0, dt_s=dt, steps=steps, target_m=amp, x_start_m=0.0,
+                        time_cost=tc)[0]
+        for amp in (0.05, 0.1, 0.2)
+    ]  # fmt: skip
+    assert chosen[0] < chosen[1] < chosen[2]
+    assert 0.5 < chosen[1] < 1.2  # about 1 s for 0.1-0.15 m at this weight
+    dearer = choose_duration(MODEL, z0, dt_s=dt, steps=steps, target_m=0.1, x_start_m=0.0,
+                             time_cost=TimeCost(20000.0))[0]  # fmt: skip
+    assert dearer < chosen[1]
+    assert tc(0.0) == 0.0 and tc(1.0) == pytest.approx(2500.0)  # w (1 - 1/(1 + 1 s * 1/s))

@@ -293,3 +293,44 @@ def test_a_perturbation_band_must_be_increasing():
             SCENARIOS / "exp1_follower_perturbed.toml",
             overrides=["plan.perturbation.band_hz=[12, 3]"],
         )
+
+
+def test_trial_and_adaptation_rules():
+    """Repeated trials need a plan that returns to its start; one added mass per trial; the
+    learner belongs to the equilibrium-point leader and needs trials to learn between."""
+    ok = {"name": "x", "human": {"leader": {"trials": 2}},
+          "scene": {"object_added_mass_by_trial_kg": [0.0, 3.0]}}  # fmt: skip
+    assert validate(ok).human.leader.trials == 2
+    cases = [
+        ({"human.leader.trials": 2, "plan.movements": [{"to_m": 0.1, "duration_s": 1.0}]},
+         r"human\.leader\.trials: needs a plan that ends where it starts"),
+        ({"human.leader.trials": 3, "scene.object_added_mass_by_trial_kg": [0.0, 3.0]},
+         r"scene\.object_added_mass_by_trial_kg: needs one value per trial"),
+        ({"scene.object_added_mass_by_trial_kg": [1.0]}, None),
+        ({"human.leader.trials": 2, "human.leader.adaptation.model": "feedback_error",
+          "human.leader.model": "ofc"}, r"human\.leader\.adaptation\.model: applies to the equi"),
+        ({"human.leader.adaptation.model": "feedback_error"},
+         r"human\.leader\.adaptation\.model: needs human\.leader\.trials >= 2"),
+        ({"human.leader.trials": 2, "plan.leader": "robot"},
+         r"human\.leader\.trials: needs plan\.leader = 'human'"),
+        ({"scene.object_added_mass_by_trial_kg": [float("nan")]},
+         r"scene\.object_added_mass_by_trial_kg\[0\]"),
+        ({"scene.object_added_mass_by_trial_kg": [-1.0]},
+         r"scene\.object_added_mass_by_trial_kg\[0\]: must be >= 0"),
+        ({"human.leader.cost_of_time.weight": 10.0},
+         r"human\.leader\.cost_of_time\.weight: applies to the ofc leader"),
+        ({"human.leader.cost_of_time.weight": 10.0, "human.leader.model": "ofc"}, None),
+    ]  # fmt: skip
+    for over, msg in cases:
+        data: dict = {"name": "x"}
+        for key, value in over.items():
+            node = data
+            *path, last = key.split(".")
+            for part in path:
+                node = node.setdefault(part, {})
+            node[last] = value
+        if msg is None:
+            validate(data)
+            continue
+        with pytest.raises(ScenarioError, match=msg):
+            validate(data)
