@@ -156,14 +156,17 @@ def _step_all(  # type: ignore[no-untyped-def]
 
 
 @nb.njit(cache=True, nogil=True)
-def _record(qacc, sd, actf, ix, sen, tmp, noise, row):  # type: ignore[no-untyped-def]
-    """The tick's row of one copy after the step; returns its reading (next ``f_meas``)."""
+def _record(qvel, qacc, sd, actf, ix, sen, tmp, noise, row):  # type: ignore[no-untyped-def]
+    """The tick's row of one copy after the step; returns its reading (next ``f_meas``).  The
+    acceleration and motor force are those the integrator applied over the period (the Python
+    loop's ``dv / dt`` and ``actuator_force - kv dv``); ``qacc`` goes last."""
     rv, ma, fa, ta = ix[1], ix[6], ix[7], ix[8]
     fx, fy, fz = sd[fa], sd[fa + 1], sd[fa + 2]
-    row[0], row[1], row[2], row[3] = tmp[_XO], tmp[_VO], qacc[rv], actf[ma]
+    dv = qvel[rv] - tmp[_VO]
+    row[0], row[1], row[2], row[3] = tmp[_XO], tmp[_VO], dv / sen[7], actf[ma] - sen[8] * dv
     row[4], row[5], row[6], row[7] = tmp[_XC], tmp[_VC], tmp[_FH], tmp[_XH]
     row[8], row[9], row[10], row[11], row[12] = tmp[_VH], tmp[_FM], fx, fy, fz
-    row[13], row[14], row[15] = sd[ta], sd[ta + 1], sd[ta + 2]
+    row[13], row[14], row[15], row[16] = sd[ta], sd[ta + 1], sd[ta + 2], qacc[rv]
     return sen[0] * fx + sen[1] * fy + sen[2] * fz + sen[3] + noise
 
 
@@ -235,9 +238,9 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
     """Ticks of ``N`` human-leads carries in one model (``N = 1``: a run alone).
 
     Per copy ``c`` (row ``c`` of every capitalised array): ix ``rq rv aq av mc mu ma fa ta gq
-    gv``; sen ``u0 u1 u2 bias alpha no_lp m_comp``; ctl ``use_f use_v need_both f_thr v_thr
-    end_v end_f end_ticks min_dur h mass``; rest_ck / move_ck ``(flag, c, k)``; arm ``k c f_max
-    alpha``; hum ``anticipate noise_floor noise_cv model(0 none, 1 felt, 2 at planned start)
+    gv``; sen ``u0 u1 u2 bias alpha no_lp m_comp dt kv_step``; ctl ``use_f use_v need_both f_thr
+    v_thr end_v end_f end_ticks min_dur h mass``; rest_ck / move_ck ``(flag, c, k)``; arm ``k c
+    f_max alpha``; hum ``anticipate noise_floor noise_cv model(0 none, 1 felt, 2 at planned start)
     k_grip c_grip use_f use_v need_both f_thr v_thr . n_movements``; mov ``(start_s, end_s,
     start_m)`` per planned movement; adm ``x v a origin``; s ``f_meas f_lp a_cmd state onset
     quiet damping stiffness activation nev ring_pos planned force movement clock_start``; ring
@@ -337,7 +340,7 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
             if not active[c]:
                 continue
             tc = tmp[c]
-            r = _record(qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
+            r = _record(qvel, qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
             S[c, 0] = _delayed(r, RING[c], DLY[c], S[c])
             rc = RCOLS[c, j]
             rc[0], rc[1], rc[2], rc[3] = tc[_AC], tc[_C], tc[_K], tc[_ST]
@@ -432,7 +435,7 @@ def robot_leads_batch(  # type: ignore[no-untyped-def]
             if not active[c]:
                 continue
             tc = tmp[c]
-            r = _record(qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
+            r = _record(qvel, qacc, sd, actf, IX[c], SEN[c], tc, NOISE_AX[c, j], ROWS[c, j])
             S[c, 0] = _delayed(r, RING[c], DLY[c], S[c])
             rc = RCOLS[c, j]
             fol = FOL[c]

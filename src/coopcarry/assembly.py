@@ -193,6 +193,8 @@ def scene_source(loaded: LoadedScenario, hand_mass_kg: float) -> tuple[Any, dict
         "grip_damping_nspm": sc.scene.grip_damping_nspm,
         "robot_present": sc.robot.present,
         "carriage_massless": sc.human.partner.model != "none",
+        "rail_coulomb_n": sc.robot.friction.coulomb_n,
+        "rail_viscous_nspm": sc.robot.friction.viscous_nspm,
     }
     return resolve_model_path(sc.scene.model, relative_to=model_dir), values
 
@@ -211,6 +213,8 @@ class RunParts:
     nstep: int
     substeps: int
     sensor_rng: np.random.Generator
+    #: Ticks between a set-point and the servo acting on it (``robot.servo.latency_s``).
+    servo_latency_ticks: int = 0
     #: ``(first tick, mass [kg])``: the object body's mass from that tick on (changed loads).
     object_mass_schedule: tuple[tuple[int, float], ...] = ()
     #: ``(time_s, kind, position_m)`` events of the protocol (trial starts).
@@ -397,6 +401,7 @@ def assemble(loaded: LoadedScenario) -> RunParts:
         substeps=substeps,
         sensor_rng=rngs["sensor"],
         object_mass_schedule=trial_schedule(sc, sc.scene.object_mass_kg, dt),
+        servo_latency_ticks=round(sc.robot.servo.latency_s / dt),
         protocol_events=tuple(
             (k * sc.duration_s, f"trial {k + 1} of {plan.trials} starts", plan.start_m)
             for k in range(plan.trials if plan.trials > 1 else 0)
@@ -449,7 +454,7 @@ def _ofc_arm(
     """The optimal-feedback-control leader of a scenario (``human.leader.model = "ofc"``)."""
     from .impedance import uses_rest_state
     from .ofc import TimeCost
-    from .ofc_leader import OFCLeaderArm, PartnerBelief, build_segments
+    from .ofc_leader import LoadModelLearner, OFCLeaderArm, PartnerBelief, build_segments
 
     ld = sc.human.leader
     imp, onset = sc.robot.impedance, sc.robot.onset
@@ -489,6 +494,15 @@ def _ofc_arm(
         start_m=plan.start_m,
         time_cost=TimeCost(ld.cost_of_time.weight, ld.cost_of_time.rate_per_s)
         if ld.cost_of_time.weight > 0.0
+        else None,
+        learner=LoadModelLearner(
+            prior_mass_kg=belief.load_mass_kg,
+            period_ticks=round(sc.duration_s / dt),
+            control_period_s=ld.control_period_s,
+            rate=ld.adaptation.rate,
+            retention=ld.adaptation.retention,
+        )
+        if ld.adaptation.model == "load_model"
         else None,
     )
 

@@ -159,7 +159,7 @@ class BatchSimulation:
                 if not running:
                     break
             for c in live:
-                loop = np.concatenate(got_rows[c]) if got_rows[c] else np.zeros((0, 22))
+                loop = np.concatenate(got_rows[c]) if got_rows[c] else np.zeros((0, 17))
                 rc = {
                     k: np.concatenate([x[k] for x in got_cols[c]] or [np.zeros(0)])
                     for k in ROLE_COLUMNS

@@ -172,6 +172,8 @@ def supported(parts: Any) -> bool:
     from .roles import HumanLeads, RobotLeads
 
     role = parts.role
+    if parts.servo_latency_ticks:
+        return False  # the set-point delay line runs in Python
     if type(role) is RobotLeads:
         arm = role.arm
         sched = arm.schedule
@@ -266,7 +268,8 @@ class BatchKernel:
         sens = [p.sensor for p in parts]
         self.sen = np.array(
             [[*x.axis_site, x.bias_n, x.alpha, 1.0 if x.alpha == 1.0 else 0.0,
-              x.handle_mass_compensation_kg] for x in sens]
+              x.handle_mass_compensation_kg, x.dt_s, sc.motor_implicit_kv_nspm / p.substeps]
+             for x, sc, p in zip(sens, self.scenes, parts, strict=True)]
         )  # fmt: skip
         n = len(parts)
         self.dly = np.array([x.delay_ticks for x in sens], dtype=np.int64)
@@ -380,7 +383,7 @@ class BatchKernel:
         code (0 ok; a copy that stopped earlier gives no rows and its old code).
         """
         n, ncopy = i1 - i0, len(self.parts)
-        rows = np.empty((ncopy, n, 16))
+        rows = np.empty((ncopy, n, 17))
         rcols = np.full((ncopy, n, len(ROLE_COLUMNS)), np.nan)  # columns a role leaves NaN
         events = np.empty((ncopy, 3 * n + 3, 3))  # at most three transitions per tick
         self.state[:, 9] = 0.0

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -129,6 +129,77 @@ class PartnerBelief:
         return at
 
 
+class LoadModelLearner:
+    """Trial-by-trial learning of the OFC leader's load model from its own senses.
+
+    Over a trial the arm records, every control step, the force it feels at the hand (the force
+    it applies to the handle, :func:`coopcarry.ofc.observation_rows`) and the object's velocity
+    as it senses them (with their noise).  After the trial it fits the load it moved,
+    ``f_hand = M a_o + c v_o`` (least squares; ``a_o`` from the velocity smoothed
+    over 50 ms, zero-phase: learning happens between trials, on the remembered trial), and
+    moves its model towards the fit, keeping part of what it learned::
+
+        d_(j+1) = retention d_j + rate (theta_fit - theta_0 - d_j)
+
+    with ``theta = [M, c]``, ``theta_0`` the prior (the model it started with) and ``d`` what
+    it learned; the model of trial ``j`` is ``theta_0 + d_j`` (the mass kept above a tenth of
+    the prior).  The same two parameters as the equilibrium-point leader's feedback-error
+    learning (Smith et al. 2006 ranges).
+
+    Args:
+        prior_mass_kg: ``M`` of the prior model [kg].
+        period_ticks: Ticks per trial.
+        control_period_s: Time between two records [s].
+        rate / retention: Learning rate and retention per trial.
+    """
+
+    def __init__(
+        self, *, prior_mass_kg: float, period_ticks: int, control_period_s: float, rate: float,
+        retention: float,
+    ) -> None:  # fmt: skip
+        self.prior = np.array([prior_mass_kg, 0.0])
+        self.learned = np.zeros(2)
+        self.period = int(period_ticks)
+        self.dt = float(control_period_s)
+        self.rate, self.retention = float(rate), float(retention)
+        self.trial = 0
+        self.history: list[np.ndarray] = [self.theta]
+        self._f: list[float] = []
+        self._v: list[float] = []
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The model of the current trial: ``[mass_kg, damping_nspm]``."""
+        th = self.prior + self.learned
+        th[0] = max(th[0], 0.1 * self.prior[0])
+        return th
+
+    def record(self, f_hand_n: float, v_object_mps: float) -> None:
+        """One control step's senses."""
+        self._f.append(f_hand_n)
+        self._v.append(v_object_mps)
+
+    def fit(self) -> np.ndarray:
+        """``[M, c]`` of the load the recorded trial moved."""
+        from scipy.ndimage import uniform_filter1d
+
+        v = uniform_filter1d(np.asarray(self._v), max(1, round(0.05 / self.dt)), mode="nearest")
+        a = np.gradient(v, self.dt)
+        phi = np.column_stack([a, v])
+        theta, *_ = np.linalg.lstsq(phi, np.asarray(self._f), rcond=None)
+        return np.asarray(theta)
+
+    def end_trial(self) -> None:
+        """Learn from the trial just recorded and start the next."""
+        fitted = self.fit()
+        self.learned = self.retention * self.learned + self.rate * (
+            fitted - self.prior - self.learned
+        )
+        self._f, self._v = [], []
+        self.trial += 1
+        self.history.append(self.theta)
+
+
 class OFCLeaderArm:
     """The leader's arm under optimal feedback control (see the module docstring).
 
@@ -147,6 +218,8 @@ class OFCLeaderArm:
         time_cost: A cost of time (``None``: every movement takes its planned duration): the
             arm then chooses each movement's duration when the movement starts
             (:func:`coopcarry.ofc.choose_duration`, from its current estimate).
+        learner: Trial-by-trial learning of its load model (``None``: none); each segment is
+            planned with the model learned so far.
 
     Attributes:
         chosen_durations_s: The duration chosen for each movement [s] (the planned one without
@@ -177,8 +250,10 @@ class OFCLeaderArm:
         weights: Weights | None = None,
         noise: Noise | None = None,
         time_cost: TimeCost | None = None,
+        learner: LoadModelLearner | None = None,
     ) -> None:
         self.time_cost = time_cost
+        self.learner = learner
         self.chosen_durations_s: list[float] = []
         ratio = control_period_s / dt_s
         self.ratio = round(ratio)
@@ -279,6 +354,18 @@ class OFCLeaderArm:
             j += 1
         return j
 
+    def _with_learned(self, law: PartnerLaw) -> PartnerLaw:
+        """The partner law plus the damping the arm learned (none without a learner)."""
+        if self.learner is None:
+            return law
+        c_l = float(self.learner.theta[1])
+
+        def at(t_s: float) -> tuple[float, float]:
+            c, k = law(t_s)
+            return c + c_l, k
+
+        return at
+
     def _start_segment(self, j: int) -> None:
         sp = self.segments[j]
         if self._seg >= 0 and self.segments[self._seg].duration_s > 0.0 and not self._felt:
@@ -293,7 +380,7 @@ class OFCLeaderArm:
             duration, self._plan = choose_duration(
                 self.model, z0, dt_s=self.dt_c, steps=steps, target_m=sp.target_m,
                 x_start_m=sp.start_m, time_cost=self.time_cost, weights=self.weights,
-                partner=lambda d: self.partner.partner_law(latency, d),
+                partner=lambda d: self._with_learned(self.partner.partner_law(latency, d)),
             )  # fmt: skip
             self.chosen_durations_s.append(duration)
             self.events.append((sp.start_s, f"human chose a duration of {duration:.2f} s",
@@ -308,9 +395,23 @@ class OFCLeaderArm:
             move_steps=round(sp.duration_s / self.dt_c),
             target_m=sp.target_m,
             x_start_m=sp.start_m,
-            partner=self.partner.partner_law(latency, sp.duration_s),
+            partner=self._with_learned(self.partner.partner_law(latency, sp.duration_s)),
             weights=self.weights,
         )
+
+    def _learn(self, y: np.ndarray, t_s: float, x_m: float) -> None:
+        """Record this step's senses; at a trial's end, learn and re-model the load."""
+        lr = self.learner
+        assert lr is not None
+        if self._tick >= (lr.trial + 1) * lr.period:
+            lr.end_trial()
+            m_l, c_l = lr.theta
+            self.model = replace(self.model, load_mass_kg=float(m_l))
+            self.events.append(
+                (t_s, f"human learned load model mass {m_l:.3f} kg damping {c_l:.2f} N s/m",
+                 x_m)
+            )  # fmt: skip
+        lr.record(float(y[2]), float(y[4]))
 
     def _control(
         self, t_s: float, x_m: float, v_mps: float, f_hand_n: float, x_obj: float, v_obj: float
@@ -323,6 +424,8 @@ class OFCLeaderArm:
         k = min(self._k, plan.gains.shape[0] - 1)
         y = np.array([x_m, v_mps, f_hand_n, x_obj, v_obj])
         y = y + self.sensor_sd * self.rng.standard_normal(y.size)
+        if self.learner is not None:
+            self._learn(y, t_s, x_m)
         self._senses.append(y)
         d = self.delay_steps
         y_d = None
@@ -361,4 +464,4 @@ def build_segments(movements: Any, start_m: float, run_end_s: float) -> list[Seg
     return segs
 
 
-__all__ = ["OFCLeaderArm", "PartnerBelief", "SegmentPlan", "build_segments"]
+__all__ = ["LoadModelLearner", "OFCLeaderArm", "PartnerBelief", "SegmentPlan", "build_segments"]

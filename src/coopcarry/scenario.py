@@ -193,6 +193,25 @@ class EndSpec(_Model):
     min_duration_s: float = _f(0.2, "s", "shortest movement", ge=0.0)
 
 
+class FrictionSpec(_Model):
+    """``[robot.friction]``: friction of the carriage on its rail (MuJoCo's joint
+    ``frictionloss`` and ``damping``; off by default: set them from your stage)."""
+
+    coulomb_n: float = _f(0.0, "N", "Coulomb (dry) friction of the rail [I: off]", ge=0.0,
+                          le=200.0)  # fmt: skip
+    viscous_nspm: float = _f(0.0, "N s/m", "viscous friction of the rail [I: off]", ge=0.0,
+                             le=2000.0)  # fmt: skip
+
+
+class ServoSpec(_Model):
+    """``[robot.servo]``: the motor's position servo beyond its MJCF gains."""
+
+    latency_s: float = _f(
+        0.0, "s", "transport delay of the set-points to the servo, whole control periods "
+        "[I: off]", ge=0.0, le=0.05,
+    )  # fmt: skip
+
+
 class RobotSpec(_Model):
     """``[robot]``: the follower controller."""
 
@@ -208,6 +227,8 @@ class RobotSpec(_Model):
     impedance: ImpedanceSpec = _table(ImpedanceSpec)
     onset: OnsetSpec = _table(OnsetSpec)
     end: EndSpec = _table(EndSpec)
+    friction: FrictionSpec = _table(FrictionSpec)
+    servo: ServoSpec = _table(ServoSpec)
 
 
 class ArmOverrides(_Model):
@@ -292,13 +313,15 @@ class HumanLikeSpec(_Model):
 
 
 class AdaptationSpec(_Model):
-    """``[human.leader.adaptation]``: how the equilibrium-point leader learns from trial to
-    trial (feedback-error learning of its feedforward, docs/humans.md)."""
+    """``[human.leader.adaptation]``: how the leader learns from trial to trial
+    (docs/humans.md)."""
 
-    model: Literal["none", "feedback_error"] = Field(
+    model: Literal["none", "feedback_error", "load_model"] = Field(
         "none",
-        description="none, or feedback_error (a mass and damping on the plan, learned from the "
-        "feedback force of each trial; Kawato 1987, Franklin et al. 2008)",
+        description="none; feedback_error (equilibrium-point leader: a mass and damping on the "
+        "plan, learned from the feedback force of each trial; Kawato 1987, Franklin et al. "
+        "2008); load_model (ofc leader: its model of the load's mass and damping refitted from "
+        "its senses after each trial)",
     )
     rate: float = _f(
         0.2, "1", "part of the trial's correction learned [L: 0.02-0.21, Smith et al. 2006]",
@@ -672,10 +695,11 @@ def _check_trials(src: str, sc: Scenario) -> None:
             f"needs one value per trial (human.leader.trials = {ld.trials}), got {len(added)}",
         )  # fmt: skip
     if ld.adaptation.model != "none":
-        if ld.model != "equilibrium_point":
+        wanted = "equilibrium_point" if ld.adaptation.model == "feedback_error" else "ofc"
+        if ld.model != wanted:
             raise ScenarioError(
                 src, "human.leader.adaptation.model",
-                "applies to the equilibrium_point leader (the ofc leader does not learn)",
+                f"{ld.adaptation.model} applies to the {wanted} leader",
             )  # fmt: skip
         if ld.trials < 2:
             raise ScenarioError(
@@ -738,6 +762,11 @@ def _check_cross_fields(src: str, sc: Scenario) -> None:
         raise ScenarioError(src, "robot.present", "false needs plan.leader = 'human'")
     _check_trials(src, sc)
     dt = sc.robot.control_period_s
+    lat = sc.robot.servo.latency_s / dt
+    if abs(lat - round(lat)) > 1e-6:
+        raise ScenarioError(
+            src, "robot.servo.latency_s", f"must be a whole number of control periods ({dt:g} s)"
+        )
     ticks = sc.sensor.delay_s / dt
     if abs(ticks - round(ticks)) > 1e-6:
         raise ScenarioError(

@@ -59,6 +59,9 @@ class Scene:
         motor_kp_npm / motor_kv_nspm: The position servo's stiffness [N/m] and damping
             [N s/m] (the robot's impedance while it leads).
         object_body: Body id of the carried object (its mass may change between trials).
+        motor_implicit_kv_nspm: The servo's velocity gain as the integrator applies it
+            implicitly (``implicit`` and ``implicitfast``; 0 for ``Euler`` and ``RK4``): the
+            force it applies over a step is ``actuator_force - kv dv`` [N s/m].
     """
 
     model: mujoco.MjModel
@@ -85,6 +88,7 @@ class Scene:
     motor_kp_npm: float
     motor_kv_nspm: float
     object_body: int = -1
+    motor_implicit_kv_nspm: float = 0.0
 
     @property
     def timestep_s(self) -> float:
@@ -111,6 +115,8 @@ def scene_spec(
     grip_damping_nspm: float,
     robot_present: bool = True,
     carriage_massless: bool = False,
+    rail_coulomb_n: float = 0.0,
+    rail_viscous_nspm: float = 0.0,
 ) -> mujoco.MjSpec:
     """The scene's MJCF as an ``MjSpec`` with the scenario's masses and grip applied.
 
@@ -125,6 +131,8 @@ def scene_spec(
             rail.
         carriage_massless: The carriage geom gets no mass, the motor keeps its gains: the motor
             renders a second human's hand holding the object (``human.partner``).
+        rail_coulomb_n / rail_viscous_nspm: Friction of the rail (joint ``rail``'s
+            ``frictionloss`` [N] and ``damping`` [N s/m]); 0 keeps the file's values.
 
     Raises:
         SceneError: The file does not load or lacks a name it needs.
@@ -150,6 +158,14 @@ def scene_spec(
         carriage.mass = 0.0
         motor.gainprm = np.zeros_like(np.asarray(motor.gainprm))
         motor.biasprm = np.zeros_like(np.asarray(motor.biasprm))
+    if rail_coulomb_n > 0.0 or rail_viscous_nspm > 0.0:
+        rail = spec.joint("rail")
+        if rail is None:
+            raise SceneError(f"{path}: joint 'rail' missing")
+        if rail_coulomb_n > 0.0:
+            rail.frictionloss = float(rail_coulomb_n)
+        if rail_viscous_nspm > 0.0:
+            rail.damping = np.array([rail_viscous_nspm, 0.0, 0.0])
     grip = spec.joint("grip")
     if grip is None:
         raise SceneError(f"{path}: joint 'grip' missing")
@@ -258,6 +274,10 @@ def resolve(model: mujoco.MjModel, data: mujoco.MjData, *, source: str, prefix: 
         motor_kp_npm=float(-model.actuator_biasprm[motor, 1]),
         motor_kv_nspm=float(-model.actuator_biasprm[motor, 2]),
         object_body=ids["body", "object"],
+        motor_implicit_kv_nspm=float(-model.actuator_biasprm[motor, 2])
+        if model.opt.integrator
+        in (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+        else 0.0,
     )
 
 

@@ -49,6 +49,10 @@ _LOOP = (
     ch.OBJ_X, ch.OBJ_V, ch.OBJ_A, ch.MOTOR_F, ch.CMD_X, ch.CMD_V, ch.F_HUMAN, ch.HAND_X,
     ch.HAND_V, ch.MUSCLE_F,
 )  # fmt: skip
+#: Width of a loop row: the loop columns, the true F/T reading (3 forces, 3 torques) and the
+#: object's explicit acceleration ``qacc`` (for the true human force).
+_ROW_WIDTH = len(_LOOP) + 7
+
 _ROLE = {
     "damping": ch.IMP_C,
     "stiffness": ch.IMP_K,
@@ -92,6 +96,8 @@ class Simulation:
         """``kernel``: ``"auto"`` (the compiled loop where it pays, :mod:`coopcarry.kernel`),
         ``"python"``, or a ready kernel object."""
         self.parts = parts
+        self._servo_line: list[tuple[float, float]] = []
+        self._servo_pos = 0
         if kernel == "python":
             self.kernel = None
         elif kernel == "auto":
@@ -131,7 +137,7 @@ class Simulation:
             if warning_count(d) > warn0:
                 fault = RunFault(f"MuJoCo warning: {warned_names(d)}", float(t_block[b - 1]))
                 break
-        rows = np.concatenate(parts_rows) if parts_rows else np.zeros((0, len(_LOOP) + 6))
+        rows = np.concatenate(parts_rows) if parts_rows else np.zeros((0, _ROW_WIDTH))
         cols = {
             k: np.concatenate([c[k] for c in parts_cols] or [np.zeros(0)]) for k in ROLE_COLUMNS
         }
@@ -172,6 +178,8 @@ class Simulation:
 
         mujoco.mj_resetData(m, d)
         place_at_start(p)
+        self._servo_line = [(p.plan.start_m, 0.0)] * p.servo_latency_ticks
+        self._servo_pos = 0
         mujoco.mj_forward(m, d)
         warn0 = warning_count(d)
         f_meas = initial_reading(p)
@@ -252,8 +260,12 @@ class Simulation:
         no_lowpass = alpha == 1.0  # the reading itself, not f + 1.0 (f_meas - f), which rounds
         m_comp = sensor.handle_mass_compensation_kg
         step, nsub = mujoco.mj_step, p.substeps
-        qacc_at, force_at = qacc.item, act_force.item
+        dt = sensor.dt_s  # the control period: the row's acceleration is dv over it
+        kv_step = sce.motor_implicit_kv_nspm / nsub  # implicit servo damping per dv (last step)
+        qvel_at, qacc_at, force_at = qvel.item, qacc.item, act_force.item
         tick = role.tick
+        servo = self._servo_line  # set-points on their way to the servo (robot.servo.latency_s)
+        latency = len(servo)
         # After a tick the clock must have advanced by the whole period; a reset in any substep
         # sets it back (a quarter of a physics step of slack for the summed increments).
         t_next_min = p.info.control_period_s - 0.25 * sce.timestep_s
@@ -290,8 +302,13 @@ class Simulation:
                 ):
                     raise FloatingPointError(_guard_message(x_cmd, v_cmd, f_m))
                 # ---- actuate and step -------------------------------------------------------
-                ctrlv[mc] = x_cmd
-                ctrlv[mc + 1] = v_cmd
+                if latency:  # the servo acts on the set-points of `latency` ticks ago
+                    k = self._servo_pos
+                    (ctrlv[mc], ctrlv[mc + 1]), servo[k] = servo[k], (x_cmd, v_cmd)
+                    self._servo_pos = k + 1 if k + 1 < latency else 0
+                else:
+                    ctrlv[mc] = x_cmd
+                    ctrlv[mc + 1] = v_cmd
                 ctrlv[mu] = f_m
                 step(m, d, nsub)
                 if d.time < t_next_min + t:  # MuJoCo reset the state (bad qacc): stop here
@@ -305,9 +322,10 @@ class Simulation:
                 if delay:  # the delay line: the next tick acts on the reading `delay` ticks older
                     f_meas, line[pos] = line[pos], f_meas
                     pos = pos + 1 if pos + 1 < delay else 0
+                dv = qvel_at(rv) - v_obj  # what the integrator applied over the period
                 rows.append(
-                    (x_obj, v_obj, qacc_at(rv), force_at(ma), x_cmd, v_cmd, f_h, x_hand,
-                     v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2])
+                    (x_obj, v_obj, dv / dt, force_at(ma) - kv_step * dv, x_cmd, v_cmd, f_h,
+                     x_hand, v_hand, f_m, fx, fy, fz, s[ta], s[ta + 1], s[ta + 2], qacc_at(rv))
                 )  # fmt: skip
         except KeyboardInterrupt as exc:
             # Ctrl-C, or a stop signal: stop on this tick and keep every tick before it.
@@ -319,7 +337,7 @@ class Simulation:
         except (ArithmeticError, ValueError) as exc:
             # Rows before this tick are complete; the tick itself is not recorded.
             fault = RunFault(f"{type(exc).__name__}: {exc} (unstable?)", t_list[j])
-        loop = np.array(rows) if rows else np.zeros((0, len(_LOOP) + 6))
+        loop = np.array(rows) if rows else np.zeros((0, _ROW_WIDTH))
         rc = role.end_block()
         return loop, rc, fault, (f_meas, f_lp, a_cmd, line, pos)
 
@@ -358,7 +376,8 @@ def compose_block(
 
     Args:
         p: The run's parts.
-        loop: The loop's rows (state, set-points, forces, the true F/T reading), ``(nb, 22)``.
+        loop: The loop's rows (state, set-points, forces, the true F/T reading, the explicit
+            acceleration), ``(nb, 17)``.
         rc: The role's columns (:data:`~coopcarry.roles.ROLE_COLUMNS`), ``nb`` rows or more.
         i0: The block's first tick.
         t_block: The block's tick times [s] (``nb`` or more), ``(i0 + j) dt``.
@@ -374,11 +393,13 @@ def compose_block(
     x_ref, v_ref, _ = plan.evaluate_ticks(i0, i0 + nb, p.info.control_period_s)
     block[:, ch.REF_X] = x_ref
     block[:, ch.REF_V] = v_ref
-    wrench = loop[:, len(_LOOP) :]  # the true F/T reading: 3 forces, 3 torques
+    wrench = loop[:, len(_LOOP) : len(_LOOP) + 6]  # the true F/T reading: 3 forces, 3 torques
     block[:, ch.FT0 : ch.FT0 + 6] = sensor.measure(wrench, noise6[:nb])
-    # Exact: the force of the grip on the handle, from the true reading and inertia.
+    # Exact: the force of the grip on the handle, from the true reading and the inertia of the
+    # same (explicit) dynamics the sensor belongs to.
     u = np.asarray(sensor.axis_site)
-    block[:, ch.F_HUMAN_TRUE] = -(wrench[:, :3] @ u) + sce.handle_mass_kg * block[:, ch.OBJ_A]
+    qacc = loop[:, len(_LOOP) + 6]
+    block[:, ch.F_HUMAN_TRUE] = -(wrench[:, :3] @ u) + sce.handle_mass_kg * qacc
     block[:, ch.ENC_X] = sensor.encoder(block[:, ch.OBJ_X])
     block[:, ch.IMP_M] = role.impedance_mass_kg
     block[:, ch.TRUTH_M] = role.truth_mass_kg

@@ -86,3 +86,33 @@ def test_without_learning_every_heavy_trial_is_the_same():
     fit = [t["velocity_error_fitted_mean"] for t in r.metrics["trials"]]
     assert np.ptp(fit) < 0.02 * fit[0]
     assert not _learned(r.events)
+
+
+def test_the_ofc_leader_refits_its_load_model_from_its_senses():
+    """The OFC leader's load-model learning on the same protocol: its fit of the baseline
+    trial is the mass it moves beyond its hand (object and handle, which it is never told
+    after its prior), the model grows over the heavy trials and the error falls, and the first
+    trial after the load is removed is worse than the last heavy one (the after-effect)."""
+    r = coopcarry.run(
+        "exp2_load_adaptation",
+        overrides={"human.leader.model": "ofc", "human.leader.adaptation.model": "load_model"},
+    )
+    assert r.ok, r.fault
+    parts = assemble(coopcarry.load_scenario("exp2_load_adaptation"))
+    load = parts.scene.handle_mass_kg + 2.0
+    learned = _learned(r.events)
+    assert len(learned) == len(ADDED)
+    # after trial 1: prior + rate (fit - prior); the prior is the object and handle itself
+    assert learned[0] == pytest.approx(load, rel=0.1)
+    assert learned[LAST] > load + 1.5 and learned[-1] < learned[LAST] - 0.5
+    fit = [t["velocity_error_fitted_mean"] for t in r.metrics["trials"]]
+    assert fit[LAST] < 0.6 * fit[FIRST]
+    assert fit[AFTER] > 1.2 * fit[LAST]
+
+
+def test_inspect_recomputes_the_trials_from_the_log(adapted):
+    from coopcarry.inspection import inspect_log
+
+    _, metrics = inspect_log(adapted.rrd_path)
+    assert metrics == adapted.metrics
+    assert len(metrics["trials"]) == len(ADDED)

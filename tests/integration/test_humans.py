@@ -142,12 +142,8 @@ def test_two_humans_carry_the_object_and_the_motor_renders_the_partners_hand():
     assert res.fault is None
     rec = res.record
     f_p = np.array(forces)
-    # The integrated acceleration and the motor force the integrator applied.  MuJoCo's
-    # implicitfast integrator takes the servo's velocity gain kv implicitly: the applied force
-    # is actuator_force - kv dv, and qacc (the logged acceleration) is the explicit one.
-    dv = np.append(np.diff(rec[:, ch.OBJ_V]), 0.0)
-    a = dv / 1e-3
-    f_motor = rec[:, ch.MOTOR_F] - parts.scene.motor_kv_nspm * dv
+    a = rec[:, ch.OBJ_A]  # the acceleration and the motor force the integrator applied
+    f_motor = rec[:, ch.MOTOR_F]
     b, a_ = butter(2, 10.0 / 500.0)
     lp = lambda x: filtfilt(b, a_, x)  # noqa: E731
     rms = lambda x: float(np.sqrt(np.mean(lp(x) ** 2)))  # noqa: E731

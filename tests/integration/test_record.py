@@ -57,23 +57,42 @@ def test_the_log_holds_every_signal_of_the_record_exactly(pair):
 
 
 def _run(overrides):
-    """Simulate exp2_proposed in memory; also the admittance's commanded acceleration per tick.
+    """Simulate exp2_proposed in memory; also the admittance's commanded acceleration per tick
+    and the true axial F/T reading ``F_x`` (before the sensor model) per tick.
 
-    ``a_cmd`` is not a record column; it is taken from the role's per-block output.
+    Neither is a record column: ``a_cmd`` is taken from the role's per-block output, ``F_x``
+    from the loop's rows as the record is composed.
     """
+    import coopcarry.simulation as simulation
+
     parts = assemble(coopcarry.load_scenario("exp2_proposed", overrides=overrides))
     a_cmd: list[np.ndarray] = []
+    f_x: list[np.ndarray] = []
     end_block = parts.role.end_block
+    compose = simulation.compose_block
 
     def capture():
         cols = end_block()
         a_cmd.append(cols["command_acceleration"])
         return cols
 
+    def composed(p, loop, *args):
+        f_x.append(loop[:, 10].copy())  # the true reading's x force (ft_site is world-aligned)
+        return compose(p, loop, *args)
+
     parts.role.end_block = capture
-    result = Simulation(parts).run(keep_record=True)
+    simulation.compose_block = composed
+    try:
+        result = Simulation(parts).run(keep_record=True)
+    finally:
+        simulation.compose_block = compose
     assert result.fault is None
-    return result.record, np.concatenate(a_cmd), parts.scene.handle_mass_kg
+    rec = result.record
+    _TRUE_FX[id(rec)] = np.concatenate(f_x)
+    return rec, np.concatenate(a_cmd), parts.scene.handle_mass_kg
+
+
+_TRUE_FX: dict[int, np.ndarray] = {}
 
 
 @pytest.fixture(scope="module")
@@ -89,22 +108,39 @@ def test_handle_mass_is_the_models_handle_subtree(quiet):
 
 
 def _estimate_from_truth(rec, m_handle):
-    """``-F_x`` of each tick from the logged truth: the grip force minus the handle's inertia."""
-    return rec[:, ch.F_HUMAN_TRUE] - m_handle * rec[:, ch.OBJ_A]
+    """``-F_x`` of each tick: the true axial reading, before noise and bias."""
+    return -_TRUE_FX[id(rec)]
 
 
 def test_controller_uses_the_reading_of_the_previous_tick(quiet):
     rec, _, m_handle = quiet
     f_h, est = rec[:, ch.F_HUMAN], _estimate_from_truth(rec, m_handle)
     assert f_h[0] == 0.0  # the reading of the initial state: the carriage at rest, no force
-    # Exactly, to the last bit: force/human[i+1] == force/human_true[i] - m_handle a_obj[i],
-    # written as the sum the log's truth was computed with (-F_x + m a), so no rounding enters.
-    assert np.array_equal(f_h[1:] + m_handle * rec[:-1, ch.OBJ_A], rec[:-1, ch.F_HUMAN_TRUE])
+    # Exactly, to the last bit: force/human[i+1] == -F_x[i], the true reading of tick i.
+    assert np.array_equal(f_h[1:], est[:-1])
     # ft_site is world-aligned: the controller's force is the logged fx of the sensor, negated.
     assert np.array_equal(f_h[1:], -rec[:-1, ch.FT0])
     # Not the current reading (no delay) and not two ticks old: those miss by far more.
     assert np.max(np.abs(f_h - est)) > 1e-3
     assert np.max(np.abs(f_h[2:] - est[:-2])) > 1e-3
+
+
+def test_the_logged_motion_and_forces_obey_newton_on_the_carriage(pair):
+    """On the carriage (with the object and the handle), mass x the logged acceleration equals
+    the logged motor force plus the true grip force, to rounding, on every tick: the
+    acceleration is what the integrator applied (dv over the step, to the bit) and the motor
+    force the force it applied (MuJoCo's implicitfast takes the servo's velocity gain
+    implicitly: actuator_force - kv dv).  The explicit qacc and actuator_force missed this by
+    30 % of the motor force with the robot following."""
+    loaded, rec, _ = pair
+    parts = assemble(loaded)
+    mass = parts.scene.robot_mass_kg
+    a = rec[:, ch.OBJ_A]
+    assert np.array_equal(a[:-1], np.diff(rec[:, ch.OBJ_V]) / 1e-3)
+    newton = mass * a - rec[:, ch.MOTOR_F] - rec[:, ch.F_HUMAN_TRUE]
+    scale = np.max(np.abs(rec[:, ch.MOTOR_F]))
+    assert scale > 1.0
+    assert np.max(np.abs(newton)) <= 1e-11 * scale
 
 
 def test_compensation_adds_the_handle_inertia_with_the_previous_commanded_acceleration():
@@ -142,7 +178,10 @@ def test_logged_set_points_are_what_the_motor_servo_acted_on(pair):
     loaded, rec, _ = pair
     parts = assemble(loaded)
     kp, kv = parts.scene.motor_kp_npm, parts.scene.motor_kv_nspm
-    servo = kp * (rec[:, ch.CMD_X] - rec[:, ch.OBJ_X]) + kv * (rec[:, ch.CMD_V] - rec[:, ch.OBJ_V])
+    # implicitfast integrates the velocity gain implicitly: the force applied over the step is
+    # the servo at the velocity the step ends with, v + a dt (row i's a is dv over the step).
+    v_end = rec[:, ch.OBJ_V] + rec[:, ch.OBJ_A] * 1e-3
+    servo = kp * (rec[:, ch.CMD_X] - rec[:, ch.OBJ_X]) + kv * (rec[:, ch.CMD_V] - v_end)
     f = rec[:, ch.MOTOR_F]
     free = np.abs(f) < 0.999 * parts.scene.motor_force_limit_n
     assert free.mean() > 0.99

@@ -308,7 +308,10 @@ def test_trial_and_adaptation_rules():
          r"scene\.object_added_mass_by_trial_kg: needs one value per trial"),
         ({"scene.object_added_mass_by_trial_kg": [1.0]}, None),
         ({"human.leader.trials": 2, "human.leader.adaptation.model": "feedback_error",
-          "human.leader.model": "ofc"}, r"human\.leader\.adaptation\.model: applies to the equi"),
+          "human.leader.model": "ofc"}, r"human\.leader\.adaptation\.model: feedback_error "
+         r"applies to the equilibrium_point leader"),
+        ({"human.leader.trials": 2, "human.leader.adaptation.model": "load_model"},
+         r"human\.leader\.adaptation\.model: load_model applies to the ofc leader"),
         ({"human.leader.adaptation.model": "feedback_error"},
          r"human\.leader\.adaptation\.model: needs human\.leader\.trials >= 2"),
         ({"human.leader.trials": 2, "plan.leader": "robot"},
@@ -334,3 +337,9 @@ def test_trial_and_adaptation_rules():
             continue
         with pytest.raises(ScenarioError, match=msg):
             validate(data)
+
+
+def test_servo_latency_is_whole_control_periods():
+    assert validate({"name": "x", "robot": {"servo": {"latency_s": 0.003}}}).robot.servo
+    with pytest.raises(ScenarioError, match=r"robot\.servo\.latency_s: must be a whole number"):
+        validate({"name": "x", "robot": {"servo": {"latency_s": 0.0025}}})
