@@ -41,8 +41,40 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="CSV file, run folder or .rrd")
     p.add_argument("--out", required=True, help="output CSV")
-    p.add_argument("--method", choices=METHODS, default="ensemble")
-    p.add_argument("--regressor", choices=("paper", "physical"), default="physical")
+    p.add_argument(
+        "--columns",
+        metavar="time=COL,position=COL,force=COL",
+        help="CSV input: the header names of the three columns (default time_s, position_m, "
+        "force_n)",
+    )
+    p.add_argument("--time-unit", choices=("s", "ms", "us"), default="s",
+                   help="CSV input: unit of the time column (default s)")  # fmt: skip
+    p.add_argument("--position-unit", choices=("m", "mm", "um"), default="m",
+                   help="CSV input: unit of the position column (default m)")  # fmt: skip
+    p.add_argument(
+        "--force-sign",
+        choices=("+1", "-1"),
+        default="+1",
+        help="CSV input: +1 if the force column is the force acting on the arm along +x (the "
+        "identified model's f), -1 if it is the force the arm applies to the handle (what a "
+        "handle-mounted F/T sensor reads when +x points from the robot towards the human)",
+    )
+    p.add_argument(
+        "--method",
+        choices=METHODS,
+        default="ensemble",
+        help="ensemble (default: least squares across the movements at each time after onset, "
+        "at least 4 movements), batch (one least-squares m, c, k per record), or a recursive "
+        "estimator per sample: ff (forgetting-factor RLS), kf (Kalman filter), ng / ug "
+        "(normalised / unnormalised gradient)",
+    )
+    p.add_argument(
+        "--regressor",
+        choices=("paper", "physical"),
+        default="physical",
+        help="physical (default: [x'', x', x] from the low-passed position, theta = [m, c, k]) "
+        "or paper (eqs. 10-11: three past positions, badly conditioned at 1 ms)",
+    )
     p.add_argument(
         "--forgetting", type=float, metavar="λ", help=f"ff (default {DEFAULT_TUNING['ff']})"
     )
@@ -116,11 +148,20 @@ def _print_errors(label: str, err: TruthError) -> None:
 
 def _cmd_identify(args: argparse.Namespace) -> int:
     from .identification.errors import IdentificationError
-    from .identification.io import read_input, write_csv
+    from .identification.io import CsvLayout, parse_columns, read_input, write_csv
     from .identification.pipeline import identify_ensemble, identify_samples
 
     _check_options(args)
-    records = [read_input(p) for p in args.inputs]
+    layout = CsvLayout(
+        **{k: v for k, v in parse_columns(args.columns).items()} if args.columns else {},
+        time_unit=args.time_unit,
+        position_unit=args.position_unit,
+        force_sign=float(args.force_sign),
+    )
+    records = [read_input(p, layout) for p in args.inputs]
+    for r in records:
+        for note in r.notes:
+            print(note)
     periods = [r.trial.sample_time_s for r in records]
     if max(periods) - min(periods) > 1e-6 * min(periods):
         raise ScenarioError(records[0].source, "time_s", "all inputs must share one sample time")

@@ -198,9 +198,17 @@ def _good(n=400):
     [
         (lambda t, x, f: (t, x, f, "time_s,position_m"), "force_n", "missing column"),
         (lambda t, x, f: (t, np.where(np.arange(t.size) == 9, np.nan, x), f, None),
-         "position_m", "row 11"),
-        (lambda t, x, f: (t[::-1], x, f, None), "time_s", "strictly increasing"),
-        (lambda t, x, f: (t + np.where(t > 0.2, 5e-4, 0.0), x, f, None), "time_s", "uniform"),
+         "position_m", "line 11"),
+        (lambda t, x, f: (t[::-1], x, f, None), "time_s", "must increase"),
+        # a step of 1.5 periods: neither jitter nor a dropped sample
+        (lambda t, x, f: (t + np.where(t > 0.2, 5e-4, 0.0), x, f, None), "time_s",
+         "line 203: step 0.0015 s is neither the median period"),
+        # 4 samples missing in a row: more than isolated drops
+        (lambda t, x, f: (np.delete(t, range(50, 54)), np.delete(x, range(50, 54)),
+                          np.delete(f, range(50, 54)), None), "time_s", "at most 2 dropped"),
+        # time in milliseconds under a seconds header
+        (lambda t, x, f: (t * 1000.0, x, f, None), "time_s",
+         "looks like milliseconds: median step 1; pass --time-unit ms"),
         (lambda t, x, f: (t[:20], x[:20], f[:20], None), "time_s", "too short"),
     ],
 )  # fmt: skip
@@ -244,3 +252,105 @@ def test_cli_choices_match_the_pipeline():
 
     assert identify_cli.METHODS == pipeline.METHODS
     assert identify_cli.DEFAULT_TUNING == pipeline.DEFAULT_TUNING
+
+
+def _lab_export(t, x, f, *, delimiter=",", decimal=".", header=None, comments=(), bom=False,
+                crlf=False) -> str:  # fmt: skip
+    """A CSV as a lab's DAQ software might write it."""
+    head = header or delimiter.join(["time_s", "position_m", "force_n"])
+    rows = [
+        delimiter.join(f"{v:.9f}".replace(".", decimal) for v in (ti, xi, fi))
+        for ti, xi, fi in zip(t, x, f, strict=True)
+    ]
+    nl = "\r\n" if crlf else "\n"
+    text = nl.join([*comments, head, *rows]) + nl
+    return ("\ufeff" if bom else "") + text
+
+
+@pytest.mark.parametrize(
+    "style",
+    [
+        {"delimiter": ";", "decimal": ",", "bom": True, "crlf": True},
+        {"delimiter": "\t", "comments": ("# exported by DAQ v2", "# rate 1 kHz")},
+        {"delimiter": ",", "comments": ("# units: s, m, N",), "crlf": True},
+    ],
+    ids=["semicolon-decimal-comma-bom-crlf", "tab-comments", "comma-comment-crlf"],
+)
+def test_lab_exports_read_like_the_plain_file(tmp_path, style):
+    t, x, f = _good()
+    plain = read_csv(_write(tmp_path / "plain.csv", t, x, f))
+    src = tmp_path / "lab.csv"
+    src.write_bytes(_lab_export(t, x, f, **style).encode("utf-8"))
+    got = read_csv(src)
+    # the plain file has 6 decimals in time and force, the export 9
+    np.testing.assert_allclose(got.trial.time_s, plain.trial.time_s, atol=1e-9)
+    np.testing.assert_allclose(got.trial.position_m, plain.trial.position_m, atol=1e-9)
+    np.testing.assert_allclose(got.trial.force_n, plain.trial.force_n, atol=1e-6)
+    assert got.notes == ()
+
+
+def test_other_names_units_and_force_sign_map_to_the_same_record(tmp_path):
+    """A file in ms, mm and the force the arm applies to the handle, under its own names, read
+    with --columns, --time-unit, --position-unit and --force-sign, equals the SI file."""
+    from coopcarry.identification.io import CsvLayout, parse_columns
+
+    t, x, f = _good()
+    si = read_csv(_write(tmp_path / "si.csv", t, x, f))
+    lab = _write(tmp_path / "lab.csv", t * 1e3, x * 1e3, -f, header="t [ms],carriage,Fx")
+    cols = parse_columns("time=t [ms],position=carriage,force=Fx")
+    got = read_csv(lab, CsvLayout(**cols, time_unit="ms", position_unit="mm", force_sign=-1.0))
+    np.testing.assert_allclose(got.trial.time_s, si.trial.time_s, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got.trial.position_m, si.trial.position_m, atol=1e-9)
+    np.testing.assert_allclose(got.trial.force_n, si.trial.force_n, atol=1e-9)
+    res = run_cli(
+        "identify", str(lab), "--method", "batch", "--columns", "time=t [ms],position=carriage,"
+        "force=Fx", "--time-unit", "ms", "--position-unit", "mm", "--force-sign", "-1",
+        "--out", str(tmp_path / "o.csv"),
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    res = run_cli("identify", str(lab), "--out", str(tmp_path / "o2.csv"))
+    assert res.returncode == 2 and "map other names with --columns" in res.stderr
+    assert not (tmp_path / "o2.csv").exists()
+    with pytest.raises(ScenarioError, match="must be ROLE=COLUMN"):
+        parse_columns("speed=v")
+
+
+def test_jitter_and_dropped_samples_are_resampled_and_reported(tmp_path):
+    """Timestamps with 8 % jitter, float32 rounding and two isolated dropped samples give the
+    uniform record of the true signals (linear in time here, so interpolation is exact), and a
+    note names the largest jitter and the filled samples."""
+    rng = np.random.default_rng(3)
+    n = 600
+    grid = np.arange(n) * T
+    keep = np.ones(n, dtype=bool)
+    keep[[100, 377]] = False  # two isolated drops
+    t_true = grid[keep] + rng.uniform(-0.04, 0.04, keep.sum()) * T
+    t_true[0], t_true[-1] = grid[0], grid[-1]
+    # a float32 clock with an offset, written with 6 decimals (the signals at those times)
+    t_written = np.round(t_true.astype(np.float32).astype(float) + 100.0, 6)
+
+    def x_of(tt):
+        return 0.02 + 0.3 * (tt - 100.0)
+
+    def f_of(tt):
+        return 5.0 - 2.0 * (tt - 100.0)
+
+    src = _write(tmp_path / "jit.csv", t_written, x_of(t_written), f_of(t_written))
+    rec = read_csv(src)
+    assert rec.trial.time_s.size == n
+    np.testing.assert_allclose(np.diff(rec.trial.time_s), T, rtol=1e-4)
+    np.testing.assert_allclose(rec.trial.force_n, f_of(rec.trial.time_s), atol=1e-5)
+    np.testing.assert_allclose(
+        rec.trial.position_m, x_of(rec.trial.time_s) - x_of(rec.trial.time_s[0]), atol=1e-7
+    )
+    (note,) = rec.notes
+    assert "2 dropped samples filled" in note and "jitter" in note
+    jitter = float(note.split("largest jitter ")[1].split(" %")[0])
+    assert 4.0 < jitter < 10.0
+    res = run_cli("identify", str(src), "--method", "batch", "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 0 and "2 dropped samples filled" in res.stdout
+    # beyond the rule: 20 % jitter is named with its line
+    t_bad = grid + np.where(np.arange(n) == 300, 0.2 * T, 0.0)
+    bad = _write(tmp_path / "bad.csv", t_bad, x_of(t_bad + 100), f_of(t_bad + 100))
+    with pytest.raises(ScenarioError, match=r"line 302: step .* is neither the median period"):
+        read_csv(bad)

@@ -250,7 +250,8 @@ def identify_ensemble(
             owner.append(r)
     if len(trials) < 4:
         raise IdentificationError(
-            f"the ensemble needs at least 4 movements in all, got {len(trials)}"
+            f"the ensemble needs at least 4 movements in all, got {len(trials)}: give more "
+            "records, or identify this one with --method batch or a recursive method (ff, kf)"
         )
     longest = max(float(tr.time_s[-1]) - on for tr, on in zip(trials, onsets, strict=True))
     cut = DEFAULT_CUTOFF_HZ["ensemble"] if cutoff_hz is None else cutoff_hz
