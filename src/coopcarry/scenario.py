@@ -705,6 +705,12 @@ def _check_trials(src: str, sc: Scenario) -> None:
             raise ScenarioError(
                 src, "human.leader.adaptation.model", "needs human.leader.trials >= 2"
             )
+        if ld.adaptation.model == "load_model" and ld.partner_model != "none":
+            raise ScenarioError(
+                src, "human.leader.adaptation.model",
+                "load_model needs human.leader.partner_model = 'none' (it learns the whole "
+                "load; a partner schedule on top would count the partner twice)",
+            )  # fmt: skip
 
 
 def _check_cross_fields(src: str, sc: Scenario) -> None:
