@@ -12,6 +12,7 @@ after the true onset is printed. Bad input: exit 2 with one line naming file, co
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # numpy is imported by the commands: building the CLI's parser needs none
@@ -32,12 +33,27 @@ METHODS = ("ff", "kf", "ng", "ug", "batch", "ensemble")
 DEFAULT_TUNING = {"ff": 0.98, "kf": 1e-2, "ng": 0.5, "ug": 1e-2}
 
 
+#: The output CSV's columns, for ``--help``.
+OUTPUT_COLUMNS = """output columns (--out):
+  ensemble: time_since_onset_s [s]; mass_kg, damping_nspm, stiffness_npm (the estimate);
+    mass_std_kg, damping_std_nspm, stiffness_std_npm (standard errors); condition_number
+    (of the regression at that time); n_rows (movements used); implausible (1: m, c or k
+    below 0 by more than 2 standard errors)
+  batch and recursive: input (index of INPUT), time_s [s], segment (movement index),
+    time_since_onset_s [s]; mass_kg, damping_nspm, stiffness_npm; the regressor's
+    coefficients (coef_m_kg, coef_c_nspm, coef_k_npm, or a1_npm, a2_npm, a3_npm for
+    --regressor paper); condition_number, condition_number_raw
+"""
+
+
 def add_parser(sub: Any) -> None:
     """Register the ``identify`` sub-command on the ``coopcarry`` sub-parsers."""
     p = sub.add_parser(
         "identify",
         help="identify arm impedance m, c, k from CSV files or testbed runs",
         description=__doc__.splitlines()[0] if __doc__ else None,
+        epilog=OUTPUT_COLUMNS,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("inputs", nargs="+", metavar="INPUT", help="CSV file, run folder or .rrd")
     p.add_argument("--out", required=True, help="output CSV")
@@ -99,6 +115,12 @@ def add_parser(sub: Any) -> None:
         metavar="FILE.toml",
         help="ensemble: also fit the paper's proposed model (m, c0, c_inf, k0, k_inf, tau) and "
         "write it as a [robot.impedance.proposed] table for an Experiment 2 scenario",
+    )
+    p.add_argument(
+        "--force",
+        action="store_true",
+        help="--fit-proposed: write the table even when the fit is not an identified, decaying "
+        "impedance (c0 < c_inf, or an interval of c0, c_inf or tau reaching 0)",
     )
     p.set_defaults(func=_cmd_identify)
 
@@ -217,11 +239,72 @@ def _run_samples(args, records, identify_samples, write_csv) -> None:  # type: i
         ]
         for name, arr in parts:
             cols.setdefault(name, []).append(arr)
+        if np.isfinite(res.time_since_onset_s).any():
+            print(f"{rec.source} ({args.method}, {args.regressor}): "
+                  + summary_lines(res.time_since_onset_s, res.physical, None))  # fmt: skip
         if rec.truth is not None:
             err = sample_errors(res.time_s, res.physical, res.segment, rec.truth)
             if err is not None:
                 _print_errors(f"{rec.source} ({args.method}, {args.regressor})", err)
     write_csv(args.out, [(n, np.concatenate(v)) for n, v in cols.items()])
+
+
+#: Times after onset at which the summary reports the estimate [s].
+SUMMARY_TIMES_S = (0.05, 0.1, 0.2, 0.4)
+#: Standard errors by which an estimate must be below 0 to be flagged implausible.
+IMPLAUSIBLE_SIGMAS = 2.0
+_PARAMS = (("m", "kg"), ("c", "N s/m"), ("k", "N/m"))
+
+
+def implausible_rows(values: Any, std: Any) -> Any:
+    """``(n, 3)`` booleans: m, c or k below zero by more than :data:`IMPLAUSIBLE_SIGMAS`
+    standard errors (a passive arm's impedance is not negative; NaN is not flagged)."""
+    import numpy as np
+
+    v, sd = np.asarray(values, dtype=float), np.asarray(std, dtype=float)
+    with np.errstate(invalid="ignore"):
+        return np.nan_to_num(v + IMPLAUSIBLE_SIGMAS * sd, nan=0.0) < 0.0
+
+
+def summary_lines(t_s: Any, values: Any, std: Any | None) -> str:
+    """m, c and k at :data:`SUMMARY_TIMES_S` after onset, with 95 % intervals where ``std``
+    is given (nearest sample)."""
+    import numpy as np
+
+    t = np.asarray(t_s, dtype=float)
+    out = []
+    for when in SUMMARY_TIMES_S:
+        if not np.isfinite(t).any() or when > np.nanmax(t):
+            continue
+        i = int(np.nanargmin(np.abs(t - when)))
+        parts = []
+        for j, (name, unit) in enumerate(_PARAMS):
+            v = float(values[i, j])
+            if std is not None:
+                parts.append(f"{name} = {v:.4g} ± {1.96 * float(std[i, j]):.2g} {unit}")
+            else:
+                parts.append(f"{name} = {v:.4g} {unit}")
+        out.append(f"  +{when:.2f} s: " + ", ".join(parts))
+    return "\n".join(["estimate after onset" + (" (95 % intervals)" if std is not None else
+                                                ""), *out])  # fmt: skip
+
+
+def implausible_warnings(t_s: Any, negative: Any) -> list[str]:
+    """One warning per parameter that is negative beyond its uncertainty somewhere."""
+    import numpy as np
+
+    t = np.asarray(t_s, dtype=float)
+    out = []
+    for j, (name, _) in enumerate(_PARAMS):
+        rows = np.flatnonzero(negative[:, j])
+        if rows.size:
+            out.append(
+                f"warning: {name} < 0 beyond {IMPLAUSIBLE_SIGMAS:g} standard errors at "
+                f"{rows.size} of {t.size} times after onset (first at +{t[rows[0]]:.3f} s; "
+                "flagged in the column 'implausible'): check the force sign (--force-sign) "
+                "and the units"
+            )
+    return out
 
 
 def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-untyped-def]
@@ -232,6 +315,8 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
 
     ens = est.fit.ensemble
     se = ens.std_error
+    values = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
+    negative = implausible_rows(values, se)
     write_csv(
         args.out,
         [
@@ -244,6 +329,7 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
             ("stiffness_std_npm", se[:, 2]),
             ("condition_number", ens.condition_number),
             ("n_rows", ens.n_rows),
+            ("implausible", negative.any(axis=1).astype(np.int64)),
         ],
     )
     n_in = len(records)
@@ -251,6 +337,9 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
         f"ensemble of {est.onsets_s.size} movements from {n_in} input(s); onsets [s]: "
         + " ".join(f"{t:.3f}" for t in est.onsets_s)
     )
+    print(summary_lines(ens.time_since_onset_s, values, se))
+    for line in implausible_warnings(ens.time_since_onset_s, negative):
+        print(line, file=sys.stderr)
     # Ground truth: each trial's truth aligned at its true onset, averaged per time.
     g = ens.time_since_onset_s
     with_truth = []
@@ -269,6 +358,29 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
     _print_errors("ensemble", profile_errors(g, est_arr, truth))
 
 
+def proposed_fit_problems(fit: Any) -> list[str]:
+    """Why a proposed-model fit is not an identified, decaying impedance: its damping does not
+    decay (``c0 < c_inf``), or the 95 % interval of ``c0``, ``c_inf`` or ``tau`` reaches 0 or
+    below (not identified), or a value the law would clip is negative."""
+    out = []
+    if fit.damping0_nspm < fit.damping_inf_nspm:
+        out.append(
+            f"c0 = {fit.damping0_nspm:.4g} < c_inf = {fit.damping_inf_nspm:.4g} N s/m (the "
+            "damping rises instead of decaying)"
+        )
+    for name in ("damping0_nspm", "damping_inf_nspm", "tau_s"):
+        lo, hi = fit.ci95(name)
+        if not lo > 0.0:
+            out.append(f"{name} is not identified: 95 % interval [{lo:.4g}, {hi:.4g}] reaches 0")
+    lo, hi = fit.ci95("mass_kg")
+    if hi < 0.0:
+        out.append(f"mass_kg = {fit.mass_kg:.4g} kg: negative, 95 % interval [{lo:.4g}, {hi:.4g}]")
+    for name in ("stiffness0_npm", "stiffness_inf_npm"):
+        if getattr(fit, name) < 0.0:
+            out.append(f"{name} = {getattr(fit, name):.4g} < 0 (the law would clip it to 0)")
+    return out
+
+
 def _write_proposed(args: argparse.Namespace, est: Any) -> None:
     """Fit the proposed model to the ensemble's trials; print it and write the TOML table."""
     from pathlib import Path
@@ -283,6 +395,14 @@ def _write_proposed(args: argparse.Namespace, est: Any) -> None:
     for name in PARAMETER_NAMES:
         lo, hi = fit.ci95(name)
         print(f"  {name:20s} {getattr(fit, name):10.4g}  [{lo:.4g}, {hi:.4g}]")
+    problems = proposed_fit_problems(fit)
+    if problems and not args.force:
+        raise ScenarioError(
+            str(args.fit_proposed), "robot.impedance.proposed",
+            f"not written: {problems[0]} (pass --force to write it anyway)",
+        )  # fmt: skip
+    for problem in problems:
+        print(f"warning: {problem}; written because of --force", file=sys.stderr)
     # The fit as the robot's law; its sub-table is the law's own parameter model, validated like
     # a scenario's (c, k >= 0, tau > 0), so what is written always loads.
     from .impedance import law_entry

@@ -354,3 +354,54 @@ def test_jitter_and_dropped_samples_are_resampled_and_reported(tmp_path):
     bad = _write(tmp_path / "bad.csv", t_bad, x_of(t_bad + 100), f_of(t_bad + 100))
     with pytest.raises(ScenarioError, match=r"line 302: step .* is neither the median period"):
         read_csv(bad)
+
+
+def test_a_sign_flipped_force_is_flagged_and_its_proposed_table_refused(tmp_path):
+    """The same analytic trials with the force column negated (the force on the handle given as
+    the force on the arm): m, c and k come out negative, beyond their uncertainty, and the run
+    says so on stderr, flags the rows, prints the summary and refuses the scenario table; the
+    correctly signed files, read with --force-sign -1, give the truth again."""
+    files = _ensemble_files(tmp_path, pre_excite=True, seed=11)
+    flipped = []
+    for name in files:
+        t, x, f = np.loadtxt(name, delimiter=",", skiprows=1, unpack=True)
+        flipped.append(str(_write(Path(name).with_suffix(".neg.csv"), t, x, -f)))
+    out, table = tmp_path / "neg.csv", tmp_path / "neg.toml"
+    args = ["identify", *flipped, "--cutoff-hz", "30", "--out", str(out)]
+    res = run_cli(*args, "--fit-proposed", str(table))
+    assert res.returncode == 2 and not table.exists()
+    assert "not written" in res.stderr and "--force" in res.stderr
+    for p in ("m", "c", "k"):
+        assert f"warning: {p} < 0 beyond 2 standard errors" in res.stderr
+    assert "estimate after onset (95 % intervals)" in res.stdout and "+0.10 s: m = -" in res.stdout
+    got = _read(out)
+    late = (got["time_since_onset_s"] > 0.05) & (got["time_since_onset_s"] < 0.4)
+    assert np.all(got["implausible"][late] == 1)
+    res = run_cli(*args, "--fit-proposed", str(table), "--force")
+    assert res.returncode == 0 and table.exists() and "written because of --force" in res.stderr
+    res = run_cli("identify", *flipped, "--cutoff-hz", "30", "--force-sign", "-1",
+                  "--out", str(tmp_path / "pos.csv"))  # fmt: skip
+    assert res.returncode == 0 and "warning" not in res.stderr
+    em, ec, ek = _ensemble_errors(tmp_path / "pos.csv")
+    assert em < 0.3 and ec < 0.1 and ek < 0.2, (em, ec, ek)
+
+
+def test_proposed_fit_problems_name_each_rule():
+    from types import SimpleNamespace
+
+    from coopcarry.identify_cli import proposed_fit_problems
+
+    def fit(**kw):
+        base = dict(mass_kg=1.5, damping0_nspm=100.0, damping_inf_nspm=16.0,
+                    stiffness0_npm=300.0, stiffness_inf_npm=10.0, tau_s=0.1)  # fmt: skip
+        base.update(kw)
+        ci = {k: (v * 0.8, v * 1.2) if v > 0 else (v * 1.2, v * 0.8) for k, v in base.items()}
+        return SimpleNamespace(**base, ci95=lambda name, **_: ci[name])
+
+    assert proposed_fit_problems(fit()) == []
+    assert "rises instead of decaying" in proposed_fit_problems(fit(damping0_nspm=3.2))[0]
+    wide = fit()
+    wide.ci95 = lambda name, **_: (-45.6, 52.1) if name == "damping0_nspm" else (1.0, 2.0)
+    assert any("damping0_nspm is not identified" in p for p in proposed_fit_problems(wide))
+    assert "negative" in proposed_fit_problems(fit(mass_kg=-0.75))[0]
+    assert "stiffness_inf_npm" in proposed_fit_problems(fit(stiffness_inf_npm=-48.0))[0]
