@@ -175,7 +175,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
 
     _check_options(args)
     layout = CsvLayout(
-        **{k: v for k, v in parse_columns(args.columns).items()} if args.columns else {},
+        **(parse_columns(args.columns) if args.columns else {}),
         time_unit=args.time_unit,
         position_unit=args.position_unit,
         force_sign=float(args.force_sign),

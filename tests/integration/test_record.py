@@ -57,11 +57,12 @@ def test_the_log_holds_every_signal_of_the_record_exactly(pair):
 
 
 def _run(overrides):
-    """Simulate exp2_proposed in memory; also the admittance's commanded acceleration per tick
-    and the true axial F/T reading ``F_x`` (before the sensor model) per tick.
+    """Simulate exp2_proposed in memory: the record, the admittance's commanded acceleration
+    per tick, the handle mass, and ``-F_x`` of each tick, the true axial F/T reading before
+    noise and bias.
 
-    Neither is a record column: ``a_cmd`` is taken from the role's per-block output, ``F_x``
-    from the loop's rows as the record is composed.
+    Neither ``a_cmd`` nor ``F_x`` is a record column: ``a_cmd`` is taken from the role's
+    per-block output, ``F_x`` from the loop's rows as the record is composed.
     """
     import coopcarry.simulation as simulation
 
@@ -87,12 +88,7 @@ def _run(overrides):
     finally:
         simulation.compose_block = compose
     assert result.fault is None
-    rec = result.record
-    _TRUE_FX[id(rec)] = np.concatenate(f_x)
-    return rec, np.concatenate(a_cmd), parts.scene.handle_mass_kg
-
-
-_TRUE_FX: dict[int, np.ndarray] = {}
+    return result.record, np.concatenate(a_cmd), parts.scene.handle_mass_kg, -np.concatenate(f_x)
 
 
 @pytest.fixture(scope="module")
@@ -101,20 +97,15 @@ def quiet():
 
 
 def test_handle_mass_is_the_models_handle_subtree(quiet):
-    _, _, m_handle = quiet
+    _, _, m_handle, _ = quiet
     model = mujoco.MjModel.from_xml_path(str(resolve_model_path("carry.xml")))
     handle = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "handle")
     assert m_handle == float(model.body_subtreemass[handle]) == 0.3
 
 
-def _estimate_from_truth(rec, m_handle):
-    """``-F_x`` of each tick: the true axial reading, before noise and bias."""
-    return -_TRUE_FX[id(rec)]
-
-
 def test_controller_uses_the_reading_of_the_previous_tick(quiet):
-    rec, _, m_handle = quiet
-    f_h, est = rec[:, ch.F_HUMAN], _estimate_from_truth(rec, m_handle)
+    rec, _, _, est = quiet
+    f_h = rec[:, ch.F_HUMAN]
     assert f_h[0] == 0.0  # the reading of the initial state: the carriage at rest, no force
     # Exactly, to the last bit: force/human[i+1] == -F_x[i], the true reading of tick i.
     assert np.array_equal(f_h[1:], est[:-1])
@@ -144,9 +135,8 @@ def test_the_logged_motion_and_forces_obey_newton_on_the_carriage(pair):
 
 
 def test_compensation_adds_the_handle_inertia_with_the_previous_commanded_acceleration():
-    rec, a_cmd, m_handle = _run({**QUIET, "sensor.handle_mass_compensation_kg": 0.3})
+    rec, a_cmd, _, est = _run({**QUIET, "sensor.handle_mass_compensation_kg": 0.3})
     assert a_cmd.shape == (rec.shape[0],) and np.max(np.abs(a_cmd)) > 0.1
-    est = _estimate_from_truth(rec, m_handle)
     resid = rec[1:, ch.F_HUMAN] - (est[:-1] + 0.3 * a_cmd[:-1])
     assert np.max(np.abs(resid)) <= ROUNDING_N
     # What was captured is the commanded acceleration: the slope of the velocity set-point
@@ -156,14 +146,13 @@ def test_compensation_adds_the_handle_inertia_with_the_previous_commanded_accele
 
 
 def test_bias_shifts_the_first_reading_by_exactly_minus_the_bias(quiet):
-    rec0, _, m_handle = quiet
-    rec, _, _ = _run({**QUIET, "sensor.force_bias_n": 2.0})
+    rec0 = quiet[0]
+    rec, _, _, est = _run({**QUIET, "sensor.force_bias_n": 2.0})
     # Tick 0 acts on the reading of the initial state, which carries the bias (no noise sample
     # yet); both runs start from the same state.
     assert rec[0, ch.F_HUMAN] - rec0[0, ch.F_HUMAN] == -2.0
     # Every tick: the measured wrench holds the bias along the motion axis, the controller's
     # estimate its negative one tick later; the true grip force knows nothing of it.
-    est = _estimate_from_truth(rec, m_handle)
     assert np.max(np.abs(rec[:, ch.FT0] - (2.0 - est))) <= ROUNDING_N
     assert np.max(np.abs(rec[1:, ch.F_HUMAN] - (est[:-1] - 2.0))) <= ROUNDING_N
 
@@ -241,7 +230,7 @@ def test_a_log_with_rows_missing_from_one_signal_is_rejected(tmp_path):
 @pytest.mark.parametrize("delay_ticks", [1, 7])
 def test_a_sensor_delay_holds_each_reading_back_by_whole_periods(delay_ticks):
     """``sensor.delay_s``: tick i acts on the reading of tick i - 1 - d, the initial one before."""
-    rec, _, _ = _run({**QUIET, "sensor.delay_s": delay_ticks * 1e-3})
+    rec = _run({**QUIET, "sensor.delay_s": delay_ticks * 1e-3})[0]
     d = delay_ticks
     f_h = rec[:, ch.F_HUMAN]
     assert np.array_equal(f_h[1 + d :], -rec[: -1 - d, ch.FT0])
@@ -250,7 +239,7 @@ def test_a_sensor_delay_holds_each_reading_back_by_whole_periods(delay_ticks):
     for wrong in (d - 1, d + 1):
         assert np.max(np.abs(f_h[1 + wrong :] + rec[: -1 - wrong, ch.FT0])) > 1e-3
     # The same run without the delay differs: the delay changed what the controller did.
-    rec0, _, _ = _run(QUIET)
+    rec0 = _run(QUIET)[0]
     assert np.max(np.abs(rec0[:, ch.CMD_X] - rec[:, ch.CMD_X])) > 1e-6
 
 

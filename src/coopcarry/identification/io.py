@@ -93,7 +93,7 @@ def _check_time(source: str, t: FloatArray) -> None:
 #: Units of the CSV columns, as factors to SI.
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "us": 1e-6}
 POSITION_UNITS = {"m": 1.0, "mm": 1e-3, "um": 1e-6}
-_UNIT_NAMES = {"s": "seconds", "ms": "milliseconds", "us": "microseconds"}
+_UNIT_NAMES = {"ms": "milliseconds", "us": "microseconds"}
 #: Largest deviation of a step from the median period that is jitter (resampled) [fraction].
 JITTER_TOLERANCE = 0.10
 #: Most consecutive samples a gap may miss to be filled (isolated dropped samples).
@@ -269,8 +269,7 @@ def read_csv(path: str | Path, layout: CsvLayout | None = None) -> Record:
     t = data[:, 0] * TIME_UNITS[lay.time_unit]
     x = data[:, 1] * POSITION_UNITS[lay.position_unit]
     f = data[:, 2] * lay.force_sign
-    t, (x, f), notes = _uniform(source, names[0], t, [x, f], lines)
-    _check_time(source, t)
+    t, (x, f), notes = _uniform(source, names[0], t, [x, f], lines)  # checks the time rules
     return Record(source, Trial(t, x - x[0], f), notes=tuple(notes))
 
 
