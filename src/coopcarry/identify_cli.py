@@ -104,8 +104,22 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--cutoff-hz",
         type=float,
-        help="low-pass of position and force for the physical regressor "
-        "(default 30 Hz recursive, 6 Hz ensemble)",
+        help="low-pass of position and force for the physical regressor (default: 30 Hz for "
+        "the recursive methods and batch; the ensemble chooses it by cross-validation of the "
+        "force prediction and prints the choice)",
+    )
+    p.add_argument(
+        "--skew-s",
+        type=float,
+        metavar="S",
+        help="ensemble: the force channel is S seconds late relative to the position (negative: "
+        "early), rounded to whole samples; default: estimated within ±3 samples and printed",
+    )
+    p.add_argument(
+        "--rigid-grip",
+        action="store_true",
+        help="ensemble: the sensor measures the arm itself; default: a grip compliance between "
+        "handle and arm is estimated, printed and corrected for",
     )
     p.add_argument(
         "--horizon-s", type=float, default=1.0, help="ensemble: time after onset (default 1 s)"
@@ -189,12 +203,19 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         raise ScenarioError(records[0].source, "time_s", "all inputs must share one sample time")
     try:
         if args.method == "ensemble":
+            from .identification.grip import RIGID
+
+            skew = None if args.skew_s is None else round(args.skew_s / periods[0])
             est = identify_ensemble(
                 [r.trial for r in records],
                 onset_s=args.onset_s,
                 cutoff_hz=args.cutoff_hz,
                 horizon_s=args.horizon_s,
+                grip=RIGID if args.rigid_grip else None,
+                skew_samples=skew,
             )
+            print(model_lines(est, periods[0], grip_given=args.rigid_grip,
+                              skew_given=args.skew_s is not None))  # fmt: skip
             _write_ensemble(args, records, est, write_csv)
             if args.fit_proposed:
                 _write_proposed(args, est)
@@ -287,6 +308,48 @@ def summary_lines(t_s: Any, values: Any, std: Any | None) -> str:
         out.append(f"  +{when:.2f} s: " + ", ".join(parts))
     return "\n".join(["estimate after onset" + (" (95 % intervals)" if std is not None else
                                                 ""), *out])  # fmt: skip
+
+
+def model_lines(
+    est: Any, sample_time_s: float, *, grip_given: bool = False, skew_given: bool = False
+) -> str:
+    """What the ensemble chose from the data (or was given): cutoff, grip, skew, onsets."""
+    import numpy as np
+
+    out = []
+    ch = est.cutoff_choice
+    if ch is None:
+        out.append(f"cutoff {est.cutoff_hz:g} Hz (given)")
+    else:
+        cands = ", ".join(f"{c:g}: {e:.3g}" for c, e in zip(ch.candidates_hz, ch.cv_rms_n,
+                                                             strict=True))  # fmt: skip
+        out.append(f"cutoff {est.cutoff_hz:g} Hz, chosen by cross-validation (held-out RMS force "
+                   f"error [N] per cutoff [Hz]: {cands})")  # fmt: skip
+    ge = est.grip_estimate
+    how = "given" if grip_given or ge is None else "estimated"
+    grip = est.grip.describe()
+    if how == "estimated":
+        grip += (f" (RMS residual {ge.residual_rms_n:.3g} N, rigid {ge.rigid_residual_rms_n:.3g} "
+                 "N)")  # fmt: skip
+    out.append(f"grip between handle and arm: {grip}, {how}")
+    out.append(
+        f"force channel skew: {est.skew_samples:+d} samples "
+        f"({1e3 * est.skew_samples * sample_time_s:+.3g} ms; positive: force late), "
+        + ("given" if skew_given or ge is None else "estimated within ±3 samples")
+    )
+    ons = np.asarray(est.onsets_s)
+    iv = est.onset_interval_s
+    if iv is None:
+        out.append(f"onsets [s] of {ons.size} movements (given): "
+                   + ", ".join(f"{o:.4f}" for o in ons))  # fmt: skip
+    else:
+        out.append(
+            f"onsets [s] of {ons.size} movements, with 95 % intervals: "
+            + ", ".join(
+                f"{o:.4f} [{lo:.4f}, {hi:.4f}]" for o, (lo, hi) in zip(ons, iv, strict=True)
+            )
+        )
+    return "\n".join(out)
 
 
 def implausible_warnings(t_s: Any, negative: Any) -> list[str]:

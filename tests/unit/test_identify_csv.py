@@ -152,15 +152,31 @@ def _ensemble_errors(path: Path) -> tuple[float, float, float]:
 def test_ensemble_with_detected_onsets_on_perturbed_analytic_trials(tmp_path):
     """Protocol of the perturbed testbed scenario: the perturbation runs before the movement.
 
-    A rigid grip (no compliance between sensor and arm), so the 30 Hz cutoff is the right one
-    here; the 6 Hz default guards against the testbed's grip resonance (see the study).
+    Default settings: the cutoff, grip, skew and onsets come from the data and are printed.
     """
     files = _ensemble_files(tmp_path, pre_excite=True, seed=11)
     out = tmp_path / "ens.csv"
-    res = run_cli("identify", *files, "--cutoff-hz", "30", "--out", str(out))
+    res = run_cli("identify", *files, "--out", str(out))
     assert res.returncode == 0, res.stderr
     em, ec, ek = _ensemble_errors(out)
     assert em < 0.3 and ec < 0.1 and ek < 0.2, (em, ec, ek)
+    assert "chosen by cross-validation" in res.stdout
+    assert "grip between handle and arm: rigid" in res.stdout or "kN/m" in res.stdout
+    assert "force channel skew: +0 samples" in res.stdout
+    line = next(ln for ln in res.stdout.splitlines() if ln.startswith("onsets [s] of 18"))
+    assert "95 % intervals" in line and line.count("[") == 19  # one interval per movement
+
+
+def test_given_skew_and_rigid_grip_are_used_and_reported(tmp_path):
+    """--skew-s and --rigid-grip replace the estimates: a 2 ms skew given to skew-free data
+    is applied (and biases the damping, which a plausible user would see)."""
+    files = _ensemble_files(tmp_path, pre_excite=True, seed=11)[:8]
+    res = run_cli("identify", *files, "--out", str(tmp_path / "e.csv"), "--skew-s", "0.002",
+                  "--rigid-grip", "--cutoff-hz", "32")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "force channel skew: +2 samples (+2 ms; positive: force late), given" in res.stdout
+    assert "grip between handle and arm: rigid, given" in res.stdout
+    assert "cutoff 32 Hz (given)" in res.stdout
 
 
 def test_ensemble_with_given_onset_on_paper_protocol_trials(tmp_path):

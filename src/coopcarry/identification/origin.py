@@ -64,6 +64,23 @@ def _per_time(
     return theta, r, Ginv / (scale[:, :, None] * scale[:, None, :])
 
 
+def per_time_residual(
+    A: FloatArray, V: FloatArray, X: FloatArray, F: FloatArray
+) -> tuple[float, int]:
+    """Residual sum of squares [N²] and number of rows of the per-time least squares of
+    ``F = m A + c V + k X`` over trials (rows ``(n, J)`` each; non-finite entries skipped)."""
+    ok = np.isfinite(A) & np.isfinite(V) & np.isfinite(X) & np.isfinite(F)
+    P = np.where(ok[..., None], np.stack([A, V, X], axis=-1), 0.0)
+    Fz = np.where(ok, F, 0.0)
+    scale = np.sqrt(np.einsum("ijk,ijk->jk", P, P))
+    scale[scale == 0.0] = 1.0
+    Ps = P / scale[None]
+    G = np.einsum("ijk,ijl->jkl", Ps, Ps) + 1e-12 * np.eye(3)
+    b = np.einsum("ijk,ij->jk", Ps, Fz)
+    theta = np.linalg.solve(G, b[..., None])[..., 0]
+    return float(np.sum(Fz * Fz) - np.einsum("jk,jk->", theta, b)), int(ok.sum())
+
+
 def _fit_origins(
     rows: Callable[[FloatArray], FloatArray],
     F: FloatArray,

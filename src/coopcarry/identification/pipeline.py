@@ -20,13 +20,11 @@ arm's impedance schedule restarts with each movement:
   (:func:`coopcarry.identification.origin.ensemble_with_origins`).
 
 **Filtering.** The physical regressor differentiates a low-pass filtered position; the default
-cutoff is 30 Hz for the recursive estimators (their memory already averages) and 6 Hz for the
-ensemble, whose estimate at each instant rests on one sample per trial. 6 Hz is low on purpose:
-the force sensor sees the arm through the compliance of the grip and palm (the testbed's
-20 kN/m grip and 1.6 kg hand resonate at 18 Hz), which makes the apparent mass grow with
-frequency (measured on the testbed: 2.6 kg at a 20 Hz cutoff, 1.7 kg at 4 Hz, for a true 1.65 kg),
-while arm impedance is a low-frequency property. The force is filtered with the same filter,
-which keeps the equation exact.
+cutoff is 30 Hz for the recursive estimators and ``batch`` (their memory already averages). The
+ensemble takes its model from the data (:func:`identify_ensemble`): a grip compliance and a
+force-channel skew (:mod:`.grip`, :mod:`.skew`), then the cutoff by cross-validation
+(:mod:`.bandwidth`), then the onsets again on the corrected positions. The force is filtered
+with the same filter as the position, which keeps the equation exact.
 """
 
 from __future__ import annotations
@@ -38,8 +36,11 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..minjerk_fit import fit_minimum_jerk
+from .bandwidth import CutoffChoice, candidate_cutoffs, choose_cutoff
 from .batch import batch_least_squares
 from .errors import IdentificationError
+from .grip import RIGID, TIME_CONSTANTS_S, Grip, GripEstimate, arm_trial, estimate_grip
 from .origin import OriginFit, ensemble_with_origins
 from .parametric import ProposedModelFit, fit_proposed_model_aligned, hac_lag_samples
 from .recursive import make_estimator, running_condition
@@ -50,7 +51,13 @@ from .regressor import (
     paper_regressor,
     physical_regressor,
 )
-from .segmentation import Movement, movement_onsets, segment_movements
+from .segmentation import (
+    Movement,
+    movement_onset_estimates,
+    movement_onsets,
+    segment_movements,
+)
+from .skew import deskewed
 from .trials import AlignedTrials, Trial, align_trials
 
 FloatArray = NDArray[np.float64]
@@ -59,7 +66,14 @@ RECURSIVE_METHODS = ("ff", "kf", "ng", "ug")
 METHODS = (*RECURSIVE_METHODS, "batch", "ensemble")
 #: Default tuning of each recursive method: λ, R1, γ, γ (the estimator classes' defaults).
 DEFAULT_TUNING = {"ff": 0.98, "kf": 1e-2, "ng": 0.5, "ug": 1e-2}
-DEFAULT_CUTOFF_HZ = {"recursive": 30.0, "ensemble": 6.0}
+DEFAULT_CUTOFF_HZ = {"recursive": 30.0}
+#: Cutoff at which the grip compliance is searched [Hz] (capped by the candidate cutoffs).
+GRIP_PROBE_CUTOFF_HZ = 64.0
+#: Lowest cutoff of the impedance-onset detector [Hz]; it runs again at the chosen cutoff.
+DETECTOR_CUTOFF_HZ = 30.0
+INITIAL_DETECTOR_CUTOFF_HZ = 30.0
+#: Largest force-channel skew searched, either way [samples].
+MAX_SKEW_SAMPLES = 3
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,6 +115,16 @@ class EnsembleEstimates:
         aligned: The trials as the final ensemble used them (aligned at ``onsets_s``,
             filtered; positions relative to each trial's position at onset).
         cutoff_hz: Low-pass cutoff that was used [Hz].
+        grip: Grip compliance the positions were corrected for (:data:`~.grip.RIGID`: none).
+        cutoff_choice: The cross-validation that chose ``cutoff_hz`` (``None`` if given).
+        grip_estimate: The search that found ``grip`` (``None`` if given).
+        detected_onsets_s: Onsets as the detector found them, before the ensemble's
+            re-alignment (``None`` with ``onset_s`` given).
+        skew_samples: Force-channel skew corrected for [samples] (positive: force late);
+            ``grip_estimate`` holds the search when it was estimated.
+        onset_interval_s: 95 % interval of each onset [s], shape ``(n, 2)``: the detector's
+            interval (:func:`~.segmentation.impedance_onset`) moved with the re-alignment
+            (``None`` with ``onset_s`` given).
     """
 
     fit: OriginFit
@@ -108,6 +132,12 @@ class EnsembleEstimates:
     record_index: NDArray[np.int64]
     aligned: AlignedTrials
     cutoff_hz: float
+    grip: Grip = RIGID
+    cutoff_choice: CutoffChoice | None = None
+    grip_estimate: GripEstimate | None = None
+    detected_onsets_s: FloatArray | None = None
+    skew_samples: int = 0
+    onset_interval_s: FloatArray | None = None
 
 
 def fit_proposed(
@@ -142,7 +172,7 @@ def _segments(record: Trial, onset_s: float | None) -> tuple[list[Movement], Flo
             )
         return [Movement(0, n, 0, n, 1)], np.array([onset_s])
     moves = segment_movements(record.time_s, record.position_m)
-    return moves, movement_onsets(record, moves)
+    return moves, movement_onsets(record, moves, cutoff_hz=INITIAL_DETECTOR_CUTOFF_HZ)
 
 
 def identify_samples(
@@ -222,14 +252,25 @@ def identify_ensemble(
     origin_window_s: tuple[float, float] = (0.0, 0.5),
     refine_iterations: int = 15,
     refine_max_shift_s: float = 0.03,
+    grip: Grip | None = None,
+    skew_samples: int | None = None,
 ) -> EnsembleEstimates:
     """Ensemble estimate over every movement of every record (module docstring).
+
+    Steps, each skipped when its result is given: (1) impedance onsets detected at 30 Hz;
+    (2) grip compliance and force-channel skew searched with the movements aligned at those
+    onsets and at their minimum-jerk onsets, the alignment whose best model explains the force
+    better kept (:func:`~.grip.estimate_grip`); (3) positions corrected, the cutoff chosen by
+    cross-validation (:func:`~.bandwidth.choose_cutoff`); (4) onsets detected again on the
+    corrected positions at the chosen cutoff (at least 30 Hz) with 95 % intervals, re-aligned
+    against the ensemble profile (:func:`refine_onsets`), and the final fit.
 
     Args:
         records: Records with a common sample time.
         onset_s: Onset time of every record (each record is then one movement); ``None``
             locates the impedance onset of each movement.
-        cutoff_hz: Low-pass of position and force [Hz]; default 6 Hz.
+        cutoff_hz: Low-pass of position and force [Hz]; ``None`` chooses it by
+            cross-validation (:func:`~.bandwidth.choose_cutoff`).
         horizon_s: Length of the output grid after onset [s] (cut to the data).
         window: Pooling half-width [samples].
         origin_window_s: Times since onset that fit the stiffness origins [s].
@@ -237,10 +278,15 @@ def identify_ensemble(
             ``onset_s``); stops early when no onset moves. Each round re-fits the ensemble:
             on 18 testbed runs the onsets' spread falls from 10 ms (detection) to 3 ms.
         refine_max_shift_s: Largest onset shift per round [s].
+        grip: Grip compliance to correct the positions for; ``None`` estimates it
+            (:func:`~.grip.estimate_grip`), :data:`~.grip.RIGID` for none.
+        skew_samples: Samples by which the force channel is late (:func:`~.skew.deskewed`);
+            ``None`` estimates it with the grip (:func:`~.grip.estimate_grip`).
     """
     trials: list[Trial] = []
     onsets: list[float] = []
     owner: list[int] = []
+    moves_all: list[Movement] = []
     for r, rec in enumerate(records):
         moves, ons = _segments(rec, onset_s)
         for mv, on in zip(moves, ons, strict=True):
@@ -248,19 +294,136 @@ def identify_ensemble(
             trials.append(Trial(rec.time_s[sl], rec.position_m[sl], rec.force_n[sl]))
             onsets.append(float(on))
             owner.append(r)
+            moves_all.append(mv)
     if len(trials) < 4:
         raise IdentificationError(
             f"the ensemble needs at least 4 movements in all, got {len(trials)}: give more "
             "records, or identify this one with --method batch or a recursive method (ff, kf)"
         )
     longest = max(float(tr.time_s[-1]) - on for tr, on in zip(trials, onsets, strict=True))
-    cut = DEFAULT_CUTOFF_HZ["ensemble"] if cutoff_hz is None else cutoff_hz
-    aligned = align_trials(
-        trials, onsets_s=onsets, cutoff_hz=cut, horizon_s=min(horizon_s, longest)
-    )
-    fit = ensemble_with_origins(aligned, fit_window_s=origin_window_s, window=window)
+    horizon = min(horizon_s, longest)
     ons = np.array(onsets)
-    if onset_s is None:
+    search = grip is None or skew_samples is None
+    skews = (
+        tuple(range(-MAX_SKEW_SAMPLES, MAX_SKEW_SAMPLES + 1))
+        if skew_samples is None
+        else (int(skew_samples),)
+    )
+    grip_est: GripEstimate | None = None
+    if search:
+        # Grip and skew, with the trials aligned at the impedance onsets detected so far and,
+        # when detecting, also at the minimum-jerk onsets of their motion: on a compliant grip
+        # the detector, which assumes a rigid one, can be tens of ms off; on an arm whose
+        # impedance starts a reaction time after the motion the kinematic alignment is
+        # inconsistent. The alignment whose best model explains the force better wins.
+        alignments = [ons] if onset_s is not None else [ons, _kinematic_onsets(trials, moves_all)]
+        searched = [_search_channel_model(trials, o, skews, grip, origin_window_s)
+                    for o in alignments]  # fmt: skip
+        grip_est = min(searched, key=lambda g: g.residual_rms_n)
+        model = (grip if grip is not None else grip_est.grip, grip_est.skew_samples)
+    else:
+        assert grip is not None and skew_samples is not None
+        model = (grip, int(skew_samples))
+    state = _fit_pass(
+        trials, moves_all, ons, grip=model[0], skew_samples=model[1], cutoff_hz=cutoff_hz,
+        detect=onset_s is None, horizon_s=horizon, window=window,
+        origin_window_s=origin_window_s, refine_iterations=refine_iterations,
+        refine_max_shift_s=refine_max_shift_s,
+    )  # fmt: skip
+    return EnsembleEstimates(
+        state.fit, state.onsets_s, np.array(owner, dtype=np.int64), state.aligned,
+        state.cutoff_hz, model[0], state.cutoff_choice, grip_est, state.detected_onsets_s,
+        model[1], state.onset_interval_s,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True, eq=False)
+class _Pass:
+    """One pass of :func:`identify_ensemble` at a fixed grip and skew."""
+
+    fit: OriginFit
+    onsets_s: FloatArray
+    aligned: AlignedTrials
+    cutoff_hz: float
+    cutoff_choice: CutoffChoice | None
+    detected_onsets_s: FloatArray | None
+    onset_interval_s: FloatArray | None
+
+
+def _kinematic_onsets(trials: Sequence[Trial], moves: Sequence[Movement]) -> FloatArray:
+    """The onset of a least-squares minimum-jerk fit to each movement's position (free onset,
+    duration and amplitude; a zero-mean perturbation only adds to the residual)."""
+    out = []
+    for tr, mv in zip(trials, moves, strict=True):
+        t = tr.time_s
+        i0 = min(max(mv.moving_start - mv.start, 0), t.size - 1)
+        i1 = min(max(mv.moving_stop - mv.start, i0 + 1), t.size - 1)
+        dur = float(t[i1] - t[i0])
+        fit = fit_minimum_jerk(t, tr.position_m, onset_guess_s=float(t[i0]) - 0.1 * dur,
+                               duration_guess_s=1.2 * dur)  # fmt: skip
+        out.append(float(np.clip(fit.onset_s, t[1], t[-2])))
+    return np.array(out)
+
+
+def _search_channel_model(
+    trials: Sequence[Trial],
+    onsets_s: FloatArray,
+    skews: Sequence[int],
+    grip: Grip | None,
+    origin_window_s: tuple[float, float],
+) -> GripEstimate:
+    """Grip and skew of least residual at the probe cutoff, the origins from a fit without a
+    grip (a given grip: the skew alone)."""
+    probe = min(GRIP_PROBE_CUTOFF_HZ, float(candidate_cutoffs(trials[0].sample_time_s)[-1]))
+    if grip is not None:
+        trials = [arm_trial(tr, grip) for tr in trials]
+    al0 = align_trials(trials, onsets_s=onsets_s, cutoff_hz=probe, horizon_s=origin_window_s[1])
+    origins0 = ensemble_with_origins(al0, fit_window_s=origin_window_s).origins_m
+    return estimate_grip(trials, onsets_s, cutoff_hz=probe, origins_m=origins0, skews=skews,
+                         time_constants_s=TIME_CONSTANTS_S if grip is None else ())  # fmt: skip
+
+
+def _fit_pass(
+    raw: Sequence[Trial],
+    moves: Sequence[Movement],
+    onsets_s: FloatArray,
+    *,
+    grip: Grip,
+    skew_samples: int,
+    cutoff_hz: float | None,
+    detect: bool,
+    horizon_s: float,
+    window: int,
+    origin_window_s: tuple[float, float],
+    refine_iterations: int,
+    refine_max_shift_s: float,
+) -> _Pass:
+    """Correct for grip and skew, choose the cutoff, detect and re-align the onsets, fit."""
+    trials = [arm_trial(deskewed(tr, skew_samples), grip) for tr in raw]
+    ons = np.asarray(onsets_s, dtype=float)
+    choice: CutoffChoice | None = None
+    if cutoff_hz is None:
+        choice = choose_cutoff(trials, ons)
+        cut = choice.cutoff_hz
+    else:
+        cut = float(cutoff_hz)
+    detected = None
+    spread = None
+    if detect:
+        # Detect again on the arm's positions, as sharp as the data allow.
+        det_cut = max(DETECTOR_CUTOFF_HZ, cut)
+        ests = [
+            movement_onset_estimates(tr, [Movement(0, tr.time_s.size, mv.moving_start - mv.start,
+                                                   mv.moving_stop - mv.start, mv.direction)],
+                                     cutoff_hz=det_cut)[0]
+            for tr, mv in zip(trials, moves, strict=True)
+        ]  # fmt: skip
+        ons = np.array([e.onset_s for e in ests])
+        spread = np.array([[e.low_s - e.onset_s, e.high_s - e.onset_s] for e in ests])
+        detected = ons.copy()
+    aligned = align_trials(trials, onsets_s=ons, cutoff_hz=cut, horizon_s=horizon_s)
+    fit = ensemble_with_origins(aligned, fit_window_s=origin_window_s, window=window)
+    if detect:
         kept = [filtered_signals(tr, cut) for tr in trials] if refine_iterations else None
         for _ in range(refine_iterations):
             new = refine_onsets(
@@ -270,11 +433,19 @@ def identify_ensemble(
             if np.array_equal(new, ons):
                 break
             ons = new
-            aligned = align_trials(
-                trials, onsets_s=ons, cutoff_hz=cut, horizon_s=min(horizon_s, longest)
-            )
+            aligned = align_trials(trials, onsets_s=ons, cutoff_hz=cut, horizon_s=horizon_s)
             fit = ensemble_with_origins(aligned, fit_window_s=origin_window_s, window=window)
-    return EnsembleEstimates(fit, ons, np.array(owner, dtype=np.int64), aligned, float(cut))
+    interval = None
+    if spread is not None and detected is not None:
+        # The re-aligned onsets share the detectors' median offset; its uncertainty (the
+        # standard error of a median, 1.2533 sigma / sqrt(n), sigma from the MAD of the
+        # detections about the alignment) and half a sample (the truth lies between samples)
+        # widen each detection's own interval.
+        d = detected - ons
+        mad = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        half = 1.96 * 1.2533 * mad / np.sqrt(d.size) + 0.5 * trials[0].sample_time_s
+        interval = ons[:, None] + spread + np.array([-half, half])
+    return _Pass(fit, ons, aligned, cut, choice, detected, interval)
 
 
 def filtered_signals(tr: Trial, cutoff_hz: float) -> tuple[FloatArray, ...]:
@@ -302,8 +473,9 @@ def refine_onsets(
     For each trial and each shift :math:`\delta` of its onset within ``max_shift_s`` (whole
     samples), the force residual against the current profile :math:`(m, c, k)(t)` on
     ``fit_window_s``, with the trial's origin re-fitted in closed form, is evaluated; the
-    shift of least residual wins. The mean shift is removed: alignment fixes the onsets only
-    relative to each other, the absolute onset stays the detector's.
+    shift of least residual wins. The median shift is removed: alignment fixes the onsets only
+    relative to each other, the absolute onset stays the detector's (the median, so one
+    detection that is tens of ms off does not move every onset).
 
     Args:
         trials: One movement each.
@@ -345,5 +517,5 @@ def refine_onsets(
         o = np.where(kk2 > 0.0, -np.einsum("dj,dj->d", kk, rr) / np.where(kk2 > 0, kk2, 1.0), 0.0)
         cost = np.einsum("dj,dj->d", rr + kk * o[:, None], rr + kk * o[:, None])
         shifts[i] = ds[int(np.argmin(cost))]  # the first of equal costs, as a loop would
-    shifts -= np.round(np.mean(shifts))
+    shifts -= np.round(np.median(shifts))
     return np.asarray(onsets_s + shifts * T, dtype=float)

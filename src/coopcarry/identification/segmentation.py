@@ -171,6 +171,15 @@ def _onset_costs(
     return np.asarray(np.maximum(rss, 0.0))
 
 
+@dataclass(frozen=True)
+class OnsetEstimate:
+    """An impedance onset and its 95 % interval [s] (sample times)."""
+
+    onset_s: float
+    low_s: float
+    high_s: float
+
+
 def detect_impedance_onset(
     trial: Trial,
     *,
@@ -194,6 +203,39 @@ def detect_impedance_onset(
     Returns:
         The onset [s], one of ``trial.time_s``.
     """
+    return impedance_onset(trial, search_s=search_s, cutoff_hz=cutoff_hz, tau_grid_s=tau_grid_s,
+                           coarse_step=coarse_step, context_s=context_s,
+                           exact=False).onset_s  # fmt: skip
+
+
+def impedance_onset(
+    trial: Trial,
+    *,
+    search_s: tuple[float, float],
+    cutoff_hz: float = 30.0,
+    tau_grid_s: tuple[float, ...] = (0.03, 0.06, 0.12, 0.25),
+    coarse_step: int = 10,
+    context_s: tuple[float, float] = (0.5, 1.2),
+    interval_halfwidth_s: float = 0.03,
+    exact: bool = True,
+) -> OnsetEstimate:
+    r""":func:`detect_impedance_onset` with a 95 % interval from the profile of the residual.
+
+    Around the best onset :math:`\hat s` (at its best :math:`\tau`) the residual sum of squares
+    :math:`R(s)` is evaluated sample by sample; the interval holds the onsets with
+    :math:`R(s) - R(\hat s) \le 3.84\,\hat\sigma^2 \ell`, the likelihood-ratio interval of
+    one parameter, with :math:`\hat\sigma^2 = R(\hat s)/(n - 7)` and :math:`\ell = 1 + 2
+    \sum_k \rho_k` the residual's correlation length (the filter and any unmodelled dynamics
+    make the residual coloured; white-noise theory would make the interval far too narrow).
+    At least one sample on either side.
+
+    Args:
+        interval_halfwidth_s: Widest interval searched on either side [s]; also the range
+            of the exact model's search around the fast scan's best onset.
+        exact: Refine with the exact model and compute the interval; without, the fast scan's
+            onset with a one-sample interval (:func:`detect_impedance_onset`).
+        (others as :func:`detect_impedance_onset`)
+    """
     t = trial.time_s
     T = trial.sample_time_s
     lo_s, hi_s = search_s
@@ -203,12 +245,14 @@ def detect_impedance_onset(
     if tw.size < 64:
         raise IdentificationError(f"movement too short to locate its onset ({tw.size} samples)")
     x, v, a = central_derivatives(xw - xw[0], sample_time_s=T, cutoff_hz=cutoff_hz)
+    xr, vr, _ = central_derivatives(xw - xw[0], sample_time_s=T)
     f = lowpass(fw, sample_time_s=T, cutoff_hz=cutoff_hz)
     ok = np.isfinite(a)
+    raw = np.stack([vr[ok], xr[ok]])
     tw, cols, f = tw[ok], np.stack([a[ok], v[ok], x[ok]]), f[ok]
     i_lo = int(np.searchsorted(tw, lo_s))
     i_hi = max(i_lo + 1, int(np.searchsorted(tw, hi_s)))
-    best = (np.inf, float(tw[i_lo]))
+    best = (np.inf, float(tw[i_lo]), tau_grid_s[0])
 
     def scan(indices: range) -> None:
         nonlocal best
@@ -220,12 +264,79 @@ def detect_impedance_onset(
         costs = np.stack([_onset_costs(tw, cols, f, cand, tau) for tau in tau_grid_s], axis=1)
         k = int(np.argmin(costs.ravel()))
         if costs.ravel()[k] < best[0]:
-            best = (float(costs.ravel()[k]), float(cand[k // len(tau_grid_s)]))
+            best = (float(costs.ravel()[k]), float(cand[k // len(tau_grid_s)]),
+                    tau_grid_s[k % len(tau_grid_s)])  # fmt: skip
 
     scan(range(i_lo, i_hi, max(1, coarse_step)))
     ib = int(np.searchsorted(tw, best[1]))
     scan(range(max(i_lo, ib - coarse_step), min(i_hi, ib + coarse_step + 1)))
-    return best[1]
+    if not exact:
+        return OnsetEstimate(best[1], best[1] - T, best[1] + T)
+    # Then the exact model near the best onset: the filter applied to the products e v, e x,
+    # e rather than e times filtered signals. The fast scan's approximation places the
+    # onset late (the filtered force change grows with v and x after the step).
+    tau = best[2]
+    ib = int(np.searchsorted(tw, best[1]))
+    h = max(coarse_step, round(interval_halfwidth_s / T))
+    idx = np.arange(max(i_lo, ib - h), min(i_hi, ib + h + 1))
+    profile = np.array([_exact_cost(tw, cols, raw, f, float(tw[i]), tau, T, cutoff_hz)[0]
+                      for i in idx])  # fmt: skip
+    j = int(np.argmin(profile))
+    onset, rss_min = float(tw[idx[j]]), float(profile[j])
+    _, r = _exact_cost(tw, cols, raw, f, onset, tau, T, cutoff_hz)
+    sigma2 = float(r @ r) / max(r.size - 7, 1)
+    ell = _correlation_length(r)
+    inside = profile - rss_min <= 3.84 * sigma2 * ell
+    lo_j, hi_j = j, j
+    while lo_j > 0 and inside[lo_j - 1]:
+        lo_j -= 1
+    while hi_j < idx.size - 1 and inside[hi_j + 1]:
+        hi_j += 1
+    low = min(float(tw[idx[lo_j]]), onset - T)
+    high = max(float(tw[idx[hi_j]]), onset + T)
+    return OnsetEstimate(onset, low, high)
+
+
+def _exact_cost(
+    t_s: FloatArray,
+    cols: FloatArray,
+    raw: FloatArray,
+    f: FloatArray,
+    onset_s: float,
+    tau_s: float,
+    T: float,
+    cutoff_hz: float,
+) -> tuple[float, FloatArray]:
+    """Residual sum of squares and residual of the step-and-decay model with the filter
+    applied to each product column (exact for the model, unlike :func:`_onset_cost`)."""
+    a, v, x = cols
+    vr, xr = raw
+    u = t_s - onset_s
+    e = np.where(u >= 0.0, exponential_decay(np.maximum(u, 0.0), tau_s), 0.0)
+    moving = lowpass(np.column_stack([e * vr, e * xr, e]), sample_time_s=T, cutoff_hz=cutoff_hz)
+    P = np.column_stack([a, v, moving[:, 0], x, moving[:, 1], np.ones_like(x), moving[:, 2]])
+    scale = np.linalg.norm(P, axis=0)
+    scale[scale == 0.0] = 1.0
+    theta, *_ = np.linalg.lstsq(P / scale, f, rcond=1e-10)
+    r = f - (P / scale) @ theta
+    return float(r @ r), r
+
+
+def _correlation_length(r: FloatArray, max_lag: int = 200) -> float:
+    """``1 + 2 sum_k rho_k`` of a residual, summed until its autocorrelation first drops
+    below zero (the usual truncation of a noisy estimate)."""
+    r = r - r.mean()
+    n = r.size
+    var = float(r @ r) / n
+    if var <= 0.0:
+        return 1.0
+    total = 1.0
+    for k in range(1, min(max_lag, n - 1)):
+        rho = float(r[:-k] @ r[k:]) / (n * var)
+        if rho <= 0.0:
+            break
+        total += 2.0 * rho
+    return total
 
 
 def movement_onsets(
@@ -236,7 +347,8 @@ def movement_onsets(
     lag_s: float = 0.5,
     cutoff_hz: float = 30.0,
 ) -> FloatArray:
-    """Impedance onset of each movement, searched around its kinematic start.
+    """Impedance onset of each movement, searched around its kinematic start
+    (:func:`movement_onset_estimates` without the intervals).
 
     Args:
         trial: The whole record.
@@ -248,6 +360,22 @@ def movement_onsets(
     Returns:
         Onset per movement [s], shape ``(len(movements),)``.
     """
+    ests = movement_onset_estimates(trial, movements, lead_s=lead_s, lag_s=lag_s,
+                                    cutoff_hz=cutoff_hz, exact=False)  # fmt: skip
+    return np.array([e.onset_s for e in ests], dtype=float)
+
+
+def movement_onset_estimates(
+    trial: Trial,
+    movements: list[Movement],
+    *,
+    lead_s: float = 0.5,
+    lag_s: float = 0.5,
+    cutoff_hz: float = 30.0,
+    exact: bool = True,
+) -> list[OnsetEstimate]:
+    """:func:`movement_onsets` with each onset's 95 % interval (:func:`impedance_onset`;
+    ``exact=False``: the fast scan alone, one-sample intervals)."""
     t = trial.time_s
     out = []
     for mv in movements:
@@ -256,5 +384,5 @@ def movement_onsets(
         t_cross = float(t[mv.moving_start])
         lo = max(float(seg.time_s[0]) + 0.05, t_cross - lead_s)
         hi = min(float(seg.time_s[-1]) - 0.05, t_cross + lag_s)
-        out.append(detect_impedance_onset(seg, search_s=(lo, hi), cutoff_hz=cutoff_hz))
-    return np.array(out, dtype=float)
+        out.append(impedance_onset(seg, search_s=(lo, hi), cutoff_hz=cutoff_hz, exact=exact))
+    return out
