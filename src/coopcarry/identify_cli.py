@@ -12,6 +12,7 @@ after the true onset is printed. Bad input: exit 2 with one line naming file, co
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import TYPE_CHECKING, Any
 
@@ -158,6 +159,10 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ScenarioError("--p0", "P0", f"must be > 0, got {args.p0}")
     if args.cutoff_hz is not None and not args.cutoff_hz > 0.0:
         raise ScenarioError("--cutoff-hz", "cutoff", f"must be > 0, got {args.cutoff_hz}")
+    if args.skew_s is not None and not math.isfinite(args.skew_s):
+        raise ScenarioError("--skew-s", "skew", f"must be a finite time in s, got {args.skew_s}")
+    if (args.skew_s is not None or args.rigid_grip) and args.method != "ensemble":
+        raise ScenarioError(src, "--skew-s/--rigid-grip", "apply to --method ensemble only")
     if args.method == "ensemble" and args.regressor == "paper":
         raise ScenarioError(
             src, "--regressor", "ensemble works on the physical regressor only (no ARX memory)"

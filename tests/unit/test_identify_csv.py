@@ -260,6 +260,10 @@ def test_text_cell_and_bad_options_exit_2(tmp_path):
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
     res = run_cli("identify", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "o.csv"))
     assert res.returncode == 2 and "nope.csv" in res.stderr
+    for extra in (["--skew-s", "nan"], ["--method", "batch", "--rigid-grip"]):
+        res = run_cli("identify", str(src), *extra, "--out", str(tmp_path / "o.csv"))
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert "Traceback" not in res.stderr and not (tmp_path / "o.csv").exists()
 
 
 def test_cli_choices_match_the_pipeline():
