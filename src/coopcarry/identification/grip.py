@@ -67,7 +67,7 @@ class Grip:
 
     @property
     def damping_nspm(self) -> float:
-        """:math:`c_g` [N s/m] (``inf`` if rigid with a time constant, else 0 when rigid)."""
+        """:math:`c_g = \\tau k_g` [N s/m]; 0 for a rigid grip."""
         return 0.0 if self.compliance_m_per_n == 0.0 else self.time_constant_s * self.stiffness_npm
 
     def describe(self) -> str:
