@@ -138,7 +138,10 @@ def test_bad_grid_syntax_is_bad_input(tmp_path):
 def test_an_interrupted_sweep_resumes_with_only_what_is_missing(tmp_path):
     out = tmp_path / "s"
     grid = 'robot.impedance.law=["proposed", "constant", "arbitrary"]'
-    cmd = [sys.executable, "-m", "coopcarry", "sweep", "--grid", grid, "--seeds", "4",
+    # 120 short runs (about 5 s of work): the signal lands while most are still to do, on a
+    # loaded machine too (12 runs finished before the signal once and made the test flaky).
+    n_runs = 3 * 40
+    cmd = [sys.executable, "-m", "coopcarry", "sweep", "--grid", grid, "--seeds", "40",
            "--batch-size", "2", "--logs", "none", "--out", str(out), *SHORT]  # fmt: skip
     env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
 
@@ -154,15 +157,16 @@ def test_an_interrupted_sweep_resumes_with_only_what_is_missing(tmp_path):
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and len(list(out.glob("runs/*/metrics.json"))) < 2:
         time.sleep(0.05)
+    seen = len(list(out.glob("runs/*/metrics.json")))
     os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1 and "sweep interrupted" in err
+    assert proc.returncode == 1 and "sweep interrupted" in err, err[-2000:]
     done = len(list(out.glob("runs/*/metrics.json")))
-    assert 2 <= done <= 10  # at most the batch in flight (2 runs) is lost
+    assert 2 <= seen <= done < n_runs  # nothing finished is lost, and the sweep did stop
     res = run_cli(*cmd[3:])
     assert res.returncode == 0, res.stderr
-    assert f"12/12 runs complete ({done} from an earlier sweep)" in res.stdout
-    assert res.stderr.count("] complete ") == 12 - done
+    assert f"{n_runs}/{n_runs} runs complete ({done} from an earlier sweep)" in res.stdout
+    assert res.stderr.count("] complete ") == n_runs - done
 
 
 def test_process_and_dask_on_loopback_give_the_same_summary_as_batch(swept, tmp_path):
