@@ -102,6 +102,20 @@ def test_ensemble_acceptance_on_18_perturbed_runs(perturbed_runs, ensemble):
     assert rms[2] < 0.20 * k_peak, rms[2] / k_peak
 
 
+def test_estimated_grip_and_skew_are_the_scenes(ensemble):
+    """The grip found from the data is the scenario's spring-damper between handle and hand,
+    and the force channel has no skew (observed_trial aligns it). Measured: 22.5 kN/m, 3.4 ms,
+    skew 0 against 20 kN/m, 3 ms; a search only at the first fit's onsets and origins (fitted
+    without a grip) gave 26.3 kN/m, 1.2 ms and a false one-sample skew."""
+    scene = load(SCENARIOS / "exp1_follower_perturbed.toml").scenario.scene
+    k_true = scene.grip_stiffness_npm
+    tau_true = scene.grip_damping_nspm / k_true
+    grip = ensemble.grip
+    assert ensemble.skew_samples == 0
+    assert 1.0 / grip.compliance_m_per_n == pytest.approx(k_true, rel=0.2)
+    assert grip.time_constant_s == pytest.approx(tau_true, rel=0.3)
+
+
 def test_fitted_origins_recover_the_logged_origin(perturbed_runs, ensemble):
     """The fitted stiffness origins recover the logged origin (TRUTH_X0) of each movement."""
     err = []
@@ -162,9 +176,8 @@ def test_cli_on_run_folders_prints_truth_error(run_folders, tmp_path):
 def test_proposed_model_fit_recovers_the_arm_schedule(ensemble):
     """Parametric fit of the proposed model on the 18 perturbed runs vs subject s2's truth.
 
-    Measured on these seeds: m +9 %, c0 +6 %, c_inf +11 %, k0 +21 %, k_inf +5 %, tau -10 %;
-    the bias comes from the ensemble's 6 Hz filter (see pipeline.fit_proposed).
-    """
+    Measured on these seeds: m +8 %, c0 -3 %, c_inf +4 %, k0 -1 %, k_inf -1 %, tau 0 % (with
+    the fixed 6 Hz cutoff of earlier versions: k0 +21 %, tau -10 %)."""
     from coopcarry.identification.pipeline import fit_proposed
     from coopcarry.subjects import BUNDLED
 
@@ -173,8 +186,8 @@ def test_proposed_model_fit_recovers_the_arm_schedule(ensemble):
     truth = {
         "mass_kg": (s.hand_mass_kg + 0.05, 0.15),  # hand + palm
         "damping0_nspm": (s.follower_c0_nspm, 0.15),
-        "damping_inf_nspm": (s.follower_c_inf_nspm, 0.25),
-        "stiffness0_npm": (s.follower_k0_npm, 0.30),
+        "damping_inf_nspm": (s.follower_c_inf_nspm, 0.15),
+        "stiffness0_npm": (s.follower_k0_npm, 0.15),
         "stiffness_inf_npm": (s.follower_k_inf_npm, 0.15),
         "tau_s": (s.follower_tau_s, 0.20),
     }

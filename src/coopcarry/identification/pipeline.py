@@ -72,6 +72,10 @@ GRIP_PROBE_CUTOFF_HZ = 64.0
 #: Lowest cutoff of the impedance-onset detector [Hz]; it runs again at the chosen cutoff.
 DETECTOR_CUTOFF_HZ = 30.0
 INITIAL_DETECTOR_CUTOFF_HZ = 30.0
+#: Searches of grip and skew again at the onsets and stiffness origins of the previous fit
+#: (stopping early when the model does not change).
+GRIP_REFINEMENTS = 1
+
 #: Largest force-channel skew searched, either way [samples].
 MAX_SKEW_SAMPLES = 3
 
@@ -263,7 +267,9 @@ def identify_ensemble(
     better kept (:func:`~.grip.estimate_grip`); (3) positions corrected, the cutoff chosen by
     cross-validation (:func:`~.bandwidth.choose_cutoff`); (4) onsets detected again on the
     corrected positions at the chosen cutoff (at least 30 Hz) with 95 % intervals, re-aligned
-    against the ensemble profile (:func:`refine_onsets`), and the final fit.
+    against the ensemble profile (:func:`refine_onsets`), and a fit; (5) when the grip or skew
+    was searched, searched again at that fit's onsets and stiffness origins and, if the model
+    changed, steps (3)-(4) again (:data:`GRIP_REFINEMENTS`).
 
     Args:
         records: Records with a common sample time.
@@ -324,12 +330,28 @@ def identify_ensemble(
     else:
         assert grip is not None and skew_samples is not None
         model = (grip, int(skew_samples))
-    state = _fit_pass(
-        trials, moves_all, ons, grip=model[0], skew_samples=model[1], cutoff_hz=cutoff_hz,
-        detect=onset_s is None, horizon_s=horizon, window=window,
-        origin_window_s=origin_window_s, refine_iterations=refine_iterations,
-        refine_max_shift_s=refine_max_shift_s,
-    )  # fmt: skip
+
+    def fit_at(model: tuple[Grip, int], start_s: FloatArray) -> _Pass:
+        return _fit_pass(
+            trials, moves_all, start_s, grip=model[0], skew_samples=model[1],
+            cutoff_hz=cutoff_hz, detect=onset_s is None, horizon_s=horizon, window=window,
+            origin_window_s=origin_window_s, refine_iterations=refine_iterations,
+            refine_max_shift_s=refine_max_shift_s,
+        )  # fmt: skip
+
+    state = fit_at(model, ons)
+    for _ in range(GRIP_REFINEMENTS if search else 0):
+        # Search again at this fit's onsets and stiffness origins: the first search aligned the
+        # movements at onsets found without a grip and fitted origins without one, which
+        # biases it (18 testbed runs: 26 kN/m, 1.2 ms and a false one-sample skew at the first
+        # search; 22.5 kN/m, 3.4 ms and no skew at the second; scene grip 20 kN/m, 3 ms).
+        grip_est = _search_channel_model(trials, state.onsets_s, skews, grip, origin_window_s,
+                                         origins_m=state.fit.origins_m)  # fmt: skip
+        new_model = (grip if grip is not None else grip_est.grip, grip_est.skew_samples)
+        if new_model == model:
+            break
+        model = new_model
+        state = fit_at(model, state.onsets_s)
     return EnsembleEstimates(
         state.fit, state.onsets_s, np.array(owner, dtype=np.int64), state.aligned,
         state.cutoff_hz, model[0], state.cutoff_choice, grip_est, state.detected_onsets_s,
@@ -371,15 +393,18 @@ def _search_channel_model(
     skews: Sequence[int],
     grip: Grip | None,
     origin_window_s: tuple[float, float],
+    origins_m: FloatArray | None = None,
 ) -> GripEstimate:
-    """Grip and skew of least residual at the probe cutoff, the origins from a fit without a
-    grip (a given grip: the skew alone)."""
+    """Grip and skew of least residual at the probe cutoff (a given grip: the skew alone), at
+    the stiffness origins ``origins_m``; ``None`` fits them without a grip."""
     probe = min(GRIP_PROBE_CUTOFF_HZ, float(candidate_cutoffs(trials[0].sample_time_s)[-1]))
     if grip is not None:
         trials = [arm_trial(tr, grip) for tr in trials]
-    al0 = align_trials(trials, onsets_s=onsets_s, cutoff_hz=probe, horizon_s=origin_window_s[1])
-    origins0 = ensemble_with_origins(al0, fit_window_s=origin_window_s).origins_m
-    return estimate_grip(trials, onsets_s, cutoff_hz=probe, origins_m=origins0, skews=skews,
+    if origins_m is None:
+        al0 = align_trials(trials, onsets_s=onsets_s, cutoff_hz=probe,
+                           horizon_s=origin_window_s[1])  # fmt: skip
+        origins_m = ensemble_with_origins(al0, fit_window_s=origin_window_s).origins_m
+    return estimate_grip(trials, onsets_s, cutoff_hz=probe, origins_m=origins_m, skews=skews,
                          time_constants_s=TIME_CONSTANTS_S if grip is None else ())  # fmt: skip
 
 
