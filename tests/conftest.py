@@ -8,6 +8,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# Property tests (tests/unit/test_properties.py): the same generated inputs on every run, no
+# example database on disk, no per-example deadline (a shared CI machine is noisy).
+settings.register_profile("coopcarry", derandomize=True, database=None, deadline=None)
+settings.load_profile("coopcarry")
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"

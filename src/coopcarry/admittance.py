@@ -19,8 +19,44 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
 DampingStiffness = Callable[[float, float, float, float], tuple[float, float]]
 """``(t_s, x_m, v_mps, f_n) -> (c [N s/m], k [N/m])``: a law's ``damping_stiffness``."""
+
+
+def rk4_amplification(
+    mass_kg: float, damping_nspm: ArrayLike, stiffness_npm: ArrayLike, dt_s: float
+) -> NDArray[np.float64]:
+    """Largest growth factor per period of the RK4 admittance, unforced, at fixed ``c``, ``k``.
+
+    For ``m x'' + c x' + k x = 0`` the modes are ``e^{lambda t}`` with ``m lambda^2 + c lambda
+    + k = 0`` (``m = 0``: ``lambda = -k/c``); one RK4 period multiplies a mode by
+    ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24`` with ``z = lambda dt``. The integration is stable
+    where ``|R| <= 1`` for every mode: on the real axis ``dt c/m`` up to about 2.785 (heavy
+    damping), on the imaginary axis ``dt sqrt(k/m)`` up to about 2.828 (no damping).
+
+    Args:
+        mass_kg: Virtual mass ``m`` [kg], >= 0.
+        damping_nspm: Damping ``c`` [N s/m] (array: one value per case); > 0 when ``m = 0``.
+        stiffness_npm: Stiffness ``k`` [N/m], broadcast with ``damping_nspm``.
+        dt_s: Control period [s].
+
+    Returns:
+        ``max |R(lambda dt)|`` over the modes, per case [-]; above 1 the admittance diverges.
+    """
+    c, k = np.broadcast_arrays(np.asarray(damping_nspm, float), np.asarray(stiffness_npm, float))
+    # A tiny mass or damping overflows to inf (or nan): unstable either way, not a warning.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        if mass_kg > 0.0:
+            disc = np.sqrt((c * c - 4.0 * mass_kg * k).astype(complex))
+            lam = np.stack([(-c + disc) / (2.0 * mass_kg), (-c - disc) / (2.0 * mass_kg)])
+        else:
+            lam = (-k / c)[None].astype(complex)
+        z = lam * dt_s
+        r = np.abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))
+    return np.asarray(np.max(np.where(np.isnan(r), np.inf, r), axis=0), dtype=float)
 
 
 class Admittance:

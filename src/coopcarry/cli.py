@@ -54,13 +54,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
     info = r.info
     print(
         f"{info.name} (seed {info.seed}, law {info.law}, {info.leader} leads): "
-        f"velocity_error_fitted_mean={s['velocity_error_fitted_mean']:.4f} "
-        f"velocity_rmse_vs_plan_mps={s['velocity_rmse_vs_plan_mps']:.5f} "
+        f"velocity_error_fitted_mean={_number(s['velocity_error_fitted_mean'], 4)} "
+        f"velocity_rmse_vs_plan_mps={_number(s['velocity_rmse_vs_plan_mps'], 5)} "
         f"in {r.wall_time_s:.2f} s wall "
         f"({r.sim_wall_time_s:.2f} s simulating)"
     )
     print(f"wrote {rrd}, {r.out_dir / 'metrics.json'}, {r.out_dir / 'scenario.toml'}")
     return EXIT_OK
+
+
+def _number(value: float | None, digits: int) -> str:
+    """A metric for a one-line summary; ``None`` (no movement fitted, nothing measured) as
+    ``n/a``."""
+    return "n/a" if value is None else f"{value:.{digits}f}"
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -106,7 +106,9 @@ def read_baseline(path: Path) -> dict[str, Any]:
         )
     if not isinstance(doc, dict) or doc.get("schema") != BASELINE_SCHEMA:
         raise InputFileError(str(path), f"not a coopcarry baseline (schema {BASELINE_SCHEMA!r})")
-    for key, spec in doc.get("metrics", {}).items():
+    if not isinstance(doc.get("metrics"), dict):
+        raise InputFileError(str(path), "metrics: needs a table of the gated metrics")
+    for key, spec in doc["metrics"].items():
         if not isinstance(spec, dict) or not {"value", "rel_tol", "abs_tol"} <= set(spec):
             raise InputFileError(str(path), f"metrics.{key}: needs value, rel_tol and abs_tol")
     return doc

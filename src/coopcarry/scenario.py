@@ -786,6 +786,66 @@ def _check_cross_fields(src: str, sc: Scenario) -> None:
             raise ScenarioError(
                 src, f"robot.impedance.{imp.law}", "damping must stay > 0 when virtual_mass_kg = 0"
             )
+    if sc.robot.present and plan.leader == "human" and sc.human.partner.model == "none":
+        _check_admittance_stable(src, sc)
+
+
+#: Largest RK4 growth factor per period accepted (1: marginal, a free mass with k = 0).
+_RK4_MAX_GROWTH = 1.0 + 1e-9
+
+
+def _check_admittance_stable(src: str, sc: Scenario) -> None:
+    """The follower's RK4 admittance must not diverge at the control period with any impedance
+    the rest state or the selected law gives (:func:`~coopcarry.admittance.rk4_amplification`):
+    a law sampled over the run's duration and a range of positions, velocities and forces."""
+    import numpy as np
+
+    from .admittance import rk4_amplification
+
+    imp = sc.robot.impedance
+    m, dt = imp.virtual_mass_kg, sc.robot.control_period_s
+    where = "lower the damping or stiffness, or raise robot.impedance.virtual_mass_kg"
+
+    def fail(key: str, c: float, k: float, growth: float, at: str = "") -> None:
+        raise ScenarioError(
+            src, key,
+            f"the admittance (RK4 at {dt:g} s, virtual mass {m:g} kg) diverges with damping "
+            f"{c:.4g} N s/m and stiffness {k:.4g} N/m{at} (growth {growth:.3g} per period; "
+            f"stable needs dt c/m < 2.785 and dt sqrt(k/m) < 2.828): {where}",
+        )  # fmt: skip
+
+    rest = imp.rest
+    g = float(rk4_amplification(m, rest.damping_nspm, rest.stiffness_npm, dt))
+    if not g <= _RK4_MAX_GROWTH:
+        fail("robot.impedance.rest", rest.damping_nspm, rest.stiffness_npm, g)
+    law = law_entry(imp.law).build(imp.selected)
+    # Arrays of shape (N,), as a law is called with them (docs/api.md): times since onset over
+    # the run, positions, velocities and forces around a carry's.
+    t, x, v, f = (a.ravel() for a in np.meshgrid(
+        np.linspace(0.0, sc.duration_s, 601), [-0.1, 0.0, 0.1],
+        [-1.0, -0.1, -0.01, 0.0, 0.01, 0.1, 1.0], [-50.0, -5.0, 0.0, 5.0, 50.0], indexing="ij",
+    ))  # fmt: skip
+    try:
+        c, k = law.damping_stiffness(t, x, v, f)
+        c, k = np.broadcast_arrays(np.asarray(c, float), np.asarray(k, float), t)[:2]
+    except Exception:  # a plug-in law of scalars only: the loop's divergence guard remains
+        return
+    # Most laws give few distinct pairs (a schedule in time only): evaluate each pair once.
+    pairs, back = np.unique((c + 1j * k).ravel(), return_inverse=True)
+    growth = rk4_amplification(m, pairs.real, pairs.imag, dt)[back].reshape(c.shape)
+    if m == 0.0 and not (c > 0.0).all():
+        # As evaluated, not only as given: c0 = 2e-16 with c_inf = 3 gives 3 + (c0 - 3) = 0.
+        i = int(np.argmin(np.nan_to_num(c, nan=-np.inf)))
+        raise ScenarioError(
+            src, f"robot.impedance.{imp.law}",
+            f"damping must stay > 0 when virtual_mass_kg = 0 (it is {float(c[i]):.4g} N s/m at "
+            f"t = {float(t[i]):.3g} s after onset)",
+        )  # fmt: skip
+    bad = ~(growth <= _RK4_MAX_GROWTH)
+    if bad.any():
+        i = int(np.argmax(np.where(bad, growth, 0.0)))
+        fail(f"robot.impedance.{imp.law}", float(c[i]), float(k[i]), float(growth[i]),
+             f" at t = {float(t[i]):.3g} s after onset")  # fmt: skip
 
 
 # ---------------------------------------------------------------------------------------------

@@ -37,3 +37,15 @@ def test_check_names_the_versions_that_differ_in_words(tmp_path):
     assert res.returncode == 0
     assert f"versions differ from the baseline's: mujoco 4.0.0 -> {real}" in res.stderr
     assert "{" not in res.stderr  # not a Python dict
+
+
+def test_a_run_with_no_movement_to_fit_prints_n_a_instead_of_a_traceback(tmp_path):
+    """A movement of zero amplitude has no minimum-jerk fit: its summary metric is null, and the
+    one-line summary said so with a TypeError traceback after writing a complete run."""
+    out = tmp_path / "r"
+    res = run_cli("run", "exp2_proposed", "--set", "plan.movements=[{to_m=0.0, duration_s=1.0}]",
+                  "--set", "duration_s=4", "--out", str(out))  # fmt: skip
+    assert res.returncode == 0 and "Traceback" not in res.stderr, res.stderr
+    assert "velocity_error_fitted_mean=n/a " in res.stdout
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["summary"]["velocity_error_fitted_mean"] is None

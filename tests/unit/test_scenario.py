@@ -346,3 +346,17 @@ def test_servo_latency_is_whole_control_periods():
     assert validate({"name": "x", "robot": {"servo": {"latency_s": 0.003}}}).robot.servo
     with pytest.raises(ScenarioError, match=r"robot\.servo\.latency_s: must be a whole number"):
         validate({"name": "x", "robot": {"servo": {"latency_s": 0.0025}}})
+
+
+@pytest.mark.parametrize("law", ["{path}", "evil:Law", "evil.Law", "{stem}"])
+def test_a_law_named_by_a_path_or_module_is_not_imported(tmp_path, monkeypatch, law):
+    """Scenario files are data: a law comes from the registry (built-ins, installed entry points,
+    in-process registration), never from a file or module a scenario names."""
+    evil = tmp_path / "evil.py"
+    marker = tmp_path / "imported"
+    evil.write_text(f"open({str(marker)!r}, 'w').write('x')\nclass Law: ...\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    name = law.format(path=evil, stem=evil.stem)
+    with pytest.raises(ScenarioError, match=r"robot\.impedance\.law: .*must be one of"):
+        validate({"name": "x", "robot": {"impedance": {"law": name}}})
+    assert not marker.exists()

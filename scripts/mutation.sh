@@ -1,0 +1,85 @@
+#!/usr/bin/env bash
+# Mutation testing of the pure cores with mutmut 3 (not in CI: hours of CPU for all groups).
+#
+#   scripts/mutation.sh                 # every group
+#   scripts/mutation.sh gate admittance # some groups
+#   JOBS=2 scripts/mutation.sh gate     # parallel mutants (default 1: leaves a core free)
+#
+# Each group mutates some modules and runs only the tests written for them (unit tests, the
+# property tests, and integration tests that exercise the module directly). The golden-baseline
+# regression tests (tests/regression) never run here: a kill must come from a test that checks
+# the behaviour, not from a baseline whose remedy (--write-baseline) would approve the mutant.
+#
+# Each group works in its own copy of the checkout, .mutation/GROUP/ (git-ignored), where mutmut
+# keeps its results: stop at any time and run again to go on; a group whose source or tests
+# changed since is re-tested where mutmut sees the change. Results: .mutation/GROUP/results.txt
+# (every mutant not killed, with its status) and the summary printed at the end
+# (scripts/mutation_report.py), which docs/testing.md reports.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+root=$(pwd)
+jobs=${JOBS:-1}
+
+# group | modules (globs under src/) | tests
+read -r -d '' GROUPS_TABLE <<'EOF' || true
+trajectory|src/coopcarry/trajectory.py|tests/unit/test_trajectory.py tests/unit/test_metrics.py
+impedance|src/coopcarry/impedance.py src/coopcarry/comparison_laws.py|tests/unit/test_impedance.py tests/unit/test_comparison_laws.py tests/unit/test_controller.py tests/unit/test_properties.py
+admittance|src/coopcarry/admittance.py src/coopcarry/controller.py|tests/unit/test_admittance.py tests/unit/test_controller.py tests/unit/test_properties.py tests/integration/test_loop.py
+human|src/coopcarry/human.py|tests/unit/test_human.py tests/integration/test_humans.py
+metrics|src/coopcarry/metrics.py src/coopcarry/minjerk_fit.py src/coopcarry/smoothness.py|tests/unit/test_metrics.py tests/unit/test_movement_measures.py
+scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_properties.py
+gate|src/coopcarry/gate.py|tests/unit/test_gate.py
+identification|src/coopcarry/identification/*.py|tests/unit/test_identification_regressor.py tests/unit/test_identification_recursive.py tests/unit/test_identification_ensemble.py tests/unit/test_identification_grip.py tests/unit/test_identify_csv.py tests/unit/test_identification_battery.py tests/unit/test_identification_artefact.py
+EOF
+
+want=("$@")
+selected=()
+while IFS='|' read -r name modules tests; do
+  [ -z "$name" ] && continue
+  if [ ${#want[@]} -eq 0 ] || printf '%s\n' "${want[@]}" | grep -qx "$name"; then
+    selected+=("$name|$modules|$tests")
+  fi
+done <<< "$GROUPS_TABLE"
+if [ ${#selected[@]} -eq 0 ]; then
+  echo "mutation.sh: no such group: ${want[*]} (groups: $(cut -d'|' -f1 <<< "$GROUPS_TABLE" | tr '\n' ' '))" >&2
+  exit 2
+fi
+
+for entry in "${selected[@]}"; do
+  IFS='|' read -r name modules tests <<< "$entry"
+  work="$root/.mutation/$name"
+  mkdir -p "$work"
+  # The checkout as committed or edited now, without mutmut's own state (kept between runs).
+  find "$work" -mindepth 1 -maxdepth 1 ! -name mutants ! -name tests.sha -exec rm -rf {} +
+  tar -C "$root" --exclude ./.git --exclude ./.mutation --exclude ./mutants \
+    --exclude '__pycache__' --exclude ./.venv --exclude ./venv -cf - . | tar -C "$work" -xf -
+  python - "$work/pyproject.toml" "$modules" "$tests" <<'PY'
+import sys, tomllib
+path, modules, tests = sys.argv[1], sys.argv[2].split(), sys.argv[3].split()
+text = open(path).read()
+assert "[tool.mutmut]" not in text
+q = lambda xs: "[" + ", ".join(f'"{x}"' for x in xs) + "]"
+text += f"""
+[tool.mutmut]
+source_paths = ["src/"]
+only_mutate = {q(modules)}
+also_copy = ["models/", "scenarios/"]
+pytest_add_cli_args_test_selection = {q(tests)}
+pytest_add_cli_args = ["-p", "no:cacheprovider", "-q"]
+"""
+tomllib.loads(text)
+open(path, "w").write(text)
+PY
+  # mutmut re-tests a mutant when its function changed, not when the tests did: a change to
+  # the group's tests (or the test helpers) starts the group afresh.
+  stamp=$(cd "$root" && cat $tests tests/conftest.py tests/__init__.py | sha256sum | cut -c1-16)
+  if [ "$(cat "$work/tests.sha" 2>/dev/null)" != "$stamp" ]; then
+    rm -rf "$work/mutants"
+    echo "$stamp" > "$work/tests.sha"
+  fi
+  echo "== mutation group $name: $modules" >&2
+  (cd "$work" && mutmut run --max-children "$jobs" > run.log 2>&1) || {
+    echo "mutation.sh: mutmut failed for $name (see $work/run.log)" >&2; tail -20 "$work/run.log" >&2; exit 1; }
+  (cd "$work" && mutmut results --all true > results-all.txt 2>&1 && mutmut results > results.txt 2>&1)
+done
+python scripts/mutation_report.py
