@@ -19,12 +19,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$(pwd)
 jobs=${JOBS:-1}
+# A tenth of the property tests' examples per mutant (tests/unit/test_properties.py).
+export COOPCARRY_PROPERTY_SCALE=${COOPCARRY_PROPERTY_SCALE:-0.1}
 
 # group | modules (globs under src/) | tests
 read -r -d '' GROUPS_TABLE <<'EOF' || true
 trajectory|src/coopcarry/trajectory.py|tests/unit/test_trajectory.py tests/unit/test_metrics.py
 impedance|src/coopcarry/impedance.py src/coopcarry/comparison_laws.py|tests/unit/test_impedance.py tests/unit/test_comparison_laws.py tests/unit/test_controller.py tests/unit/test_properties.py
-admittance|src/coopcarry/admittance.py src/coopcarry/controller.py|tests/unit/test_admittance.py tests/unit/test_controller.py tests/unit/test_properties.py tests/integration/test_loop.py
+admittance|src/coopcarry/admittance.py src/coopcarry/controller.py|tests/unit/test_admittance.py tests/unit/test_controller.py tests/unit/test_properties.py
 human|src/coopcarry/human.py|tests/unit/test_human.py tests/integration/test_humans.py
 metrics|src/coopcarry/metrics.py src/coopcarry/minjerk_fit.py src/coopcarry/smoothness.py|tests/unit/test_metrics.py tests/unit/test_movement_measures.py
 scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_properties.py
@@ -73,12 +75,20 @@ PY
   # mutmut re-tests a mutant when its function changed, not when the tests did: a change to
   # the group's tests (or the test helpers) starts the group afresh.
   stamp=$(cd "$root" && cat $tests tests/conftest.py tests/__init__.py | sha256sum | cut -c1-16)
-  if [ "$(cat "$work/tests.sha" 2>/dev/null)" != "$stamp" ]; then
+  # So does a run stopped while mutmut was writing its copy (no mutants/.generated: the copy
+  # may be half-written; the results of the mutants tested survive a stop after that).
+  if [ "$(cat "$work/tests.sha" 2>/dev/null)" != "$stamp" ] || [ ! -e "$work/mutants/.generated" ]; then
     rm -rf "$work/mutants"
     echo "$stamp" > "$work/tests.sha"
   fi
   echo "== mutation group $name: $modules" >&2
-  (cd "$work" && mutmut run --max-children "$jobs" > run.log 2>&1) || {
+  (cd "$work" || exit 1
+   mutmut run --max-children "$jobs" > run.log 2>&1 &
+   pid=$!
+   # mutmut has written its copy once it starts the stats run.
+   while kill -0 "$pid" 2>/dev/null && ! grep -q "Running stats" run.log 2>/dev/null; do sleep 1; done
+   if grep -q "Running stats" run.log; then touch mutants/.generated; fi
+   wait "$pid") || {
     echo "mutation.sh: mutmut failed for $name (see $work/run.log)" >&2; tail -20 "$work/run.log" >&2; exit 1; }
   (cd "$work" && mutmut results --all true > results-all.txt 2>&1 && mutmut results > results.txt 2>&1)
 done

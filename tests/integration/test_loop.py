@@ -198,7 +198,10 @@ def test_an_interrupted_run_keeps_every_tick_up_to_the_stop(tmp_path, sig, kerne
     t0 = time.monotonic()
     proc.send_signal(getattr(signal, sig))
     _, stderr = proc.communicate(timeout=60)
-    assert time.monotonic() - t0 < 1.0
+    # The loop checks for the signal every tick and then flushes the log: well under a second
+    # on an idle machine (about 0.3 s here). The bound leaves room for a loaded CI machine
+    # (1.2 s seen with two other jobs running) and still fails a run that simulates on.
+    assert time.monotonic() - t0 < 5.0
     assert proc.returncode == 1 and "run interrupted" in stderr and f"({sig})" in stderr
     assert not (out / "metrics.json").exists()
     log = read_run(out / "run.rrd")  # the footer is there: the file is whole

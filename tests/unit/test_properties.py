@@ -11,6 +11,7 @@ import contextlib
 import io
 import json
 import math
+import os
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -29,6 +30,15 @@ from coopcarry.rrd import read_run
 from coopcarry.scenario import load, to_toml, validate
 
 from ..conftest import SCENARIOS
+
+#: Fewer examples under mutation testing (scripts/mutation.sh sets 0.1): each mutant reruns
+#: these tests. CI and a plain pytest run use the full counts.
+SCALE = float(os.environ.get("COOPCARRY_PROPERTY_SCALE", "1"))
+
+
+def _n(examples: int) -> int:
+    return max(5, round(examples * SCALE))
+
 
 DEFAULT = tomllib.loads(to_toml(load(SCENARIOS / "exp2_proposed.toml").scenario))
 _DELETE = object()
@@ -72,7 +82,7 @@ def _mutated(path: tuple[Any, ...], value: Any) -> dict[str, Any]:
     return data
 
 
-@settings(max_examples=400)
+@settings(max_examples=_n(400))
 @given(path=st.sampled_from(LEAVES), value=VALUES)
 def test_a_mutated_leaf_validates_or_names_its_key_in_one_line(path, value):
     data = _mutated(path, value)
@@ -94,7 +104,7 @@ TEXT_VALUES = st.one_of(
 )
 
 
-@settings(max_examples=150, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=_n(150), suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(line=st.integers(min_value=0, max_value=10**6), value=TEXT_VALUES)
 def test_validate_on_an_edited_file_exits_0_or_2_with_one_line(tmp_path, line, value):
     text = to_toml(load(SCENARIOS / "exp2_proposed.toml").scenario).splitlines()
@@ -153,7 +163,7 @@ def _set(data: dict[str, Any], path: tuple[str, ...], value: float) -> None:
     node[path[-1]] = value
 
 
-@settings(max_examples=12, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=_n(12), suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(edits=st.lists(_run_edit(), min_size=1, max_size=3))
 def test_run_exits_0_only_with_a_complete_run_folder(tmp_path_factory, edits):
     import tomli_w
@@ -204,7 +214,7 @@ def _force_sequence() -> st.SearchStrategy[np.ndarray]:
     )
 
 
-@settings(max_examples=300)
+@settings(max_examples=_n(300))
 @given(
     law_name=st.sampled_from(["constant", "proposed"]),
     data=st.data(),
@@ -284,7 +294,7 @@ HEADERS = ["time_s,position_m,force_n", "t,x,f", "time_s,position_m", "force_n,t
            ""]  # fmt: skip
 
 
-@settings(max_examples=60, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=_n(60), suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     n=st.integers(min_value=0, max_value=400),
     delimiter=st.sampled_from([",", ";", "\t", " ", "|"]),
