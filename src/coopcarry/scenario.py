@@ -26,7 +26,7 @@ import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, NoReturn
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
@@ -806,7 +806,7 @@ def _check_admittance_stable(src: str, sc: Scenario) -> None:
     m, dt = imp.virtual_mass_kg, sc.robot.control_period_s
     where = "lower the damping or stiffness, or raise robot.impedance.virtual_mass_kg"
 
-    def fail(key: str, c: float, k: float, growth: float, at: str = "") -> None:
+    def fail(key: str, c: float, k: float, growth: float, at: str = "") -> NoReturn:
         raise ScenarioError(
             src, key,
             f"the admittance (RK4 at {dt:g} s, virtual mass {m:g} kg) diverges with damping "
