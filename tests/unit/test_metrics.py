@@ -255,3 +255,56 @@ def test_each_trial_of_a_repeated_plan_is_summarised_as_that_trial_alone():
     assert errs[0] == pytest.approx(0.0, abs=1e-12) and errs[2] == pytest.approx(0.0, abs=1e-12)
     assert errs[1] > 0.01
     assert "trials" not in _metrics(*one.evaluate(t)[:2], one, t)
+
+
+def test_the_fitted_error_is_the_velocity_error_over_the_fit_divided_by_its_peak_speed():
+    """Position exactly minimum jerk (so the fit is the plan) and the velocity channel off by a
+    known constant during the movements: velocity_error_fitted = delta / (1.875 A / D) for each
+    movement, the paper's normalised shape error, here with two different amplitudes."""
+    plan = _plan()
+    t = np.arange(0, 6.0, DT)
+    x, v, _ = plan.evaluate(t)
+    delta = 0.01
+    moving = np.zeros_like(t, dtype=bool)
+    for mv in plan.movements:
+        moving |= (t >= mv.start_time_s - 0.01) & (t <= mv.end_time_s + 0.01)
+    m = _metrics(x, np.where(moving, v + delta, v), plan, t)
+    errors = []
+    for mv, got in zip(plan.movements, m["movements"], strict=True):
+        peak = 1.875 * abs(mv.amplitude_m) / mv.duration_s
+        fit = got["fit"]
+        assert 1.875 * abs(fit["amplitude_m"]) / fit["duration_s"] == pytest.approx(peak, rel=1e-6)
+        assert got["velocity_error_fitted"] == pytest.approx(delta / peak, rel=1e-3)
+        errors.append(got["velocity_error_fitted"])
+    assert m["summary"]["velocity_error_fitted_mean"] == pytest.approx(np.mean(errors), rel=1e-12)
+    assert errors[0] != pytest.approx(errors[1], rel=0.1)  # 0.15 m in 1 s vs 0.15 m in 0.8 s
+
+
+def test_each_movement_entry_has_the_contracts_keys_and_plan_values():
+    plan = _plan()
+    t = np.arange(0, 6.0, DT)
+    x, v, _ = plan.evaluate(t)
+    m = _metrics(x, v, plan, t)
+    for j, (mv, (lo, hi), got) in enumerate(
+        zip(plan.movements, movement_windows(plan), m["movements"], strict=True)
+    ):
+        assert got["index"] == j and got["planned_start_s"] == mv.start_time_s
+        assert got["planned_amplitude_m"] == mv.amplitude_m and got["window_s"] == [lo, hi]
+        for key in (
+            "sparc",
+            "internal_force_rms_n",
+            "internal_force_peak_n",
+            "load_share_human",
+            "human_work_j",
+            "peak_human_force_n",
+            "overshoot_m",
+            "peak_speed_mps",
+        ):
+            assert key in got, key  # fmt: skip
+        assert set(got["fit"]) == {"onset_s", "duration_s", "amplitude_m", "start_m",
+                                   "residual_rms_m", "converged"}  # fmt: skip
+        assert got["planned_duration_s"] == mv.duration_s
+        assert got["planned_peak_velocity_mps"] == mv.peak_velocity_mps
+        assert got["fit"]["converged"] is True
+        assert got["fit"]["start_m"] == pytest.approx(mv.start_m, abs=1e-9)
+        assert got["fit"]["residual_rms_m"] < 1e-9
