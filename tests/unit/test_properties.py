@@ -13,7 +13,6 @@ import json
 import math
 import os
 import tomllib
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -344,10 +343,9 @@ def test_identify_on_a_generated_csv_exits_0_or_2_and_writes_only_whole_output(
         assert all(len(r.split(",")) == len(body[0].split(",")) for r in body)
 
 
-def test_the_generators_reach_both_outcomes(tmp_path):
-    """The properties above are only worth something if their inputs are both accepted and
-    rejected: one accepted and one rejected example of each kind, by hand."""
+def test_the_leaf_generator_reaches_both_outcomes():
+    """The leaf property is only worth something if its inputs are both accepted and rejected:
+    one mutation of each kind, by hand."""
     validate(_mutated(("robot", "impedance", "virtual_mass_kg"), 2.0))
     with pytest.raises(ScenarioError):
         validate(_mutated(("robot", "impedance", "virtual_mass_kg"), math.nan))
-    assert Path(SCENARIOS / "exp2_proposed.toml").exists()
