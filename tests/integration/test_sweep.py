@@ -178,7 +178,15 @@ def test_process_and_dask_on_loopback_give_the_same_summary_as_batch(swept, tmp_
                   "--logs", "none", "--out", str(tmp_path / "p"), *SHORT)  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert (tmp_path / "p" / "summary.csv").read_text() == want
-    with distributed.LocalCluster(
+    import dask
+
+    # Generous start-up timeouts: on a loaded shared machine two spawned workers can take more
+    # than the default 30 s to connect (seen once in CI as a failed start and a leaked worker).
+    timeouts = {
+        "distributed.comm.timeouts.connect": "120s",
+        "distributed.comm.timeouts.tcp": "120s",
+    }
+    with dask.config.set(timeouts), distributed.LocalCluster(
         n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
         dashboard_address=None,
     ) as cluster:  # fmt: skip
