@@ -114,6 +114,54 @@ def rebase(adm, events, nev, t, kind):  # type: ignore[no-untyped-def]
     return nev + 1
 
 
+@nb.njit(cache=True, nogil=True)
+def tank_pay(s, k_before, k0, k1, k2, x_m, x_end_m, capacity):  # type: ignore[no-untyped-def]
+    """The tank's stage stiffnesses (coopcarry.safety.EnergyTank.pay); s[15] is its energy."""
+    if abs(x_m) > abs(x_end_m):
+        big, small = x_m, x_end_m
+    else:
+        big, small = x_end_m, x_m
+    x = big if k2 > k_before else small
+    half_x2 = 0.5 * x * x
+    cost = (k2 - k_before) * half_x2
+    if cost <= s[15]:
+        e = s[15] - cost
+        s[15] = e if e < capacity else capacity
+        return k0, k1, k2
+    cap = k_before + s[15] / half_x2
+    s[15] = 0.0
+    return min(k0, cap), min(k1, cap), min(k2, cap)
+
+
+@nb.njit(cache=True, nogil=True)
+def envelope(adm, saf):  # type: ignore[no-untyped-def]
+    """Velocity limit and soft walls (coopcarry.controller.FollowerController._envelope)."""
+    v, v_max, two_a = adm[1], saf[2], saf[6]
+    if v > v_max or v < -v_max:
+        v = v_max if v > 0.0 else -v_max
+        adm[1] = v
+        adm[2] = 0.0
+    p = adm[3] + adm[0]
+    if v > 0.0:
+        d = saf[1] - p
+        if v * v > two_a * d:
+            adm[1] = np.sqrt(two_a * d) if d > 0.0 else 0.0
+            adm[2] = 0.0
+    elif v < 0.0:
+        d = p - saf[0]
+        if v * v > two_a * d:
+            adm[1] = -np.sqrt(two_a * d) if d > 0.0 else 0.0
+            adm[2] = 0.0
+    if p > saf[1]:
+        adm[0] = saf[1] - adm[3]
+        if adm[1] > 0.0:
+            adm[1], adm[2] = 0.0, 0.0
+    elif p < saf[0]:
+        adm[0] = saf[0] - adm[3]
+        if adm[1] < 0.0:
+            adm[1], adm[2] = 0.0, 0.0
+
+
 # Per-copy scratch of one tick, between the controllers and the step (columns of ``tmp``).
 _XO, _VO, _XH, _VH, _FH, _XC, _VC, _FM, _AC, _C, _K, _ST = range(12)
 # Extra scratch of the robot-leads kernel: the follower's truth columns.
@@ -232,8 +280,8 @@ def partner_force(  # type: ignore[no-untyped-def]
 def human_leads_batch(  # type: ignore[no-untyped-def]
     step_ptr, m_ptr, d_ptr, qpos, qvel, qacc, ctrl, sd, actf, time1, nsub, t_next_min, t_list,
     active, IX, SEN, NOISE_AX, RING, DLY, X_EQ, V_EQ, F_FF, NOISE_M, CTL, LAW_KIND, LAW_P,
-    TAB_N, TAB_T, TAB_C, TAB_K, REST_CK, MOVE_CK, ARM, HUM, MOV, ADM, S, ROWS, RCOLS, EVENTS, DONE,
-    CODE,
+    TAB_N, TAB_T, TAB_C, TAB_K, REST_CK, MOVE_CK, ARM, HUM, MOV, ADM, SAF, S, ROWS, RCOLS, EVENTS,
+    DONE, CODE,
 ):  # fmt: skip
     """Ticks of ``N`` human-leads carries in one model (``N = 1``: a run alone).
 
@@ -243,7 +291,8 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
     f_max alpha``; hum ``anticipate noise_floor noise_cv model(0 none, 1 felt, 2 at planned start)
     k_grip c_grip use_f use_v need_both f_thr v_thr . n_movements``; mov ``(start_s, end_s,
     start_m)`` per planned movement; adm ``x v a origin``; s ``f_meas f_lp a_cmd state onset
-    quiet damping stiffness activation nev ring_pos planned force movement clock_start``; ring
+    quiet damping stiffness activation nev ring_pos planned force movement clock_start
+    tank_energy k_end``; saf ``soft_lo soft_hi v_max f_handle_max tank capacity 2*braking``; ring
     the sensor's delay line of ``dly`` readings.  Each copy runs
     exactly the arithmetic of the Python loop and roles; the copies meet only in ``mj_step``,
     where independent carries do not interact.
@@ -264,6 +313,10 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
             x_obj, x_hand, v_obj, v_hand = qpos[rq], qpos[aq], qvel[rv], qvel[av]
             f_lp, f_h = sensed_force(s[0], s[1], s[2], sen)
             s[1] = f_lp
+            saf = SAF[c]
+            if abs(f_h) > saf[3]:  # protective stop (coopcarry.simulation)
+                CODE[c], DONE[c], active[c] = 4, j, False
+                continue
             # ---- controller (coopcarry.controller.FollowerController.step) ----------------
             state, onset, quiet = s[3], s[4], s[5]
             nev = int(s[9])
@@ -289,7 +342,7 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
             const = MOVE_CK[c] if state == 1.0 else REST_CK[c]
             if const[0] != 0.0:
                 cc, kk = const[1], const[2]
-                integrate(adm, f_h, cc, kk, cc, kk, cc, kk, h, mass)
+                c1, k1, c2, k2 = cc, kk, cc, kk
             else:
                 tl = t - onset
                 lk, lp, nt = LAW_KIND[c], LAW_P[c], TAB_N[c]
@@ -298,7 +351,13 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
                 cc, kk = law_at(lk, lp, tt, tcv, tkv, tl, av_, f_)
                 c1, k1 = law_at(lk, lp, tt, tcv, tkv, tl + 0.5 * h, av_, f_)
                 c2, k2 = law_at(lk, lp, tt, tcv, tkv, tl + h, av_, f_)
-                integrate(adm, f_h, cc, kk, c1, k1, c2, k2, h, mass)
+            if saf[4] != 0.0:  # the energy tank (coopcarry.safety)
+                kk, k1, k2 = tank_pay(s, s[16], kk, k1, k2, adm[0], adm[0] + h * adm[1], saf[5])
+                e = s[15] + cc * adm[1] * adm[1] * h
+                s[15] = e if e < saf[5] else saf[5]
+            s[16] = k2
+            integrate(adm, f_h, cc, kk, c1, k1, c2, k2, h, mass)
+            envelope(adm, saf)
             x_cmd, v_cmd, a_cmd = adm[3] + adm[0], adm[1], adm[2]
             # ---- leader arm (coopcarry.human.LeaderArm.step) --------------------------
             kh, ch_ = arm[0], arm[1]
@@ -344,20 +403,23 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
             S[c, 0] = _delayed(r, RING[c], DLY[c], S[c])
             rc = RCOLS[c, j]
             rc[0], rc[1], rc[2], rc[3] = tc[_AC], tc[_C], tc[_K], tc[_ST]
+            if SAF[c, 4] != 0.0:
+                rc[8] = S[c, 15]
             DONE[c] = j + 1
 
 
 @nb.njit(cache=True, nogil=True)
 def robot_leads_batch(  # type: ignore[no-untyped-def]
     step_ptr, m_ptr, d_ptr, qpos, qvel, qacc, ctrl, sd, actf, time1, nsub, t_next_min, t_list,
-    active, IX, SEN, NOISE_AX, RING, DLY, X_SET, V_SET, A_SET, NOISE_M, FOL, SCHED, FS, S, ROWS,
-    RCOLS, EVENTS, DONE, CODE,
+    active, IX, SEN, NOISE_AX, RING, DLY, X_SET, V_SET, A_SET, NOISE_M, FOL, SCHED, FS, SAF, S,
+    ROWS, RCOLS, EVENTS, DONE, CODE,
 ):  # fmt: skip
     """Ticks of ``N`` robot-leads carries in one model (``N = 1``: a run alone).
 
     Per copy: fol ``v_on end_ticks origin_alpha felt_alpha delay f_max rest_c rest_k servo_c
     servo_k noise_floor noise_cv``; sched ``c0 c_inf k0 k_inf tau``; fs ``v1 v2 state x_start
-    t_mark quiet``; s ``f_meas f_lp a_cmd . . . . . . nev ring_pos . force``; the rest as
+    t_mark quiet``; saf as :func:`human_leads_batch` (only its handle force limit); s
+    ``f_meas f_lp a_cmd . . . . . . nev ring_pos . force``; the rest as
     :func:`human_leads_batch`.
     """
     N = IX.shape[0]
@@ -377,6 +439,9 @@ def robot_leads_batch(  # type: ignore[no-untyped-def]
             x_obj, x_hand, v_obj, v_hand = qpos[rq], qpos[aq], qvel[rv], qvel[av]
             f_lp, f_h = sensed_force(s[0], s[1], s[2], sen)
             s[1] = f_lp
+            if abs(f_h) > SAF[c, 3]:  # protective stop (coopcarry.simulation)
+                CODE[c], DONE[c], active[c] = 4, j, False
+                continue
             nev = int(s[9])
             v_on, felt_alpha = fol[0], fol[3]
             # ---- follower arm (coopcarry.human.FollowerArm.step) -----------------------

@@ -19,6 +19,7 @@ human models, faults and batched runs plug in here.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass
 from typing import Any
@@ -26,7 +27,9 @@ from typing import Any
 import numpy as np
 
 from .errors import InputFileError, ScenarioError
+from .faults import Fault
 from .impedance import ConstantLaw, law_entry, registered_laws
+from .safety import SafetyEnvelope
 from .scenario import LoadedScenario, Scenario, to_toml, validate
 from .subjects import Subject, make_subject
 from .trajectory import MovementPlan
@@ -219,6 +222,13 @@ class RunParts:
     object_mass_schedule: tuple[tuple[int, float], ...] = ()
     #: ``(time_s, kind, position_m)`` events of the protocol (trial starts).
     protocol_events: tuple[tuple[float, str, float], ...] = ()
+    #: |human force| estimate at the handle that stops the run (``safety.max_handle_force_n``;
+    #: infinite when no robot acts) [N].
+    max_handle_force_n: float = math.inf
+    #: The faults injected into the run (``[[faults]]``), in time order.
+    faults: tuple[Any, ...] = ()
+    #: Run the controller's fault monitor (:mod:`coopcarry.faults`; Python loop only).
+    fault_monitor: bool = False
 
 
 def assemble(loaded: LoadedScenario) -> RunParts:
@@ -350,6 +360,7 @@ def assemble(loaded: LoadedScenario) -> RunParts:
     elif sc.plan.leader == "human":
         onset, end = sc.robot.onset, sc.robot.end
         controller = FollowerController(
+            envelope=envelope_of(sc, scene),
             law=law,
             rest=ConstantLaw(imp.rest.damping_nspm, imp.rest.stiffness_npm),
             admittance=Admittance(mass_kg=imp.virtual_mass_kg, dt_s=dt, origin_m=x0),
@@ -389,6 +400,18 @@ def assemble(loaded: LoadedScenario) -> RunParts:
             servo_stiffness_npm=scene.motor_kp_npm,
             truth_mass_kg=scene.hand_mass_kg,
         )
+    faults = tuple(
+        sorted(
+            (Fault(f.kind, f.start_s, f.duration_s, f.magnitude) for f in sc.faults),
+            key=lambda f: f.start_s,
+        )
+    )
+    if any(f.kind == "grip_loss" for f in faults) and scene.grip_equality < 0:
+        i = next(i for i, f in enumerate(sc.faults) if f.kind == "grip_loss")
+        raise ScenarioError(
+            loaded.source, f"faults[{i}].kind", f"grip_loss needs an equality named "
+            f"'grip_attach' (the grip) in {model_path}",
+        )  # fmt: skip
     return RunParts(
         info=run_info(loaded, subject.name),
         scene=scene,
@@ -402,10 +425,38 @@ def assemble(loaded: LoadedScenario) -> RunParts:
         sensor_rng=rngs["sensor"],
         object_mass_schedule=trial_schedule(sc, sc.scene.object_mass_kg, dt),
         servo_latency_ticks=round(sc.robot.servo.latency_s / dt),
+        max_handle_force_n=sc.safety.max_handle_force_n if sc.robot.present else math.inf,
+        faults=faults,
+        fault_monitor=type(role) is HumanLeads and (bool(faults) or sc.safety.fault_monitor),
         protocol_events=tuple(
             (k * sc.duration_s, f"trial {k + 1} of {plan.trials} starts", plan.start_m)
             for k in range(plan.trials if plan.trials > 1 else 0)
         ),
+    )
+
+
+def envelope_of(sc: Scenario, scene: Any) -> SafetyEnvelope:
+    """The follower controller's safety envelope of a scenario (``[safety]``) in its scene.
+
+    The approach to a soft wall is shaped by the deceleration the motor can give the robot's
+    mass while the human pushes at the handle's limit, ``(F_motor - max_handle_force_n) / M``
+    (bundled model: (300 - 140) N / 7.3 kg = 21.8 m/s^2); a handle limit beyond half the
+    motor's force counts as half of it (the motor cannot brake against more anyway).
+    """
+    saf = sc.safety
+    lo, hi = saf.soft_limits_m
+    f_motor = scene.motor_force_limit_n
+    braking = (f_motor - min(saf.max_handle_force_n, 0.5 * f_motor)) / scene.robot_mass_kg
+    return SafetyEnvelope(
+        braking_mps2=braking,
+        soft_limits_m=(lo, hi),
+        max_velocity_mps=saf.max_velocity_mps,
+        max_handle_force_n=saf.max_handle_force_n,
+        max_damping_rate_nspmps=saf.max_damping_rate_nspmps,
+        max_stiffness_rate_npmps=saf.max_stiffness_rate_npmps,
+        tank=saf.tank.enabled,
+        tank_initial_j=saf.tank.initial_energy_j,
+        tank_capacity_j=saf.tank.capacity_j,
     )
 
 

@@ -146,7 +146,7 @@ class BatchSimulation:
                     got_rows[c].append(rows)
                     got_cols[c].append(cols)
                     if code != 0:
-                        faults[c] = RunFault(kern.message(code, warned_names(d)),
+                        faults[c] = RunFault(kern.message(code, warned_names(d), c),
                                              float(t_block[a + done]))  # fmt: skip
                         shared[c] = code == 3  # a reset is the whole model's
                         running.discard(c)

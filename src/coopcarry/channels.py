@@ -40,7 +40,8 @@ TRUTH_K = 27  # stiffness [N/m]
 TRUTH_X0 = 28  # position the stiffness acts about [m]
 ENC_X = 29  # object position as the encoder measures it (quantised) [m]
 TRUTH_T = 30  # follower arm ground truth: time on its schedule's clock [s] (0 at rest)
-NCHAN = 31
+TANK_E = 31  # energy in the controller's passivity tank [J] (coopcarry.safety)
+NCHAN = 32
 
 #: Entity path -> first column and number of columns (one scalar series per column).
 SIGNALS: dict[str, tuple[int, int]] = {
@@ -69,6 +70,7 @@ SIGNALS: dict[str, tuple[int, int]] = {
     "signals/human/truth/stiffness": (TRUTH_K, 1),
     "signals/human/truth/origin": (TRUTH_X0, 1),
     "signals/human/truth/schedule_time": (TRUTH_T, 1),
+    "signals/safety/tank_energy": (TANK_E, 1),
 }
 
 #: Entity paths every run.rrd holds (public contract, docs/design.md, section 7).
@@ -86,7 +88,7 @@ CONTRACT_SIGNALS = (
 )
 
 #: Entities that exist only in one kind of run (they would be all-NaN in the other).
-ONLY_WHEN_HUMAN_LEADS = ("signals/human/equilibrium_position",)
+ONLY_WHEN_HUMAN_LEADS = ("signals/human/equilibrium_position", "signals/safety/tank_energy")
 ONLY_WHEN_ROBOT_LEADS = tuple(p for p in SIGNALS if p.startswith("signals/human/truth/"))
 
 

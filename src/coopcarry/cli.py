@@ -59,6 +59,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"in {r.wall_time_s:.2f} s wall "
         f"({r.sim_wall_time_s:.2f} s simulating)"
     )
+    for f in r.metrics.get("faults", []):
+        print(
+            f"coopcarry: degraded: fault at {f['time_s']:.3f} s ({f['detected']}): {f['reaction']}",
+            file=sys.stderr,
+        )
     print(f"wrote {rrd}, {r.out_dir / 'metrics.json'}, {r.out_dir / 'scenario.toml'}")
     return EXIT_OK
 

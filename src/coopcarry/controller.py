@@ -14,10 +14,12 @@ Thresholds are documented defaults of ours [I]; the paper does not publish them.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass
 
 from .admittance import Admittance
 from .impedance import ConstantLaw, ImpedanceLaw, uses_rest_state
+from .safety import UNLIMITED, EnergyTank, SafetyEnvelope, rate_limit
 
 
 class ControllerState(enum.IntEnum):
@@ -33,6 +35,8 @@ class ControllerState(enum.IntEnum):
     """No robot: the human carries the object alone (the human-alone reference)."""
     HUMAN_PARTNER = 4
     """A second human holds the object in the robot's place (the motor renders its hand)."""
+    HOLD = 5
+    """A fault: the set-point frozen where it was, the force ignored (:mod:`coopcarry.faults`)."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +68,11 @@ class OnsetRule:
             )
 
 
-_REST, _MOVE = int(ControllerState.REST), int(ControllerState.MOVE)
+_REST, _MOVE, _HOLD = (
+    int(ControllerState.REST),
+    int(ControllerState.MOVE),
+    int(ControllerState.HOLD),
+)
 
 
 class FollowerController:
@@ -75,12 +83,14 @@ class FollowerController:
         rest: Rest impedance (Fig. 15's ``c(t) = 100 & k = 0``), a law as well.
         admittance: The admittance integrator (holds the virtual mass and period).
         rule: Onset and end detection.
+        envelope: The safety envelope (:mod:`coopcarry.safety`); default: none.
 
     Attributes:
         state: :class:`ControllerState` value (``REST`` or ``MOVE``) as an int.
         onset_time_s: Time of the last detected onset [s].
         damping_nspm / stiffness_npm: The values in force at the start of the last step.
         events: ``(time_s, "onset" | "rest", position_m)`` of every transition.
+        tank: The energy tank, or ``None`` when the envelope has none.
     """
 
     REST, MOVE = _REST, _MOVE
@@ -92,6 +102,7 @@ class FollowerController:
         rest: ImpedanceLaw,
         admittance: Admittance,
         rule: OnsetRule,
+        envelope: SafetyEnvelope = UNLIMITED,
     ) -> None:
         self.law = law
         self.rest = rest
@@ -118,6 +129,19 @@ class FollowerController:
             law.damping_stiffness(0.0, 0.0, 0.0, 0.0) if type(law) is ConstantLaw else None
         )
         self.events: list[tuple[float, str, float]] = []
+        self.envelope = envelope
+        self.tank = (
+            EnergyTank(initial_j=envelope.tank_initial_j, capacity_j=envelope.tank_capacity_j)
+            if envelope.tank
+            else None
+        )
+        self._k_end = k  # the stiffness at the end of the last period (the tank's reference)
+        self._soft_lo, self._soft_hi = envelope.soft_limits_m
+        self._v_max = envelope.max_velocity_mps
+        self._two_a = 2.0 * envelope.braking_mps2
+        h = admittance.dt_s
+        self._dc_max = envelope.max_damping_rate_nspmps * h  # largest change per period
+        self._dk_max = envelope.max_stiffness_rate_npmps * h
 
     def _onset(self, force_n: float) -> bool:
         r = self.rule
@@ -127,14 +151,27 @@ class FollowerController:
             return f_hit and v_hit
         return (self._use_f and f_hit) or (self._use_v and v_hit)
 
-    def step(self, t_s: float, force_n: float) -> tuple[float, float, float]:
+    def step(self, t_s: float, force_n: float, hold: bool = False) -> tuple[float, float, float]:
         """One control period at time ``t_s`` [s] with the human force ``force_n`` [N].
+
+        ``hold`` (a fault, :mod:`coopcarry.faults`): freeze the set-point where it is, with zero
+        velocity, and ignore the force; the first period without it resumes at rest from there.
 
         Returns:
             The motor set-point: absolute position [m], velocity [m/s] and the admittance's
             acceleration [m/s^2] at the end of the period.
         """
         adm = self.adm
+        if hold:
+            if self.state != _HOLD:
+                self.state = _HOLD
+                self.events.append((t_s, "hold", adm.position_m))
+            adm.v_mps, adm.a_mps2 = 0.0, 0.0
+            return adm.origin_m + adm.x_m, 0.0, 0.0
+        if self.state == _HOLD:
+            self.state = _REST
+            adm.rebase(adm.position_m)
+            self.events.append((t_s, "resume", adm.position_m))
         if self.state == _REST:
             if self._onset(force_n):
                 self.state = _MOVE
@@ -152,14 +189,63 @@ class FollowerController:
                 self.events.append((t_s, "rest", adm.position_m))
         const = self._move_const if self.state == _MOVE else self._rest_const
         if const is not None:
-            c, k = const
-            adm.integrate(force_n, c, k, c, k, c, k)
-            self.damping_nspm, self.stiffness_npm = c, k
-        elif self.state == _MOVE:
-            # The values in force at t_s (the first RK4 stage): logged with the tick at t_s.
-            self.damping_nspm, self.stiffness_npm = adm.step(
-                force_n, self._move_law, t_s - self.onset_time_s
-            )
+            c0, k0 = const
+            c1, k1, c2, k2 = c0, k0, c0, k0
         else:
-            self.damping_nspm, self.stiffness_npm = adm.step(force_n, self._rest_law, 0.0)
+            # The law at the three RK4 stage times with the period's start state, held over it
+            # (as Admittance.step); the values at t_s are the ones in force (logged at t_s).
+            law, tl, h = (self._move_law, t_s - self.onset_time_s, adm.dt_s)
+            if self.state != _MOVE:
+                law, tl = self._rest_law, 0.0
+            x, v = adm.x_m, adm.v_mps
+            c0, k0 = law(tl, x, v, force_n)
+            c1, k1 = law(tl + 0.5 * h, x, v, force_n)
+            c2, k2 = law(tl + h, x, v, force_n)
+        if self._dc_max > 0.0 or self._dk_max > 0.0:
+            c0, k0, c1, k1, c2, k2 = self._rate_limited(c0, k0, c1, k1, c2, k2)
+        tank = self.tank
+        if tank is not None:
+            x = adm.x_m
+            k0, k1, k2 = tank.pay(self._k_end, k0, k1, k2, x, x + adm.dt_s * adm.v_mps)
+            tank.fill(c0, adm.v_mps, adm.dt_s)
+        self._k_end = k2
+        adm.integrate(force_n, c0, k0, c1, k1, c2, k2)
+        self.damping_nspm, self.stiffness_npm = c0, k0
+        self._envelope(adm)
         return adm.origin_m + adm.x_m, adm.v_mps, adm.a_mps2
+
+    def _rate_limited(
+        self, c0: float, k0: float, c1: float, k1: float, c2: float, k2: float
+    ) -> tuple[float, float, float, float, float, float]:
+        """The stage values moved at most the rate limit from the last values in force."""
+        dc, dk = self._dc_max, self._dk_max
+        c0 = rate_limit(c0, self.damping_nspm, dc)
+        k0 = rate_limit(k0, self.stiffness_npm, dk)
+        c1, k1 = rate_limit(c1, c0, 0.5 * dc), rate_limit(k1, k0, 0.5 * dk)
+        c2, k2 = rate_limit(c2, c0, dc), rate_limit(k2, k0, dk)
+        return c0, k0, c1, k1, c2, k2
+
+    def _envelope(self, adm: Admittance) -> None:
+        """Velocity limit, braking towards a wall and the soft walls on the integrated set-point
+        (in this order)."""
+        v, v_max = adm.v_mps, self._v_max
+        if v > v_max or v < -v_max:
+            adm.v_mps = v = v_max if v > 0.0 else -v_max
+            adm.a_mps2 = 0.0
+        p = adm.origin_m + adm.x_m
+        if v > 0.0:  # towards the high wall: no faster than it can still stop
+            d = self._soft_hi - p
+            if v * v > self._two_a * d:
+                adm.v_mps, adm.a_mps2 = math.sqrt(self._two_a * d) if d > 0.0 else 0.0, 0.0
+        elif v < 0.0:
+            d = p - self._soft_lo
+            if v * v > self._two_a * d:
+                adm.v_mps, adm.a_mps2 = -math.sqrt(self._two_a * d) if d > 0.0 else 0.0, 0.0
+        if p > self._soft_hi:
+            adm.x_m = self._soft_hi - adm.origin_m
+            if adm.v_mps > 0.0:
+                adm.v_mps, adm.a_mps2 = 0.0, 0.0
+        elif p < self._soft_lo:
+            adm.x_m = self._soft_lo - adm.origin_m
+            if adm.v_mps < 0.0:
+                adm.v_mps, adm.a_mps2 = 0.0, 0.0

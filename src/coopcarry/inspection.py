@@ -17,6 +17,7 @@ import numpy as np
 
 from . import channels as ch
 from .errors import InputFileError
+from .faults import detections
 from .metrics import compute_metrics, metrics_document
 from .rrd import RunLog, ScannedRun, scan_run
 
@@ -59,6 +60,7 @@ def _document(log: RunLog | ScannedRun, run: Any, body: dict[str, Any]) -> dict[
         subject=str(props.get("subject", {}).get("name", "")),
         versions={k: str(v) for k, v in props.get("versions", {}).items()},
         body=body,
+        faults=detections(list(log.events)),
     )
     fault = fault_message(log)
     if fault is not None:  # a faulted run has no metrics.json: say so in the document

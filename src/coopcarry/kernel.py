@@ -54,13 +54,14 @@ _ARM_EVENTS = (5,)
 _INPUTS = {"human": ("x_eq", "v_eq", "f_ff", "noise"), "robot": ("x", "v", "a", "noise")}
 
 #: Outcome codes of a block.
-OK, BAD_SETPOINT, DIVERGED, RESET = 0, 1, 2, 3
+OK, BAD_SETPOINT, DIVERGED, RESET, PROTECTIVE_STOP = 0, 1, 2, 3, 4
 
 _MESSAGES = {
     BAD_SETPOINT: "FloatingPointError: non-finite or huge motor set-point or force (unstable?)",
     DIVERGED: "FloatingPointError: the simulation diverged (carriage or hand beyond 10 m) "
     "(unstable?)",
     RESET: "FloatingPointError: MuJoCo reset the simulation ({warnings}) (unstable?)",
+    PROTECTIVE_STOP: "{protective_stop}",
 }
 
 
@@ -174,6 +175,8 @@ def supported(parts: Any) -> bool:
     role = parts.role
     if parts.servo_latency_ticks:
         return False  # the set-point delay line runs in Python
+    if parts.faults or parts.fault_monitor:
+        return False  # injected faults and the fault monitor run in Python
     if type(role) is RobotLeads:
         arm = role.arm
         sched = arm.schedule
@@ -185,6 +188,8 @@ def supported(parts: Any) -> bool:
     ctl = role.controller
     if type(ctl) is not FollowerController or type(role.arm) is not LeaderArm:
         return False
+    if ctl.envelope.rate_limited:
+        return False  # the impedance rate limit runs in Python
     if role.arm.learner is not None:
         return False  # learning from trial to trial runs in Python
     if role.arm.partner is not None and role.arm.partner.law is not ctl.law:
@@ -221,6 +226,23 @@ def _law_code(law: Any) -> tuple[int, list[float]]:
         return 4, [law.nominal_damping_nspm, law.gain_spm, law.min_damping_nspm,
                    law.max_damping_nspm]  # fmt: skip
     raise TypeError(f"the compiled loop does not cover {type(law).__name__}")
+
+
+def protective_stop_message(limit_n: float) -> str:
+    """The fault text of a protective stop on the handle force limit ``limit_n`` [N]."""
+    return f"protective stop: |handle force| above safety.max_handle_force_n = {limit_n:g} N"
+
+
+def _safety_row(parts: Any) -> list[float]:
+    """A copy's safety parameters (:func:`_jit.human_leads_batch`'s ``saf``)."""
+    role = parts.role
+    ctl = getattr(role, "controller", None)
+    if ctl is None:  # robot leads: only the handle force limit applies
+        return [-np.inf, np.inf, np.inf, parts.max_handle_force_n, 0.0, 0.0, np.inf]
+    env = ctl.envelope
+    lo, hi = env.soft_limits_m
+    return [lo, hi, env.max_velocity_mps, parts.max_handle_force_n, float(ctl.tank is not None),
+            env.tank_capacity_j, ctl._two_a]  # fmt: skip
 
 
 class BatchKernel:
@@ -274,7 +296,8 @@ class BatchKernel:
         n = len(parts)
         self.dly = np.array([x.delay_ticks for x in sens], dtype=np.int64)
         self.ring = np.zeros((n, max(1, int(self.dly.max()))))
-        self.state = np.zeros((n, 15))
+        self.state = np.zeros((n, 17))
+        self.saf = np.array([_safety_row(p) for p in parts])
         self.active = np.ones(n, dtype=np.bool_)
         self.done = np.zeros(n, dtype=np.int64)
         self.code = np.zeros(n, dtype=np.int64)
@@ -346,6 +369,9 @@ class BatchKernel:
             self.state[i, 8] = a.activation_n
             self.state[i, 11], self.state[i, 12] = a.planned_n, a.force_n
             self.state[i, 13], self.state[i, 14] = float(a.movement), a.clock_start_s
+            if c.tank is not None:
+                self.state[i, 15] = c.tank.energy_j
+            self.state[i, 16] = c._k_end
 
     def _robot_params(self) -> None:
         roles = [p.role for p in self.parts]
@@ -404,13 +430,13 @@ class BatchKernel:
         if self.kind == "human":
             self.kernel(
                 *common, self.ctl, self.law_kind, self.law_p, self.tab_n, *self.tab,
-                self.rest_ck, self.move_ck, self.arm, self.hum, self.mov, self.adm, self.state,
-                rows, rcols, events,
+                self.rest_ck, self.move_ck, self.arm, self.hum, self.mov, self.adm, self.saf,
+                self.state, rows, rcols, events,
                 self.done, self.code,
             )  # fmt: skip
         else:
             self.kernel(
-                *common, self.fol, self.sched, self.fs, self.state, rows, rcols, events,
+                *common, self.fol, self.sched, self.fs, self.saf, self.state, rows, rcols, events,
                 self.done, self.code,
             )  # fmt: skip
         out = []
@@ -431,10 +457,10 @@ class BatchKernel:
             out.append((rows[c, :done], cols, done, int(self.code[c])))
         return out
 
-    @staticmethod
-    def message(code: int, warnings: str) -> str:
+    def message(self, code: int, warnings: str, copy: int = 0) -> str:
         """The fault text of an outcome code (the Python loop's words)."""
-        return _MESSAGES[code].format(warnings=warnings)
+        stop = protective_stop_message(self.parts[copy].max_handle_force_n)
+        return _MESSAGES[code].format(warnings=warnings, protective_stop=stop)
 
 
 class SingleKernel:
@@ -453,7 +479,9 @@ class SingleKernel:
         """Step ticks ``i0 <= i < i1``: loop rows, role columns, ticks done and outcome code."""
         return self.batch.run_block(i0, i1, t_block, noise_ax.reshape(1, -1))[0]
 
-    message = staticmethod(BatchKernel.message)
+    def message(self, code: int, warnings: str) -> str:
+        """The fault text of an outcome code (the Python loop's words)."""
+        return self.batch.message(code, warnings)
 
 
 def kernel_for(parts: Any) -> SingleKernel | None:

@@ -326,12 +326,19 @@ def metrics_document(
     subject: str,
     versions: dict[str, str],
     body: dict[str, Any],
+    faults: list[dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """The ``metrics.json`` document (also what ``coopcarry inspect --json`` prints)."""
+    """The ``metrics.json`` document (also what ``coopcarry inspect --json`` prints).
+
+    ``faults``: the fault detections the controller reacted to (:func:`coopcarry.faults.
+    detections`); with any, ``status`` is ``"degraded"``, else ``"complete"``.
+    """
+    faults = list(faults or [])
     return _finite(
         {
             "schema": METRICS_SCHEMA,
             "metrics_version": METRICS_VERSION,
+            "status": "degraded" if faults else "complete",
             "scenario": {
                 "name": name,
                 "sha256": scenario_sha256,
@@ -341,6 +348,7 @@ def metrics_document(
                 "subject": subject,
             },
             "versions": dict(versions),
+            "faults": faults,
             **body,
         }
     )

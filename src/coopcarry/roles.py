@@ -40,6 +40,7 @@ ROLE_COLUMNS = (
     "truth_stiffness",
     "truth_origin",
     "truth_schedule_time",
+    "tank_energy",
 )
 
 
@@ -114,6 +115,8 @@ class HumanLeads:
         self.arm = arm
         self.inputs = inputs
         self.impedance_mass_kg = virtual_mass_kg
+        #: Set by the loop's fault monitor: the controller holds position (coopcarry.faults).
+        self.holding = False
         self._rows: list[tuple[float, ...]] = []
 
     def begin_block(self, i0: int, i1: int) -> None:
@@ -126,12 +129,14 @@ class HumanLeads:
         f_h: float, f_hand: float,
     ) -> tuple[float, float, float, float]:  # fmt: skip
         ctl = self.controller
-        x_cmd, v_cmd, a_cmd = ctl.step(t_s, f_h)
+        x_cmd, v_cmd, a_cmd = ctl.step(t_s, f_h, self.holding)
         f_m = self.arm.step(j, t_s, x_hand, v_hand, f_hand, x_obj, v_obj)
         nan = math.nan
+        tank = ctl.tank
         self._rows.append(
-            (a_cmd, ctl.damping_nspm, ctl.stiffness_npm, ctl.state, nan, nan, nan, nan)
-        )
+            (a_cmd, ctl.damping_nspm, ctl.stiffness_npm, ctl.state, nan, nan, nan, nan,
+             tank.energy_j if tank is not None else nan)
+        )  # fmt: skip
         return x_cmd, v_cmd, a_cmd, f_m
 
     def end_block(self) -> dict[str, np.ndarray]:
@@ -255,7 +260,7 @@ class HumanPair:
         nan = math.nan
         self._rows.append(
             (adm.a_mps2, p.damping_nspm, p.stiffness_npm, ControllerState.HUMAN_PARTNER,
-             nan, nan, nan, nan)
+             nan, nan, nan, nan, nan)
         )  # fmt: skip
         return adm.position_m, adm.v_mps, adm.a_mps2, f_m
 
@@ -325,6 +330,7 @@ class RobotLeads:
                 arm.stiffness_npm,
                 arm.x_start_m,
                 arm.clock_s,
+                math.nan,
             )
         )
         return self._x[j], self._v[j], a_cmd, f_m

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from .assembly import RunInfo, assemble
+from .faults import detections
 from .metrics import MetricsAccumulator, metrics_document
 from .scenario import LoadedScenario
 
@@ -179,6 +180,7 @@ class _Begun:
                 subject=info.subject,
                 versions=self.vers,
                 body=self.acc.result(),
+                faults=detections(result.events),
             )
             text = json.dumps(metrics, indent=2, sort_keys=False)
             if rec is not None:

@@ -430,6 +430,76 @@ class SensorSpec(_Model):
     )  # fmt: skip
 
 
+class TankSpec(_Model):
+    """``[safety.tank]``: the energy-tank passivity guard of time-varying stiffness
+    (Ferraguti et al. 2013; Kronander & Billard 2016; docs/safety.md)."""
+
+    enabled: bool = Field(
+        True,
+        description="guard the admittance's stiffness with an energy tank (a rise of stiffness "
+        "is paid from the tank; the bundled laws never rise, so it never binds on them)",
+    )
+    initial_energy_j: float = _f(
+        0.5, "J", "energy in the tank at the start, at most capacity_j [I]", ge=0.0
+    )
+    capacity_j: float = _f(
+        1.0, "J", "most energy the tank holds, refilled by the damping's dissipation [I]",
+        gt=0.0, le=1e3,
+    )  # fmt: skip
+
+
+class SafetySpec(_Model):
+    """``[safety]``: the follower controller's safety envelope (docs/safety.md)."""
+
+    soft_limits_m: list[Annotated[float, Field(ge=-1e9, le=1e9)]] = Field(
+        [-0.37, 0.37],
+        min_length=2,
+        max_length=2,
+        description="[low, high] virtual walls of the set-point, inside the rail's hard stops "
+        "(bundled model: +-0.4 m) [I: 30 mm before them]",
+        json_schema_extra={"unit": "m"},
+    )
+    max_velocity_mps: float = _f(
+        1.0, "m/s", "largest set-point speed [I: 3.5x the paper's peak of 0.28 m/s]", gt=0.0,
+        le=1e9,
+    )  # fmt: skip
+    max_handle_force_n: float = _f(
+        140.0, "N", "|human force| at the handle that stops the run (a protective stop) "
+        "[L: ISO/TS 15066 Table A.2, hands and fingers, quasi-static 140 N]", gt=0.0, le=1e9,
+    )  # fmt: skip
+    max_damping_rate_nspmps: float = _f(
+        0.0, "N s/m/s", "largest change of the damping per second (0 = off: the paper's laws "
+        "switch in a moment)", ge=0.0,
+    )  # fmt: skip
+    max_stiffness_rate_npmps: float = _f(
+        0.0, "N/m/s", "largest change of the stiffness per second (0 = off)", ge=0.0
+    )
+    tank: TankSpec = _table(TankSpec)
+    fault_monitor: bool = Field(
+        False,
+        description="run the controller's fault monitor (docs/safety.md); always on in a run "
+        "that injects [[faults]]",
+    )
+
+
+class FaultSpec(_Model):
+    """One ``[[faults]]`` entry: a fault injected into the run (docs/safety.md)."""
+
+    kind: Literal[
+        "sensor_nan", "sensor_dropout", "sensor_stuck", "sensor_spike", "sensor_bias_step",
+        "sensor_drift", "grip_loss", "human_shove",
+    ] = Field(..., description="what fails")  # fmt: skip
+    start_s: float = _f(..., "s", "time the fault starts", ge=0.0)
+    duration_s: float = _f(
+        0.0, "s", "how long it lasts (0: one control period for sensor_spike, else to the end)",
+        ge=0.0,
+    )  # fmt: skip
+    magnitude: float = _f(
+        0.0, "N or N/s", "N for sensor_spike, sensor_bias_step and human_shove (a push on the "
+        "hand), N/s for sensor_drift; unused by the others", ge=-1e5, le=1e5,
+    )  # fmt: skip
+
+
 class LogSpec(_Model):
     """``[log]``: how the run is written to ``run.rrd``."""
 
@@ -458,6 +528,10 @@ class Scenario(_Model):
     robot: RobotSpec = _table(RobotSpec)
     human: HumanSpec = _table(HumanSpec)
     sensor: SensorSpec = _table(SensorSpec)
+    safety: SafetySpec = _table(SafetySpec)
+    faults: list[FaultSpec] = Field(
+        [], description="faults injected into the run ([[faults]] entries; docs/safety.md)"
+    )
     log: LogSpec = _table(LogSpec)
 
     def __reduce__(self) -> tuple[Any, tuple[Any, ...]]:
@@ -731,6 +805,35 @@ def _check_cross_fields(src: str, sc: Scenario) -> None:
             raise ScenarioError(src, "plan.perturbation.kind", "needs plan.leader = 'robot'")
         if not pert.band_hz[0] < pert.band_hz[1]:
             raise ScenarioError(src, "plan.perturbation.band_hz", "must be [low, high], low < high")
+    saf = sc.safety
+    lo, hi = saf.soft_limits_m
+    if not lo < hi:
+        raise ScenarioError(src, "safety.soft_limits_m", "must be [low, high], low < high")
+    if not lo <= plan.start_m <= hi:
+        raise ScenarioError(
+            src, "plan.start_m", f"must lie within safety.soft_limits_m [{lo:g}, {hi:g}]"
+        )
+    if saf.tank.initial_energy_j > saf.tank.capacity_j:
+        raise ScenarioError(
+            src, "safety.tank.initial_energy_j",
+            f"must be <= safety.tank.capacity_j ({saf.tank.capacity_j:g} J)",
+        )  # fmt: skip
+    for i, flt in enumerate(sc.faults):
+        key = f"faults[{i}]"
+        if plan.leader != "human" or not sc.robot.present or sc.human.partner.model != "none":
+            raise ScenarioError(
+                src, f"{key}.kind", "faults need the robot following the human (plan.leader = "
+                "'human', robot.present = true, human.partner.model = 'none')",
+            )  # fmt: skip
+        if flt.start_s >= sc.duration_s:
+            raise ScenarioError(
+                src, f"{key}.start_s", f"must be before the run's end ({sc.duration_s:g} s)"
+            )
+        if flt.kind in ("sensor_spike", "sensor_bias_step", "sensor_drift", "human_shove"):
+            if flt.magnitude == 0.0:
+                raise ScenarioError(src, f"{key}.magnitude", f"must be non-zero for {flt.kind}")
+        elif flt.magnitude != 0.0:
+            raise ScenarioError(src, f"{key}.magnitude", f"is unused by {flt.kind}: leave it out")
     ld, dt = sc.human.leader, sc.robot.control_period_s
     if ld.model == "ofc":
         ratio = ld.control_period_s / dt

@@ -55,6 +55,13 @@ class Scene:
         rail_range_m: Travel limits of the carriage [m].
         motor_force_limit_n: Motor force limit [N].
         site_rotation: Rotation of ``ft_site`` in the world, shape ``(3, 3)`` (site -> world).
+        grip_equality: Index of the equality ``grip_attach`` holding the palm to the handle
+            (-1: none; the grip cannot be lost).
+        grip_lever_axis / grip_lever_m: Unit axis (site frame) and length [m] of the grip's
+            lever about the sensor, ``r_grip x u``: a grip force ``f`` along the motion axis
+            ``u`` gives the torque ``f r_grip x u``.
+        handle_com_lever_m: The handle's centre of mass on the same lever,
+            ``(r_com x u) . axis`` [m].
         robot_mass_kg: Mass moved by the motor: carriage, object and handle [kg].
         motor_kp_npm / motor_kv_nspm: The position servo's stiffness [N/m] and damping
             [N s/m] (the robot's impedance while it leads).
@@ -89,6 +96,10 @@ class Scene:
     motor_kv_nspm: float
     object_body: int = -1
     motor_implicit_kv_nspm: float = 0.0
+    grip_equality: int = -1
+    grip_lever_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)
+    grip_lever_m: float = 0.0
+    handle_com_lever_m: float = 0.0
 
     @property
     def timestep_s(self) -> float:
@@ -248,6 +259,14 @@ def resolve(model: mujoco.MjModel, data: mujoco.MjData, *, source: str, prefix: 
     mujoco.mj_resetData(model, data)
     mujoco.mj_forward(model, data)
     rng = model.jnt_range[ids["joint", "rail"]]
+    site, grip_site = ids["site", "ft_site"], ids["site", "grip_site"]
+    rot = data.site_xmat[site].reshape(3, 3)
+    u = rot[0]  # world x in the site frame
+    lever = np.cross(rot.T @ (data.site_xpos[grip_site] - data.site_xpos[site]), u)
+    lever_m = float(np.linalg.norm(lever))
+    axis = lever / lever_m if lever_m > 0 else np.array([0.0, 1.0, 0.0])
+    com = np.cross(rot.T @ (data.subtree_com[handle] - data.site_xpos[site]), u)
+    grip_eq = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "grip_attach")
     return Scene(
         model=model,
         data=data,
@@ -278,6 +297,10 @@ def resolve(model: mujoco.MjModel, data: mujoco.MjData, *, source: str, prefix: 
         if model.opt.integrator
         in (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
         else 0.0,
+        grip_equality=int(grip_eq),
+        grip_lever_axis=(float(axis[0]), float(axis[1]), float(axis[2])),
+        grip_lever_m=lever_m,
+        handle_com_lever_m=float(com @ axis),
     )
 
 

@@ -10,11 +10,14 @@ Per tick, in this order:
 
 1. **sense**: carriage and hand state; the human-force estimate from the F/T reading of the
    previous tick (MuJoCo's sensor data after ``mj_step`` belong to the state the step started
-   from: a natural 1 ms delay, as with a real sensor);
+   from: a natural 1 ms delay, as with a real sensor), through the fault monitor in a run that
+   has one (:mod:`coopcarry.faults`: it may hold the controller); an estimate beyond
+   ``safety.max_handle_force_n`` is a protective stop;
 2. **role**: the robot's set-point and the human's muscle force (:mod:`coopcarry.roles`);
-3. **actuate**: set-points and muscle force into ``ctrl``;
+3. **actuate**: set-points and muscle force (plus an injected shove) into ``ctrl``;
 4. **step**: ``mj_step``;
-5. **record**: the state at ``t`` with its sensor data and acceleration.
+5. **record**: the state at ``t`` with its sensor data and acceleration; the sensor's packet
+   for the next tick (with injected sensor faults).
 
 Guards stop the run before MuJoCo would reset it (set-points beyond 1e9, a diverged state) and
 after a MuJoCo warning; the record up to the fault reaches the sinks.
@@ -36,6 +39,8 @@ import numpy as np
 from . import channels as ch
 from .assembly import RunParts, assemble
 from .errors import RunFault
+from .faults import FaultInjector, FaultMonitor
+from .kernel import protective_stop_message
 from .metrics import MetricsAccumulator
 from .roles import ROLE_COLUMNS
 from .scenario import as_loaded
@@ -61,6 +66,7 @@ _ROLE = {
     "truth_stiffness": ch.TRUTH_K,
     "truth_origin": ch.TRUTH_X0,
     "truth_schedule_time": ch.TRUTH_T,
+    "tank_energy": ch.TANK_E,
 }
 
 
@@ -98,7 +104,11 @@ class Simulation:
         self.parts = parts
         self._servo_line: list[tuple[float, float]] = []
         self._servo_pos = 0
-        if kernel == "python":
+        self.monitor: FaultMonitor | None = None
+        self.injector: FaultInjector | None = None
+        self._packet: tuple[float, int] = (0.0, 0)
+        self._packet_line: list[tuple[float, int]] = []
+        if kernel == "python" or parts.fault_monitor:
             self.kernel = None
         elif kernel == "auto":
             from .kernel import kernel_for
@@ -188,6 +198,12 @@ class Simulation:
         compiled = self.kernel
         if compiled is not None:
             compiled.start(f_meas)
+        if p.fault_monitor:
+            self.injector = FaultInjector(p.faults, dt)
+            self.monitor = FaultMonitor(dt_s=dt, stuck_check=sensor.noise_n > 0.0)
+            g0 = initial_torque_reading(p)
+            self._packet = (g0, 0)  # counter 0: the first tick's packet is new
+            self._packet_line = [(g0, 0)] * sensor.delay_ticks
         fault: RunFault | None = None
         kept: list[np.ndarray] = []
         limits = _LimitEpisodes(sce.rail_range_m, sce.motor_force_limit_n)
@@ -227,6 +243,9 @@ class Simulation:
         role_events = sorted([*role.events(), *p.protocol_events], key=lambda e: e[0])
         events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m") for t_e, kind, x_e in role_events]
         events += limits.events
+        if self.monitor is not None:
+            events += self.monitor.events
+            events.sort(key=lambda e: e[0])
         if fault is not None:
             events.append((fault.sim_time_s, "ERROR", str(fault)))
         record = np.concatenate(kept) if keep_record and kept else None
@@ -272,6 +291,21 @@ class Simulation:
         warn_every = WARNING_CHECK_TICKS
         f_meas, f_lp, a_cmd, line, pos = carry
         delay = len(line)
+        f_stop = p.max_handle_force_n
+        stop_text = protective_stop_message(f_stop)
+        # ---- faults and the fault monitor (coopcarry.faults; None in a run without them) ----
+        mon, inj = self.monitor, self.injector
+        fi = inj if inj is not None else FaultInjector((), dt)  # typed for the monitor's branches
+        if mon is not None:
+            wx, wy, wz = sce.grip_lever_axis
+            lever, m_ref = (
+                sce.grip_lever_m,
+                m_comp * (1.0 - sce.handle_com_lever_m / sce.grip_lever_m),
+            )
+            noise_tq = (noise6[:, 3:6] @ np.asarray(sce.grip_lever_axis)).tolist()
+            eq_active, geq = d.eq_active, sce.grip_equality
+            g_meas, seq = self._packet
+            pk_line = self._packet_line
 
         role.begin_block(i0, i1)
         noise_ax = sensor.axial_noise(noise6).tolist()
@@ -289,8 +323,19 @@ class Simulation:
                 qd = qvel.tolist()
                 x_obj, x_hand, v_obj, v_hand = q[rq], q[aq], qd[rv], qd[av]
                 f_hand = -(kg * q[gq] + cg * qd[gv])  # what the human feels at the hand
-                f_lp = f_meas if no_lowpass else f_lp + alpha * (f_meas - f_lp)
+                if mon is None:
+                    f_lp = f_meas if no_lowpass else f_lp + alpha * (f_meas - f_lp)
+                else:  # the monitor's reading; NaN while the controller must hold
+                    grip = fi.grip_closed(t)
+                    if geq >= 0 and bool(eq_active[geq]) != grip:
+                        eq_active[geq] = grip
+                    f_ok = mon.check(t, f_meas, g_meas, seq, grip, m_ref * a_cmd)
+                    role.holding = mon.holding
+                    if not mon.holding:
+                        f_lp = f_ok if no_lowpass else f_lp + alpha * (f_ok - f_lp)
                 f_h = -f_lp + m_comp * a_cmd
+                if abs(f_h) > f_stop:  # beyond the handle's rating: a protective stop
+                    raise _ProtectiveStop(stop_text)
                 # ---- role: robot set-point and muscle force --------------------------------
                 x_cmd, v_cmd, a_cmd, f_m = tick(j, t, x_obj, v_obj, x_hand, v_hand, f_h, f_hand)
                 # MuJoCo resets the state on ctrl beyond 1e10 (mjMAXVAL): stop before that, and
@@ -309,6 +354,8 @@ class Simulation:
                 else:
                     ctrlv[mc] = x_cmd
                     ctrlv[mc + 1] = v_cmd
+                if inj is not None:  # a shove: a push on the hand on top of the muscles
+                    f_m += inj.push_n(t)
                 ctrlv[mu] = f_m
                 step(m, d, nsub)
                 if d.time < t_next_min + t:  # MuJoCo reset the state (bad qacc): stop here
@@ -319,6 +366,11 @@ class Simulation:
                 s = sd.tolist()
                 fx, fy, fz = s[fa], s[fa + 1], s[fa + 2]
                 f_meas = u0 * fx + u1 * fy + u2 * fz + bias + noise_ax[j]
+                if mon is not None:  # the packet: force, torque as a force, counter
+                    g_meas = (wx * s[ta] + wy * s[ta + 1] + wz * s[ta + 2] + noise_tq[j]) / lever
+                    f_meas, g_meas, seq = fi.packet(t, f_meas, g_meas)
+                    if delay:
+                        (g_meas, seq), pk_line[pos] = pk_line[pos], (g_meas, seq)
                 if delay:  # the delay line: the next tick acts on the reading `delay` ticks older
                     f_meas, line[pos] = line[pos], f_meas
                     pos = pos + 1 if pos + 1 < delay else 0
@@ -330,6 +382,10 @@ class Simulation:
         except KeyboardInterrupt as exc:
             # Ctrl-C, or a stop signal: stop on this tick and keep every tick before it.
             fault = RunFault(f"interrupted ({str(exc) or 'SIGINT'})", t_list[j])
+        except _ProtectiveStop as exc:
+            # The reading of this tick is beyond the limit: it sends no set-point and is not
+            # recorded; every row before it is.
+            fault = RunFault(str(exc), t_list[j])
         except _MujocoWarning as exc:
             # Raised within WARNING_CHECK_TICKS of the warning, after this tick's step: the tick
             # is not recorded, the rows before it are.
@@ -339,6 +395,8 @@ class Simulation:
             fault = RunFault(f"{type(exc).__name__}: {exc} (unstable?)", t_list[j])
         loop = np.array(rows) if rows else np.zeros((0, _ROW_WIDTH))
         rc = role.end_block()
+        if mon is not None:
+            self._packet = (g_meas, seq)
         return loop, rc, fault, (f_meas, f_lp, a_cmd, line, pos)
 
 
@@ -366,6 +424,16 @@ def initial_reading(p: RunParts) -> float:
     fa, (u0, u1, u2) = p.scene.ft_force_adr, p.sensor.axis_site
     sd = p.scene.data.sensordata
     return u0 * float(sd[fa]) + u1 * float(sd[fa + 1]) + u2 * float(sd[fa + 2]) + p.sensor.bias_n
+
+
+def initial_torque_reading(p: RunParts) -> float:
+    """The F/T torque of the initial state about the grip's lever, as a force [N] (no noise
+    sample yet): the packet's second reading (:mod:`coopcarry.faults`)."""
+    sce = p.scene
+    ta, (wx, wy, wz) = sce.ft_torque_adr, sce.grip_lever_axis
+    sd = sce.data.sensordata
+    tau = wx * float(sd[ta]) + wy * float(sd[ta + 1]) + wz * float(sd[ta + 2])
+    return tau / sce.grip_lever_m
 
 
 def compose_block(
@@ -451,6 +519,10 @@ WARNING_CHECK_TICKS = 1000
 
 class _MujocoWarning(Exception):
     """MuJoCo raised a warning (the run ends: its state can no longer be trusted)."""
+
+
+class _ProtectiveStop(Exception):
+    """The handle force estimate passed ``safety.max_handle_force_n``: the run stops."""
 
 
 def _catch_stop_signals(stop: list[str]) -> dict[int, Any]:

@@ -143,7 +143,8 @@ class PointResult:
     Attributes:
         id: The point's id.
         status: ``complete``, ``failed`` or ``skipped`` (complete from an earlier sweep).
-        reason: Why it failed (one line), empty otherwise.
+        reason: Why it failed (one line); for a complete run, ``degraded: N faults detected``
+            when its controller reacted to faults, empty otherwise.
         summary: The run's ``summary`` metrics (empty for a failed point).
         wall_s: Wall time of the run in the worker [s] (0 when skipped).
     """
@@ -173,6 +174,15 @@ def completed(run_dir: Path) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return None
     return doc if isinstance(doc, dict) and isinstance(doc.get("summary"), dict) else None
+
+
+def degraded(doc: dict[str, Any]) -> str:
+    """The ``reason`` of a complete run: ``""``, or ``degraded: N fault(s) detected`` for a run
+    whose controller reacted to faults (``metrics.json`` ``status = "degraded"``)."""
+    if doc.get("status") != "degraded":
+        return ""
+    n = len(doc.get("faults") or [])
+    return f"degraded: {n} fault{'s' if n != 1 else ''} detected"
 
 
 def _failed(pid: str, exc: BaseException, t0: float) -> PointResult:
@@ -227,7 +237,7 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
             )
         else:
             results[pid] = PointResult(
-                pid, "complete", "", point_summary(out.metrics), out.wall_time_s
+                pid, "complete", degraded(out.metrics), point_summary(out.metrics), out.wall_time_s
             )
 
     def alone(task: Task, loaded: Any) -> None:
@@ -418,7 +428,7 @@ class Sweep:
         for p in self.points:
             doc = completed(self.run_dir(p))
             if doc is not None and self._is_this_run(p, doc):
-                results[p.id] = PointResult(p.id, "skipped", "", point_summary(doc))
+                results[p.id] = PointResult(p.id, "skipped", degraded(doc), point_summary(doc))
             else:
                 tasks.append(Task(str(self.scenario), self.overrides, p, str(self.run_dir(p)),
                                   self.logs))  # fmt: skip

@@ -190,13 +190,13 @@ def test_faulted_run_has_a_fault_no_metrics_and_a_readable_log(tmp_path):
         "exp2_proposed", overrides={"robot.impedance.virtual_mass_kg": 0.05}, out=tmp_path / "f"
     )
     assert r.ok is False and r.metrics is None
-    assert isinstance(r.fault, str) and "non-finite or huge" in r.fault
+    assert isinstance(r.fault, str) and "protective stop" in r.fault  # its forces grow with it
     assert {p.name for p in r.out_dir.iterdir()} == {"run.rrd", "scenario.toml"}
     assert any(level == "ERROR" for _, level, _ in r.events)
     log = read_run(r.rrd_path)
     assert log.recorded_metrics is None
     t, v = r.signals["signals/object/velocity"]
-    assert 0.05 < t[-1] < 1.0 and np.all(np.isfinite(v))
+    assert 0.01 < t[-1] < 1.0 and np.all(np.isfinite(v))
 
 
 # ---- examples --------------------------------------------------------------------------------

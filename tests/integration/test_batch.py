@@ -71,12 +71,13 @@ def test_robot_leads_copies_equal_their_runs_alone_and_so_do_their_logs(tmp_path
 
 
 def test_a_copy_that_faults_stops_alone_and_leaves_the_others_exact(tmp_path):
-    # A first-order admittance (no virtual mass) with a feeble damping: the set-point runs away.
-    bad = {"robot.impedance.law": "constant", "robot.impedance.virtual_mass_kg": 0.0,
-           "robot.impedance.constant.damping_nspm": 1e-9}  # fmt: skip
+    # A handle force limit below the protocol's forces: a protective stop, the copy's own (its
+    # limit is in the message, as alone); the copies beside it run on, exactly.
+    bad = {"safety.max_handle_force_n": 3.0}
     loaded = _points("exp2_proposed", [({}, 1), (bad, 1), ({"human.subject": "s1"}, 2)])
     batch, alone = _both(loaded, tmp_path)
-    assert alone[1].fault is not None and batch[1][0].fault == alone[1].fault
+    assert "safety.max_handle_force_n = 3 N" in str(alone[1].fault)
+    assert batch[1][0].fault == alone[1].fault
     for k in (0, 2):
         assert batch[k][0].fault is None and batch[k][0].metrics == alone[k].metrics
 

@@ -76,8 +76,23 @@ CASES = {
         "human.feedforward.model": "robot_law",
         "human.arm.motor_noise_cv": 0.05,
     },
+    # The safety envelope where it binds (coopcarry.safety): the same arithmetic compiled.
+    "protective stop on the handle force (fault)": {"safety.max_handle_force_n": 3.0},
+    "soft walls and velocity limit binding": {
+        "safety.soft_limits_m": [-0.1, 0.1],
+        "safety.max_velocity_mps": 0.15,
+    },
+    "rising stiffness capped by the energy tank": {
+        "robot.impedance.proposed.shape": "table",
+        "robot.impedance.proposed.time_s": [0.0, 0.3, 0.8],
+        "robot.impedance.proposed.damping_nspm": [60.0, 30.0, 16.0],
+        "robot.impedance.proposed.stiffness_npm": [0.0, 200.0, 800.0],
+        "safety.tank.initial_energy_j": 0.001,
+        "safety.tank.capacity_j": 0.002,
+    },
 }
 ROBOT_CASES = {
+    "robot leads, protective stop (fault)": {"safety.max_handle_force_n": 1.0},
     "robot leads, sensor delay 3 ms": {"sensor.delay_s": 0.003},
     "diverging palm (fault)": {"scene.grip_stiffness_npm": 4e5, "scene.grip_damping_nspm": 100.0},
 }

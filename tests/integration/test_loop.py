@@ -91,7 +91,9 @@ def test_leader_tracks_its_plan_and_the_robot_follows():
 def test_physics_blow_up_is_a_fault_at_the_right_time(tmp_path):
     # A palm spring of 4e5 N/m on 0.05 kg is beyond the explicit spring's stability at 1 ms:
     # the state diverges (MuJoCo would reset it a few ticks later); the run must end there.
-    over = ["scene.grip_stiffness_npm=4e5", "scene.grip_damping_nspm=100"]
+    # (The handle force limit would stop it first: lifted, so the divergence guard is tested.)
+    over = ["scene.grip_stiffness_npm=4e5", "scene.grip_damping_nspm=100",
+            "safety.max_handle_force_n=1e9"]  # fmt: skip
     out = execute(load(SCENARIOS / "exp1_follower.toml", overrides=over), tmp_path / "run")
     assert out.fault is not None and "diverged" in out.fault
     from coopcarry.rrd import read_run
@@ -127,11 +129,12 @@ def test_mujoco_auto_reset_is_caught_on_the_tick(monkeypatch):
 
 def test_fault_leaves_a_log_and_no_metrics(tmp_path):
     # A virtual mass far below the compensated handle mass makes the admittance unstable.
+    # The forces grow with it: the handle force limit stops the run (a protective stop).
     loaded = load(
         SCENARIOS / "exp2_proposed.toml", overrides=["robot.impedance.virtual_mass_kg=0.05"]
     )
     out = execute(loaded, tmp_path / "run")
-    assert out.fault is not None and "non-finite or huge" in out.fault
+    assert out.fault is not None and "protective stop" in out.fault
     assert out.metrics is None
     assert (tmp_path / "run" / "run.rrd").is_file()
     assert not (tmp_path / "run" / "metrics.json").exists()
@@ -139,7 +142,7 @@ def test_fault_leaves_a_log_and_no_metrics(tmp_path):
 
     sig = read_signals(tmp_path / "run" / "run.rrd")
     t, _ = sig["signals/object/velocity"]
-    assert 0.05 < t[-1] < 1.0 and np.all(np.diff(t) > 0)
+    assert 0.01 < t[-1] < 1.0 and np.all(np.diff(t) > 0)
 
 
 def test_random_subjects_come_from_the_seed():

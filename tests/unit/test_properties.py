@@ -20,13 +20,18 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from coopcarry import channels as ch
+from coopcarry import load_scenario
 from coopcarry.admittance import Admittance, rk4_amplification
+from coopcarry.assembly import assemble
 from coopcarry.cli import main
 from coopcarry.controller import FollowerController, OnsetRule
 from coopcarry.errors import ScenarioError
 from coopcarry.impedance import ConstantLaw, law_entry
 from coopcarry.rrd import read_run
+from coopcarry.safety import SafetyEnvelope
 from coopcarry.scenario import load, to_toml, validate
+from coopcarry.simulation import Simulation
 
 from ..conftest import SCENARIOS
 
@@ -220,15 +225,23 @@ def _force_sequence() -> st.SearchStrategy[np.ndarray]:
     mass=st.one_of(st.just(0.0), st.floats(min_value=0.05, max_value=100.0)),
     rest_c=st.floats(min_value=1e-3, max_value=5e4),
     forces=_force_sequence(),
+    walls=st.tuples(
+        st.floats(min_value=-0.39, max_value=-0.01), st.floats(min_value=0.01, max_value=0.39)
+    ),
+    v_max=st.floats(min_value=0.01, max_value=10.0),
 )
-def test_any_accepted_impedance_gives_finite_commands(law_name, data, mass, rest_c, forces):
+def test_any_accepted_impedance_gives_finite_commands_within_the_envelope(
+    law_name, data, mass, rest_c, forces, walls, v_max
+):
     """Whatever impedance the scenario accepts (the stability rule included), any bounded force
-    sequence, switched as fast as every tick, keeps the set-points finite. An impedance the
-    rule rejects is skipped: the rule is tested on its own against stepping."""
+    sequence, switched as fast as every tick, keeps the set-points finite, within the soft
+    walls and no faster than the velocity limit. An impedance the rule rejects is skipped: the
+    rule is tested on its own against stepping."""
     params = data.draw(_law_values(law_name))
     sc = {"name": "g", "robot": {"impedance": {
         "law": law_name, "virtual_mass_kg": mass, "rest": {"damping_nspm": rest_c},
-        law_name: params}}}  # fmt: skip
+        law_name: params}},
+        "safety": {"soft_limits_m": list(walls), "max_velocity_mps": v_max}}  # fmt: skip
     try:
         resolved = validate(sc)
     except ScenarioError:
@@ -236,13 +249,62 @@ def test_any_accepted_impedance_gives_finite_commands(law_name, data, mass, rest
         return
     imp = resolved.robot.impedance
     law = law_entry(imp.law).build(imp.selected)
+    env = SafetyEnvelope(soft_limits_m=walls, max_velocity_mps=v_max, braking_mps2=20.0)
     ctl = FollowerController(
         law=law, rest=ConstantLaw(imp.rest.damping_nspm, imp.rest.stiffness_npm),
         admittance=Admittance(mass_kg=imp.virtual_mass_kg, dt_s=1e-3), rule=OnsetRule(),
+        envelope=env,
     )  # fmt: skip
+    lo, hi = walls
     for i, f in enumerate(forces):
         x, v, a = ctl.step(i * 1e-3, float(f))
         assert math.isfinite(x) and math.isfinite(v) and math.isfinite(a), (i, f)
+        assert lo <= x <= hi and abs(v) <= v_max, (i, f, x, v)
+        # Towards a wall, never faster than what still stops there at the braking rate.
+        room = hi - x if v > 0 else x - lo
+        assert v * v <= 2.0 * 20.0 * room + 1e-12, (i, f, x, v)
+
+
+def _shoves() -> st.SearchStrategy[list[dict[str, float]]]:
+    """1-4 pushes on the hand (``human_shove`` faults) of 20-300 N either way, 20-600 ms long."""
+    shove = st.fixed_dictionaries({
+        "kind": st.just("human_shove"),
+        "start_s": st.floats(min_value=0.2, max_value=2.4),
+        "duration_s": st.floats(min_value=0.02, max_value=0.6),
+        "magnitude": st.floats(min_value=20.0, max_value=300.0).flatmap(
+            lambda m: st.sampled_from([m, -m])),
+    })  # fmt: skip
+    return st.lists(shove, min_size=1, max_size=4)
+
+
+#: How far the carriage may pass a soft wall [m]: twice the motor's whole force limit over the
+#: position servo's stiffness (2 x 300 N / 200 kN/m = 3 mm). The set-point stops at the wall,
+#: having braked at what the motor can still give against the handle's force limit; what is left
+#: is the servo's tracking error (measured worst of 30 random draws: 1.5 mm).
+WALL_MARGIN_M = 3e-3
+
+
+@settings(max_examples=_n(25), deadline=None)
+@given(
+    shoves=_shoves(),
+    high=st.floats(min_value=0.02, max_value=0.2),
+    v_max=st.floats(min_value=0.2, max_value=2.0),
+)
+def test_the_carriage_stays_within_the_soft_walls_under_generated_shoves(shoves, high, v_max):
+    """The physical carriage (MuJoCo), not only the set-point: the human moves towards the high
+    wall and is shoved both ways, hard enough to stop the run (a shove beyond the handle's
+    rating ends it: the check covers every recorded tick)."""
+    over = {"duration_s": 3.0, "plan.start_s": 0.5,
+            "plan.movements": [{"to_m": 0.15, "duration_s": 0.8, "hold_s": 1.0}],
+            "safety.soft_limits_m": [-0.1, high], "safety.max_velocity_mps": v_max,
+            "faults": shoves}  # fmt: skip
+    result = Simulation(assemble(load_scenario("exp2_proposed", overrides=over))).run(
+        keep_record=True
+    )
+    x = result.record[:, ch.OBJ_X]
+    assert x.max() <= high + WALL_MARGIN_M and x.min() >= -0.1 - WALL_MARGIN_M
+    cmd = result.record[:, ch.CMD_X]
+    assert cmd.max() <= high and cmd.min() >= -0.1 and np.isfinite(cmd).all()
 
 
 @pytest.mark.parametrize(
