@@ -27,6 +27,7 @@ from coopcarry.assembly import assemble
 from coopcarry.cli import main
 from coopcarry.controller import FollowerController, OnsetRule
 from coopcarry.errors import ScenarioError
+from coopcarry.faults import MAGNITUDE_UNITS, REACTIONS, detections
 from coopcarry.impedance import ConstantLaw, law_entry
 from coopcarry.rrd import read_run
 from coopcarry.safety import SafetyEnvelope
@@ -411,3 +412,35 @@ def test_the_leaf_generator_reaches_both_outcomes():
     validate(_mutated(("robot", "impedance", "virtual_mass_kg"), 2.0))
     with pytest.raises(ScenarioError):
         validate(_mutated(("robot", "impedance", "virtual_mass_kg"), math.nan))
+
+
+def _faults() -> st.SearchStrategy[list[dict[str, Any]]]:
+    """1-3 faults of any kind, anywhere in a 3 s run, with magnitudes in their own units."""
+    kind = st.sampled_from(sorted(REACTIONS))
+
+    def entry(k: str) -> st.SearchStrategy[dict[str, Any]]:
+        base = {"kind": st.just(k), "start_s": st.floats(min_value=0.0, max_value=2.9),
+                "duration_s": st.floats(min_value=0.0, max_value=1.0)}  # fmt: skip
+        if k in MAGNITUDE_UNITS:
+            size = st.floats(min_value=0.1, max_value=500.0)
+            base["magnitude"] = size.flatmap(lambda m: st.sampled_from([m, -m]))
+        return st.fixed_dictionaries(base)
+
+    return st.lists(kind.flatmap(entry), min_size=1, max_size=3)
+
+
+@settings(max_examples=_n(30), deadline=None)
+@given(faults=_faults())
+def test_any_injected_faults_keep_the_set_points_finite_and_end_as_documented(faults):
+    """Whatever faults hit a run, in any combination and order: the motor gets only finite
+    set-points, the run completes or ends in a protective stop, and every detection names a
+    documented reaction."""
+    over = {"duration_s": 3.0, "plan.start_s": 0.5,
+            "plan.movements": [{"to_m": 0.12, "duration_s": 0.8, "hold_s": 1.0}],
+            "faults": faults}  # fmt: skip
+    result = Simulation(assemble(load_scenario("exp2_proposed", overrides=over))).run(
+        keep_record=True
+    )
+    assert np.isfinite(result.record[:, [ch.CMD_X, ch.CMD_V]]).all()
+    assert result.fault is None or "protective stop" in str(result.fault), result.fault
+    assert {d["reaction"] for d in detections(result.events)} <= set(REACTIONS.values())
