@@ -31,7 +31,7 @@ human|src/coopcarry/human.py|tests/unit/test_human.py tests/integration/test_hum
 metrics|src/coopcarry/metrics.py src/coopcarry/minjerk_fit.py src/coopcarry/smoothness.py|tests/unit/test_metrics.py tests/unit/test_movement_measures.py
 scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_properties.py
 gate|src/coopcarry/gate.py|tests/unit/test_gate.py
-safety|src/coopcarry/safety.py src/coopcarry/faults.py|tests/unit/test_safety.py tests/integration/test_faults.py tests/integration/test_envelope.py
+safety|src/coopcarry/safety.py src/coopcarry/faults.py|tests/unit/test_safety.py tests/unit/test_fault_monitor.py tests/integration/test_faults.py tests/integration/test_envelope.py
 identification|src/coopcarry/identification/*.py|tests/unit/test_identification_regressor.py tests/unit/test_identification_recursive.py tests/unit/test_identification_ensemble.py tests/unit/test_identification_grip.py tests/unit/test_identify_csv.py tests/unit/test_identification_battery.py tests/unit/test_identification_artefact.py
 EOF
 

@@ -211,7 +211,6 @@ class FaultMonitor:
     """
 
     def __init__(self, *, dt_s: float, stuck_check: bool) -> None:
-        self.dt_s = dt_s
         self.stuck_check = stuck_check
         self.holding = False
         self.zero_n = 0.0
