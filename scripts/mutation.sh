@@ -26,7 +26,7 @@ export COOPCARRY_PROPERTY_SCALE=${COOPCARRY_PROPERTY_SCALE:-0.1}
 read -r -d '' GROUPS_TABLE <<'EOF' || true
 trajectory|src/coopcarry/trajectory.py|tests/unit/test_trajectory.py tests/unit/test_metrics.py
 impedance|src/coopcarry/impedance.py src/coopcarry/comparison_laws.py|tests/unit/test_impedance.py tests/unit/test_comparison_laws.py tests/unit/test_controller.py tests/unit/test_properties.py
-admittance|src/coopcarry/admittance.py src/coopcarry/controller.py|tests/unit/test_admittance.py tests/unit/test_controller.py tests/unit/test_properties.py
+admittance|src/coopcarry/admittance.py src/coopcarry/controller.py|tests/unit/test_admittance.py tests/unit/test_controller.py tests/unit/test_safety.py tests/unit/test_properties.py::test_any_accepted_impedance_gives_finite_commands_within_the_envelope tests/unit/test_properties.py::test_rk4_growth_predicts_what_stepping_the_admittance_does tests/unit/test_properties.py::test_the_scenario_refuses_an_impedance_its_admittance_cannot_integrate
 human|src/coopcarry/human.py|tests/unit/test_human.py tests/integration/test_humans.py
 metrics|src/coopcarry/metrics.py src/coopcarry/minjerk_fit.py src/coopcarry/smoothness.py|tests/unit/test_metrics.py tests/unit/test_movement_measures.py
 scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_properties.py
@@ -75,7 +75,9 @@ open(path, "w").write(text)
 PY
   # mutmut re-tests a mutant when its function changed, not when the tests did: a change to
   # the group's tests (or the test helpers) starts the group afresh.
-  stamp=$(cd "$root" && cat $tests tests/conftest.py tests/__init__.py | sha256sum | cut -c1-16)
+  # (A test may be named by its node id, FILE::TEST: the stamp covers the whole file.)
+  files=$(printf '%s\n' $tests | sed 's/::.*//' | sort -u)
+  stamp=$(cd "$root" && cat $files tests/conftest.py tests/__init__.py | sha256sum | cut -c1-16)
   # So does a run stopped while mutmut was writing its copy (no mutants/.generated: the copy
   # may be half-written; the results of the mutants tested survive a stop after that).
   if [ "$(cat "$work/tests.sha" 2>/dev/null)" != "$stamp" ] || [ ! -e "$work/mutants/.generated" ]; then

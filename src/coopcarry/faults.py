@@ -281,7 +281,7 @@ class FaultMonitor:
                 if not self._spiking:
                     self._detect(t_s, "force reading jumped (spike)", "reject the samples")
                 self._spiking = True
-                return self._resume(t_s, f_good - self.zero_n)
+                return f_good - self.zero_n  # (never while holding: no hold to resume)
             self.events.append((t_s, "WARN", "the jump lasts: accepted as a new level"))
         self._jump = 0
         self._spiking = False

@@ -60,7 +60,12 @@ def test_a_hold_ends_after_exactly_recover_ticks_good_packets():
     for k in range(F.RECOVER_TICKS - 1):
         assert math.isnan(feed(_noisy(100 + k)))
     assert feed(_noisy(500)) == _noisy(500) and not feed.mon.holding
-    assert feed.mon.events[-1][2].startswith("fault cleared (sensor packet counter stalled")
+    level, text = feed.mon.events[-1][1:]
+    assert level == "INFO" and text.startswith("fault cleared (sensor packet counter stalled")
+    # A spike after the hold is a new detection (the hold forgot the old one).
+    feed(_noisy(501))
+    feed(_noisy(502) + 90.0)
+    assert [s[2] for s in feed.mon.seen] == ["hold position", "reject the samples"]
 
 
 def test_a_new_reason_while_holding_is_a_new_detection():
@@ -95,9 +100,11 @@ def test_a_jump_beyond_the_step_is_rejected_while_it_lasts_then_taken_as_a_level
     feed(1.0)
     for _ in range(F.SPIKE_MAX_TICKS):
         assert feed(1.0 + F.MAX_STEP_N + 0.01) == 1.0  # the last good sample
-    assert [s[2] for s in feed.mon.seen] == ["reject the samples"]
+    assert [s[1:] for s in feed.mon.seen] == [
+        ("force reading jumped (spike)", "reject the samples")
+    ]
     assert feed(1.0 + F.MAX_STEP_N + 0.01) == 1.0 + F.MAX_STEP_N + 0.01
-    assert feed.mon.events[-1][2] == "the jump lasts: accepted as a new level"
+    assert feed.mon.events[-1][1:] == ("WARN", "the jump lasts: accepted as a new level")
     # A spike that ends in time leaves no trace but its detection.
     feed = Feed()
     feed(1.0)
@@ -120,6 +127,7 @@ def test_a_disagreement_is_re_zeroed_when_its_low_pass_passes_the_tolerance():
     feed = Feed()
     outs = [feed(_noisy(k) + gap, _noisy(k)) for k in range(n + 200)]
     assert len(feed.mon.seen) == 1 and feed.mon.seen[0][2] == "re-zero the sensor"
+    assert feed.mon.seen[0][1].startswith("force and torque disagree by +1.")
     assert feed.mon.seen[0][0] == pytest.approx(n * DT)
     assert outs[n - 2] == _noisy(n - 2) + gap  # not yet
     # From then on the low-passed offset is taken off: what is left decays as (1 - alpha)^k.
@@ -132,6 +140,24 @@ def test_a_disagreement_is_re_zeroed_when_its_low_pass_passes_the_tolerance():
     feed = Feed()
     below = F.TOLERANCE_N * 0.99
     assert all(feed(_noisy(k) + below, _noisy(k)) == _noisy(k) + below for k in range(3000))
+
+
+def test_a_spike_after_a_re_zero_gives_the_last_good_sample_re_zeroed():
+    feed = Feed()
+    for k in range(1000):  # a 3 N offset on the force: re-zeroed, then fully taken off
+        feed(_noisy(k) + 3.0, _noisy(k))
+    assert feed.mon.rezeroing and feed.mon.zero_n == pytest.approx(3.0, abs=1e-3)
+    good = feed(2.0 + 3.0, 2.0)
+    zero = feed.mon.zero_n
+    # The spike gives the last good reading less the offset: 5 - 3, not 5 + 3.
+    assert feed(90.0, 2.0) == 5.0 - zero and good == pytest.approx(2.0, abs=1e-3)
+
+
+def test_the_injector_applies_every_active_fault_whatever_the_order():
+    inj = FaultInjector(
+        (Fault("sensor_spike", 5.0, 0.0, 9.0), Fault("sensor_bias_step", 0.0, 0.0, 2.0)), DT
+    )
+    assert inj.packet(1.0, 1.0, 1.0)[0] == 3.0  # the first fault is not yet active
 
 
 def test_the_injector_counts_packets_and_stalls_or_freezes_them():

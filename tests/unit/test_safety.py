@@ -3,6 +3,7 @@ admittance's own energy: a pumped stiffness gains energy without the tank and no
 
 import dataclasses
 import math
+import re
 
 import numpy as np
 import pytest
@@ -166,10 +167,41 @@ def test_a_hold_freezes_the_set_point_and_resumes_at_rest():
     assert [e[1] for e in ctl.events] == ["onset", "hold", "resume"]
 
 
-def test_the_envelope_rejects_what_cannot_be_a_limit():
-    with pytest.raises(ValueError, match="low < high"):
-        SafetyEnvelope(soft_limits_m=(0.1, -0.1))
-    with pytest.raises(ValueError, match="tank_initial_j"):
-        SafetyEnvelope(tank_initial_j=2.0, tank_capacity_j=1.0)
+@pytest.mark.parametrize(
+    ("values", "rule"),
+    [
+        ({"soft_limits_m": (0.1, -0.1)}, "low < high"),
+        ({"soft_limits_m": (0.1, 0.1)}, "low < high"),
+        ({"max_velocity_mps": 0.0}, "max_velocity_mps and max_handle_force_n must be > 0"),
+        ({"max_handle_force_n": 0.0}, "max_velocity_mps and max_handle_force_n must be > 0"),
+        ({"max_damping_rate_nspmps": -1.0}, "rate limits must be >= 0"),
+        ({"max_stiffness_rate_npmps": -1.0}, "rate limits must be >= 0"),
+        ({"braking_mps2": 0.0}, "braking_mps2 must be > 0"),
+        ({"tank_initial_j": 2.0, "tank_capacity_j": 1.0}, "0 <= tank_initial_j"),
+        ({"tank_initial_j": -0.1}, "0 <= tank_initial_j"),
+    ],
+)
+def test_the_envelope_rejects_what_cannot_be_a_limit(values, rule):
+    with pytest.raises(ValueError, match=re.escape(rule)):
+        SafetyEnvelope(**values)
+
+
+def test_the_envelope_takes_the_smallest_limits_that_are_limits():
+    env = SafetyEnvelope(
+        soft_limits_m=(0.0, 1e-9), max_velocity_mps=1e-9, max_handle_force_n=0.5,
+        tank_initial_j=0.0, tank_capacity_j=0.0, braking_mps2=1e-9,
+    )  # fmt: skip
+    assert env.max_handle_force_n == 0.5 and not env.rate_limited
+
+
+def test_a_rise_costing_exactly_the_tank_is_paid_not_capped():
+    tank = EnergyTank(initial_j=1.0, capacity_j=1.0)
+    # 0 -> 2 N/m at x = 1 m costs exactly (2)(1)/2 = 1 J (exact in binary).
+    assert tank.pay(0.0, 2.0, 2.0, 2.0, 1.0, 1.0) == (2.0, 2.0, 2.0)
+    assert tank.energy_j == 0.0 and tank.capped == 0
+
+
+def test_the_envelope_rate_flag():
     assert not SafetyEnvelope().rate_limited
     assert SafetyEnvelope(max_damping_rate_nspmps=1.0).rate_limited
+    assert SafetyEnvelope(max_stiffness_rate_npmps=1.0).rate_limited
