@@ -153,7 +153,7 @@ class FaultInjector:
         self.dt_s = dt_s
         self.seq = 0
         self._held: tuple[float, float] | None = None  # the packet a stuck/dropout repeats
-        self._last = (0.0, 0.0)
+        self._last: tuple[float, float] | None = None  # the packet sent last
 
     def packet(self, t_s: float, f_n: float, g_n: float) -> tuple[float, float, int]:
         """The packet the sensor sends for the sample at ``t_s``: force reading, torque-derived
@@ -175,8 +175,8 @@ class FaultInjector:
             elif kind == "sensor_stuck":
                 frozen = True
         if stale or frozen:
-            if self._held is None:
-                self._held = self._last
+            if self._held is None:  # repeat the packet before (the first one, at the start)
+                self._held = self._last if self._last is not None else (f_n, g_n)
             f_n, g_n = self._held
         else:
             self._held = None

@@ -172,6 +172,12 @@ def test_the_injector_counts_packets_and_stalls_or_freezes_them():
     assert [o[0] for o in out] == [0.0, 1.0, 2.0, 2.0, 2.0, 5.0, 6.0]
 
 
+def test_a_sensor_stuck_from_the_first_packet_repeats_that_packet():
+    inj = FaultInjector((Fault("sensor_stuck", 0.0, 0.002),), DT)
+    out = [inj.packet(k * DT, 3.0 + k, -1.0 - k) for k in range(3)]
+    assert [o[:2] for o in out] == [(3.0, -1.0), (3.0, -1.0), (5.0, -3.0)]
+
+
 def test_the_injected_offsets_in_their_own_units():
     spike = FaultInjector((Fault("sensor_spike", 0.002, 0.0, 50.0),), DT)
     assert [spike.packet(k * DT, 1.0, 1.0)[0] for k in range(5)] == [1, 1, 51, 1, 1]

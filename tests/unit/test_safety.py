@@ -170,19 +170,22 @@ def test_a_hold_freezes_the_set_point_and_resumes_at_rest():
 @pytest.mark.parametrize(
     ("values", "rule"),
     [
-        ({"soft_limits_m": (0.1, -0.1)}, "low < high"),
-        ({"soft_limits_m": (0.1, 0.1)}, "low < high"),
+        ({"soft_limits_m": (0.1, -0.1)}, "soft_limits_m must be (low, high) with low < high"),
+        ({"soft_limits_m": (0.1, 0.1)}, "soft_limits_m must be (low, high) with low < high"),
         ({"max_velocity_mps": 0.0}, "max_velocity_mps and max_handle_force_n must be > 0"),
         ({"max_handle_force_n": 0.0}, "max_velocity_mps and max_handle_force_n must be > 0"),
-        ({"max_damping_rate_nspmps": -1.0}, "rate limits must be >= 0"),
-        ({"max_stiffness_rate_npmps": -1.0}, "rate limits must be >= 0"),
+        ({"max_damping_rate_nspmps": -1.0}, "the impedance rate limits must be >= 0 (0: off)"),
+        ({"max_stiffness_rate_npmps": -1.0}, "the impedance rate limits must be >= 0 (0: off)"),
         ({"braking_mps2": 0.0}, "braking_mps2 must be > 0"),
-        ({"tank_initial_j": 2.0, "tank_capacity_j": 1.0}, "0 <= tank_initial_j"),
-        ({"tank_initial_j": -0.1}, "0 <= tank_initial_j"),
+        (
+            {"tank_initial_j": 2.0, "tank_capacity_j": 1.0},
+            "the tank needs 0 <= tank_initial_j <= tank_capacity_j",
+        ),
+        ({"tank_initial_j": -0.1}, "the tank needs 0 <= tank_initial_j <= tank_capacity_j"),
     ],
 )
 def test_the_envelope_rejects_what_cannot_be_a_limit(values, rule):
-    with pytest.raises(ValueError, match=re.escape(rule)):
+    with pytest.raises(ValueError, match="^" + re.escape(rule)):  # the whole message
         SafetyEnvelope(**values)
 
 
