@@ -295,8 +295,9 @@ class Simulation:
         stop_text = protective_stop_message(f_stop)
         # ---- faults and the fault monitor (coopcarry.faults; None in a run without them) ----
         mon, inj = self.monitor, self.injector
-        fi = inj if inj is not None else FaultInjector((), dt)  # typed for the monitor's branches
         if mon is not None:
+            assert inj is not None  # the monitor and the injector are made together
+            fi = inj
             wx, wy, wz = sce.grip_lever_axis
             lever, m_ref = (
                 sce.grip_lever_m,
