@@ -68,8 +68,7 @@ def test_time_varying_law_against_solve_ivp(mass_kg):
         adm.step(force(i * dt), law.damping_stiffness, i * dt)
         xs.append(adm.x_m)
 
-    def rhs(t, y):
-        f = force(math.floor(t / dt + 1e-9) * dt)
+    def rhs(t, y, f):  # f: the force held over the period [N]
         c, k = law.damping_stiffness(t, 0.0, 0.0, 0.0)
         if mass_kg > 0:
             return [y[1], (f - c * y[1] - k * y[0]) / mass_kg]
@@ -78,8 +77,13 @@ def test_time_varying_law_against_solve_ivp(mass_kg):
     y0 = [0.0, 0.0] if mass_kg > 0 else [0.0]
     x_ref = [0.0]
     y = y0
-    for i in range(n):  # integrate period by period so the ZOH steps are exact
-        sol = solve_ivp(rhs, (i * dt, (i + 1) * dt), y, method="DOP853", rtol=1e-12, atol=1e-14)
+    # Integrate period by period, the period's force held as an argument, so the ZOH steps are
+    # exact (a force read from t inside rhs jumps at the period's end and costs 30x the steps).
+    for i in range(n):
+        span = (i * dt, (i + 1) * dt)
+        sol = solve_ivp(
+            rhs, span, y, method="DOP853", rtol=1e-12, atol=1e-14, args=(force(i * dt),)
+        )
         y = sol.y[:, -1]
         x_ref.append(y[0])
     err = np.max(np.abs(np.array(xs) - np.array(x_ref[1:])))
