@@ -90,6 +90,25 @@ def _shape_at(tau: FloatArray) -> tuple[FloatArray, FloatArray]:
     return s, ds
 
 
+def _model(t: FloatArray, p: FloatArray) -> FloatArray:
+    """``x0 + A s((t - t0) / D)`` for ``p = (x0, A, t0, D)`` [m]."""
+    sh, _ = _shape(t, p[2], p[3])
+    return p[0] + p[1] * sh
+
+
+def _jacobian(t: FloatArray, p: FloatArray, out: FloatArray) -> FloatArray:
+    """Jacobian of :func:`_model` with respect to ``p = (x0, A, t0, D)``, written into ``out``
+    (``len(t) x 4``): columns ``1``, ``s``, ``-A s' / D`` and ``-A s' tau / D``."""
+    tau = _tau(t, p[2], p[3])
+    sh, ds = _shape_at(tau)
+    g = ds * (-p[1] / p[3])  # d xhat / d t0 = -g', d xhat / d D = -g' tau (g' = A s' / D)
+    out[:, 0] = 1.0
+    out[:, 1] = sh
+    out[:, 2] = g
+    out[:, 3] = g * tau
+    return out
+
+
 def fit_minimum_jerk(
     time_s: FloatArray,
     position_m: FloatArray,
@@ -126,20 +145,12 @@ def fit_minimum_jerk(
     hi_b = np.array([np.inf, np.inf, hi, 2.0 * span])
 
     def residual(p: FloatArray) -> FloatArray:
-        sh, _ = _shape(t, p[2], p[3])
-        return p[0] + p[1] * sh - x
+        return _model(t, p) - x
 
     jac = np.empty((t.size, 4))
-    jac[:, 0] = 1.0
 
     def jacobian(p: FloatArray) -> FloatArray:
-        tau = _tau(t, p[2], p[3])
-        sh, ds = _shape_at(tau)
-        g = ds * (-p[1] / p[3])  # d xhat / d t0 = -g', d xhat / d D = -g' tau (g' = A s' / D)
-        jac[:, 1] = sh
-        jac[:, 2] = g
-        jac[:, 3] = g * tau
-        return jac
+        return _jacobian(t, p, jac)
 
     p = np.clip(np.array([x00, a0, t00, d0], dtype=float), lo_b, hi_b)
     r = residual(p)

@@ -5,7 +5,16 @@ import math
 import numpy as np
 import pytest
 
-from coopcarry.metrics import MetricsAccumulator, compute_metrics, movement_windows
+from coopcarry.metrics import (
+    METRICS_SCHEMA,
+    METRICS_VERSION,
+    MetricsAccumulator,
+    compute_metrics,
+    metrics_document,
+    movement_windows,
+    rms,
+)
+from coopcarry.smoothness import sparc
 from coopcarry.trajectory import MovementPlan, minimum_jerk
 
 DT = 1e-3
@@ -163,7 +172,7 @@ def test_work_peak_force_and_load_share():
     assert m["summary"]["load_share_human"] == pytest.approx(1.0, abs=1e-12)
 
 
-@pytest.mark.parametrize("block", [1, 777, 1000])
+@pytest.mark.parametrize("block", [1, 777, 1000, 3000])  # 3000: exactly two blocks
 def test_blocks_do_not_change_a_bit(block):
     rng = np.random.default_rng(3)
     plan = _plan()
@@ -308,3 +317,207 @@ def test_each_movement_entry_has_the_contracts_keys_and_plan_values():
         assert got["fit"]["converged"] is True
         assert got["fit"]["start_m"] == pytest.approx(mv.start_m, abs=1e-9)
         assert got["fit"]["residual_rms_m"] < 1e-9
+
+
+def test_the_metrics_document_wraps_the_body_with_its_identity_and_no_nan():
+    body = {"summary": {"a": math.nan, "b": 1.5}, "movements": [{"c": [math.inf, 2.0]}]}
+    versions = {"coopcarry": "1.0", "mujoco": "4.0.1"}
+    doc = metrics_document(name="exp2", scenario_sha256="ab" * 32, seed=7, leader="ofc",
+                           law="proposed", subject="s3", versions=versions, body=body)  # fmt: skip
+    assert doc == {
+        "schema": METRICS_SCHEMA,
+        "metrics_version": METRICS_VERSION,
+        "status": "complete",
+        "scenario": {
+            "name": "exp2",
+            "sha256": "ab" * 32,
+            "seed": 7,
+            "leader": "ofc",
+            "law": "proposed",
+            "subject": "s3",
+        },
+        "versions": versions,
+        "faults": [],
+        "summary": {"a": None, "b": 1.5},
+        "movements": [{"c": [None, 2.0]}],
+    }
+    assert (METRICS_SCHEMA, METRICS_VERSION) == ("coopcarry.metrics/2", 2)
+    assert doc["versions"] is not versions  # a copy: the caller's dict may change later
+    assert math.isnan(body["summary"]["a"])  # the body itself is left alone
+    fault = {"kind": "spike", "t_s": 1.25, "value": math.nan}
+    degraded = metrics_document(name="exp2", scenario_sha256="", seed=0, leader="", law="",
+                                subject="", versions={}, body={}, faults=[fault])  # fmt: skip
+    assert degraded["status"] == "degraded"
+    assert degraded["faults"] == [{"kind": "spike", "t_s": 1.25, "value": None}]
+
+
+def test_rms_of_nothing_is_nan_and_of_something_its_definition():
+    assert math.isnan(rms(np.zeros(0)))
+    assert rms(np.array([3.0, -4.0])) == pytest.approx(math.sqrt(12.5), rel=1e-15)
+
+
+def test_a_repeated_trial_with_a_short_lead_is_looked_at_from_half_its_lead():
+    """Trials 4 s apart whose movement starts 0.4 s into the trial: each trial's first window
+    opens 0.2 s before its movement (half the lead, under the 0.5 s cap), in every trial."""
+    one = MovementPlan.from_segments(
+        start_s=0.4, start_m=0.0, targets_m=[0.1, 0.0], durations_s=[1.0, 1.0], holds_s=[0.6, 1.0]
+    )
+    windows = movement_windows(one.repeated(2, 4.0))
+    assert windows[0][0] == pytest.approx(0.2) and windows[2][0] == pytest.approx(4.2)
+    assert windows[1][0] == pytest.approx(2.0 - 0.3) and windows[3][0] == pytest.approx(5.7)
+
+
+def test_the_summary_reports_speed_duration_work_force_and_its_window():
+    """v = 1.1 v_plan with the position on plan, a 2 N force along the motion: the peak-speed
+    ratio is 1.1, the duration ratio 1, the work 2 N x 1.1 x the 0.3 m travelled, and the plan
+    window runs from the first sample at the plan's start to the last hold's end."""
+    plan = _plan()
+    t = np.arange(0, 6.0, DT)
+    x, v, _ = plan.evaluate(t)
+    s = _metrics(x, 1.1 * v, plan, t, fh=2.0 * np.sign(v))["summary"]
+    assert s["peak_speed_ratio_vs_plan_mean"] == pytest.approx(1.1, rel=1e-5)
+    assert s["duration_ratio_vs_plan_mean"] == pytest.approx(1.0, abs=1e-6)
+    assert s["human_work_j"] == pytest.approx(2.0 * 1.1 * 0.3, rel=1e-3)
+    assert s["peak_human_force_n"] == 2.0
+    assert s["plan_window_s"] == [pytest.approx(1.0, abs=1e-12), pytest.approx(5.3)]
+
+
+def test_each_movement_reports_its_own_sparc_and_load_sharing():
+    plan = _plan()
+    t = np.arange(0, 6.0, DT)
+    x, v, a = plan.evaluate(t)
+    mass = 7.0
+    fh, fr = (
+        np.where(t < 3.0, 2 * mass * a, mass * a / 2),
+        np.where(t < 3.0, -mass * a, mass * a / 2),
+    )
+    got = _metrics(x, v, plan, t, fh=fh, fr=fr)["movements"]
+    for (lo, hi), g in zip(movement_windows(plan), got, strict=True):
+        w = (t >= lo) & (t < hi)
+        assert g["sparc"] == pytest.approx(sparc(np.abs(v[w]), 1 / DT), rel=1e-9)
+    # First: the robot brakes with half the human's force, so the internal force is m a (its
+    # window, 0.5-3.5 s, ends in a hold); second: an even split, no internal force.
+    w0 = (t >= 0.5) & (t < 3.5)
+    assert got[0]["internal_force_rms_n"] == pytest.approx(rms(mass * a[w0]), rel=1e-12)
+    assert got[0]["internal_force_peak_n"] == pytest.approx(np.max(np.abs(mass * a[w0])), rel=1e-12)
+    assert got[0]["load_share_human"] == pytest.approx(1.0, abs=1e-12)
+    assert got[1]["load_share_human"] == pytest.approx(0.5, abs=1e-12)
+    assert got[1]["internal_force_rms_n"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_overshoot_is_measured_from_the_rest_position_averaged_over_the_last_0_2_s():
+    """A 5 mm excursion past the target, and a 2 mm, 10 Hz wobble over the window's last
+    0.2 s (two whole periods, mean zero, ending at its crest): the overshoot is 5 mm, measured
+    from the mean of the wobble, not from its last sample."""
+    plan = _plan()
+    t = np.arange(0, 6.0, DT)
+    x, v, _ = plan.evaluate(t)
+    bump = 0.005 * np.exp(-(((t - 2.3) / 0.05) ** 2))
+    end = movement_windows(plan)[0][1]
+    wobble = np.where(
+        (t >= end - 0.2) & (t < end), 0.002 * np.cos(2 * np.pi * 10 * (t - end + DT)), 0
+    )
+    got = _metrics(x + bump + wobble, v, plan, t)["movements"][0]
+    assert got["overshoot_m"] == pytest.approx(0.005, rel=1e-3)
+
+
+def test_a_movement_of_no_amplitude_gets_only_its_plan():
+    plan = MovementPlan.from_segments(
+        start_s=1.0, start_m=0.0, targets_m=[0.1, 0.1], durations_s=[1.0, 1.0], holds_s=[1.0, 1.0]
+    )
+    t = np.arange(0, 6.0, DT)
+    x, v, _ = plan.evaluate(t)
+    got = _metrics(x, v, plan, t)["movements"][1]
+    assert set(got) == {"index", "planned_start_s", "planned_duration_s", "planned_amplitude_m",
+                        "planned_peak_velocity_mps", "window_s"}  # fmt: skip
+
+
+def test_a_slow_small_movement_is_still_fitted():
+    """2 mm in 1 s (peak 3.75 mm/s): the 5 % threshold is relative to the movement's own peak."""
+    plan = MovementPlan.from_segments(
+        start_s=1.0, start_m=0.0, targets_m=[0.002], durations_s=[1.0], holds_s=[1.0]
+    )
+    t = np.arange(0, 4.0, DT)
+    x, v, _ = plan.evaluate(t)
+    got = _metrics(x, v, plan, t)["movements"][0]
+    assert got["fit"]["duration_s"] == pytest.approx(1.0, abs=1e-6)
+    assert got["fit"]["amplitude_m"] == pytest.approx(0.002, abs=1e-12)
+
+
+def test_a_movement_without_a_hold_has_no_rest_measure_and_no_summary_maximum():
+    plan = MovementPlan.from_segments(
+        start_s=1.0, start_m=0.0, targets_m=[0.1, 0.0], durations_s=[1.0, 1.0], holds_s=[1.0, 0.0]
+    )
+    t = np.arange(0, 5.0, DT)
+    x, v, _ = plan.evaluate(t)
+    m = _metrics(x, v, plan, t)
+    assert "rest_velocity_rms_mps" in m["movements"][0]
+    assert "rest_velocity_rms_mps" not in m["movements"][1]
+    assert math.isnan(m["summary"]["rest_velocity_rms_max_mps"])
+    one = MovementPlan.from_segments(
+        start_s=1.0, start_m=0.0, targets_m=[0.1], durations_s=[1.0], holds_s=[0.0]
+    )
+    assert math.isnan(_metrics(x, v, one, t)["summary"]["rest_velocity_rms_max_mps"])
+
+
+def test_a_single_movement_summarises_as_itself():
+    plan = MovementPlan.from_segments(
+        start_s=1.0, start_m=0.0, targets_m=[0.1], durations_s=[1.0], holds_s=[1.0]
+    )
+    t = np.arange(0, 4.0, DT)
+    x, v, _ = plan.evaluate(t)
+    m = _metrics(x, 0.9 * v, plan, t)
+    for key in ("velocity_error_fitted", "velocity_error_vs_plan", "sparc", "overshoot_m"):
+        assert m["summary"][f"{key}_mean"] == m["movements"][0][key], key
+    assert m["summary"]["rest_velocity_rms_max_mps"] == m["movements"][0]["rest_velocity_rms_mps"]
+
+
+def test_two_trials_are_summarised_trial_by_trial():
+    one = MovementPlan.from_segments(
+        start_s=1.0, start_m=0.0, targets_m=[0.1, 0.0], durations_s=[1.0, 1.0], holds_s=[1.0, 1.0]
+    )
+    plan = one.repeated(2, 6.0)
+    t = np.arange(0, 12.0, DT)
+    x, v, _ = plan.evaluate(t)
+    assert [tr["trial"] for tr in _metrics(x, v, plan, t)["trials"]] == [0, 1]
+
+
+def test_a_plan_without_movements_and_records_outside_the_plan_give_nan_not_errors():
+    t = np.arange(0, 2.0, DT)
+    empty = _metrics(np.zeros_like(t), np.zeros_like(t), MovementPlan(()), t)
+    assert empty["movements"] == [] and empty["summary"]["samples"] == t.size
+    assert math.isnan(empty["summary"]["velocity_rmse_vs_plan_mps"])
+    assert math.isnan(empty["summary"]["human_work_j"])
+    assert math.isnan(empty["summary"]["peak_human_force_n"])
+    plan = _plan()  # starts at 1.0 s, its first window at 0.5 s
+    for before in (np.arange(0, 0.4, DT), np.array([0.45])):  # no sample, then one, in no window
+        m = _metrics(np.zeros_like(before), np.zeros_like(before), plan, before)
+        assert math.isnan(m["summary"]["plan_window_s"][0])
+        assert m["summary"]["plan_window_s"][1] == pytest.approx(5.3)
+        assert all("fit" not in g and "sparc" not in g for g in m["movements"])
+        assert math.isnan(m["summary"]["human_work_j"])
+
+
+def test_one_and_two_samples_in_the_plan_window():
+    """One sample: no sample period, so no work; two: the work over one period."""
+    plan = _plan()
+    one = _metrics(np.zeros(1), np.ones(1), plan, np.array([1.5]), fh=np.ones(1))["summary"]
+    assert one["peak_human_force_n"] == 1.0 and math.isnan(one["human_work_j"])
+    t2 = np.array([1.5, 1.502])
+    two = _metrics(np.zeros(2), np.ones(2), plan, t2, fh=np.ones(2))["summary"]
+    assert two["human_work_j"] == pytest.approx(2 * 0.002, rel=1e-9)
+
+
+def test_single_precision_records_give_the_double_precision_result():
+    """A lab's float32 log is promoted to float64 before anything is computed."""
+    plan = _plan()
+    t = np.arange(0, 6.0, DT).astype(np.float32)
+    x, v, _ = plan.evaluate(t.astype(float))
+    rng = np.random.default_rng(5)
+    x32 = (x + 1e-4 * rng.standard_normal(t.size)).astype(np.float32)
+    v32 = (0.95 * v).astype(np.float32)
+    f32 = (3.0 * np.sin(t)).astype(np.float32)
+    got = _metrics(x32, v32, plan, t, fh=f32, fr=f32)
+    want = _metrics(x32.astype(float), v32.astype(float), plan, t.astype(float),
+                    fh=f32.astype(float), fr=f32.astype(float))  # fmt: skip
+    assert got == want

@@ -128,3 +128,113 @@ def test_fit_agrees_with_scipys_least_squares_on_noisy_data():
     got = np.array([ours.start_m, ours.amplitude_m, ours.onset_s, ours.duration_s])
     assert np.allclose(got, ref.x, rtol=0, atol=1e-7)
     assert ours.residual_rms_m**2 * t.size <= 2 * ref.cost * (1 + 1e-9)
+
+
+def test_the_fits_jacobian_is_the_models_derivative():
+    """The analytic Jacobian against central differences of the model, at a point where the
+    window holds rest, movement and rest (a wrong column only slows the optimiser down, so the
+    fitted results alone would not show it)."""
+    from coopcarry.minjerk_fit import _jacobian, _model
+
+    t = np.linspace(0.0, 2.0, 401)
+    p = np.array([0.03, -0.17, 0.6, 0.9])
+    jac = _jacobian(t, p, np.full((t.size, 4), np.nan))
+    for i, h in enumerate((1e-6, 1e-6, 1e-7, 1e-7)):
+        dp = np.zeros(4)
+        dp[i] = h
+        fd = (_model(t, p + dp) - _model(t, p - dp)) / (2 * h)
+        assert np.allclose(jac[:, i], fd, rtol=0, atol=1e-6), i
+    assert np.any(jac[:, 2] != 0.0) and np.any(jac[:, 3] != 0.0)
+    assert np.all(jac[:, 0] == 1.0)
+
+
+def test_a_fit_started_at_its_exact_answer_reports_convergence():
+    """Noise-free data and the true timing as the guess: no step lowers a zero cost, which is a
+    minimum, not a failure."""
+    t = np.arange(0.0, 3.0, 1e-3)
+    x, _, _ = minimum_jerk(t, start_m=0.0, end_m=0.125, duration_s=1.0, t0_s=1.0)
+    fit = fit_minimum_jerk(t, x, onset_guess_s=1.0, duration_guess_s=1.0)
+    assert fit.converged is True
+    assert (fit.onset_s, fit.duration_s) == (1.0, 1.0)
+    assert fit.amplitude_m == pytest.approx(0.125, abs=1e-15)
+
+
+def test_a_ramp_drives_the_fitted_duration_to_twice_the_window():
+    """A constant-speed ramp over the whole window is best matched by the middle of an ever
+    longer movement, so the duration stops at its upper bound, 2 x the window (here a window
+    that does not start at 0)."""
+    t = np.arange(5.0, 6.0 + 1e-9, 1e-3)
+    fit = fit_minimum_jerk(t, 0.1 * (t - 5.0), onset_guess_s=5.2, duration_guess_s=0.6)
+    assert fit.duration_s == pytest.approx(2.0 * (t[-1] - t[0]), abs=1e-12)
+    assert 5.0 - (t[-1] - t[0]) <= fit.onset_s <= 5.0
+
+
+def test_a_step_drives_the_fitted_duration_to_its_lower_bound():
+    """A jump between two samples is best matched by the shortest movement allowed."""
+    from coopcarry.minjerk_fit import MIN_DURATION_S
+
+    t = np.arange(0.0, 1.0, 1e-3)
+    x = np.where(t < 0.5, 0.0, 0.05)
+    fit = fit_minimum_jerk(t, x, onset_guess_s=0.45, duration_guess_s=0.1)
+    assert fit.duration_s == MIN_DURATION_S
+    assert fit.onset_s + fit.duration_s / 2 == pytest.approx(0.4995, abs=1e-3)
+    assert fit.amplitude_m == pytest.approx(0.05, rel=0.05)
+
+
+def test_a_fit_needs_eight_samples():
+    t = np.arange(8) * 0.1
+    x, _, _ = minimum_jerk(t, start_m=0.0, end_m=0.1, duration_s=0.4, t0_s=0.15)
+    assert math.isfinite(fit_minimum_jerk(t, x, onset_guess_s=0.1, duration_guess_s=0.5).onset_s)
+    with pytest.raises(ValueError, match=r"^a fit needs at least 8 samples, got 7$"):
+        fit_minimum_jerk(t[:7], x[:7], onset_guess_s=0.1, duration_guess_s=0.5)
+
+
+def _sparc_by_direct_dft(v, fs, cutoff=10.0, threshold=0.05, pad=4):
+    """SPARC written out from its definition with a direct DFT (no FFT): the spectrum at the
+    padded grid k fs / nfft, normalised by its largest value, kept up to ``cutoff`` and trimmed
+    to where it is last above ``threshold``."""
+    n = len(v)
+    nfft = 2 ** (math.ceil(math.log2(n)) + pad)
+    k = np.arange(nfft // 2 + 1)
+    f = k * fs / nfft
+    spec = np.abs(np.exp(-2j * np.pi * np.outer(k, np.arange(n)) / nfft) @ np.asarray(v))
+    m = spec / spec.max()
+    keep = f <= cutoff
+    f, m = f[keep], m[keep]
+    last = np.flatnonzero(m >= threshold)[-1]
+    f, m = f[: last + 1], m[: last + 1]
+    arc = 0.0
+    for i in range(len(f) - 1):
+        arc += math.hypot((f[i + 1] - f[i]) / (f[-1] - f[0]), m[i + 1] - m[i])
+    return -arc
+
+
+@pytest.mark.parametrize(
+    ("fs", "tremor_hz", "cutoff", "pad"),
+    [(1024.0, 10.0, 10.0, 4), (500.0, 4.0, 10.0, 4), (1024.0, 10.0, 6.0, 2)],
+)
+def test_sparc_matches_its_definition_written_out(fs, tremor_hz, cutoff, pad):
+    """Two sub-movements with a tremor, against a direct DFT of the definition: the padding, the
+    cut-off (a bin exactly at 10 Hz with fs = 1024 Hz and 1024 samples, kept), the threshold
+    trim and the normalisation of the frequency axis."""
+    t = np.arange(int(fs)) / fs
+    v = (
+        30 * np.clip(t / 0.5, 0, 1) ** 2 * (1 - np.clip(t / 0.5, 0, 1)) ** 2
+        + 15 * np.clip((t - 0.4) / 0.5, 0, 1) ** 2 * (1 - np.clip((t - 0.4) / 0.5, 0, 1)) ** 2
+        + 1.5 * (1 + np.sin(2 * np.pi * tremor_hz * t))
+    )
+    got = sparc(v, fs, cutoff_hz=cutoff, pad_level=pad)
+    assert got == pytest.approx(_sparc_by_direct_dft(v, fs, cutoff, 0.05, pad), rel=1e-12)
+
+
+def test_sparc_of_tiny_speeds_and_of_two_samples():
+    """SPARC does not depend on units (speeds of micrometres per second score the same), and
+    two samples are enough: here exactly two bins (0 and 6.25 Hz) lie below the cut-off."""
+    t = np.linspace(0.0, 1.0, 1001)
+    v = 30 * t**2 * (1 - t) ** 2
+    assert sparc(1e-9 * v, 1000.0) == pytest.approx(sparc(v, 1000.0), rel=1e-12)
+    two = sparc(np.array([1.0, 1.0]), 200.0)
+    assert two == pytest.approx(_sparc_by_direct_dft([1.0, 1.0], 200.0), rel=1e-12)
+    assert -1.01 < two < -1.0
+    assert math.isnan(sparc(np.array([1.0]), 200.0))
+    assert math.isnan(sparc(np.zeros(50), 200.0))
