@@ -152,14 +152,11 @@ def envelope(adm, saf):  # type: ignore[no-untyped-def]
         if v * v > two_a * d:
             adm[1] = -np.sqrt(two_a * d) if d > 0.0 else 0.0
             adm[2] = 0.0
+    # Past a wall the braking above has already stopped any velocity further out.
     if p > saf[1]:
         adm[0] = saf[1] - adm[3]
-        if adm[1] > 0.0:
-            adm[1], adm[2] = 0.0, 0.0
     elif p < saf[0]:
         adm[0] = saf[0] - adm[3]
-        if adm[1] < 0.0:
-            adm[1], adm[2] = 0.0, 0.0
 
 
 # Per-copy scratch of one tick, between the controllers and the step (columns of ``tmp``).

@@ -113,9 +113,9 @@ class FollowerController:
         self._quiet_ticks = 0
         self._end_ticks = max(1, round(rule.end_hold_s / admittance.dt_s))
         r = rule
-        self._use_f = r.mode in ("force", "either", "both")
-        self._use_v = r.mode in ("velocity", "either", "both")
-        self._need_both = r.mode == "both"
+        self._need_both = r.mode == "both"  # then _onset asks for both, whatever these say
+        self._use_f = r.mode in ("force", "either")
+        self._use_v = r.mode in ("velocity", "either")
         self._move_law = law.damping_stiffness
         rest_law = rest if uses_rest_state(law) else law
         self._rest_law = rest_law.damping_stiffness
@@ -126,7 +126,7 @@ class FollowerController:
         # Exactly ConstantLaw: a subclass may make its values depend on the state.
         self._rest_const = (c, k) if type(rest_law) is ConstantLaw else None
         self._move_const = (
-            law.damping_stiffness(0.0, 0.0, 0.0, 0.0) if type(law) is ConstantLaw else None
+            (law.damping_nspm, law.stiffness_npm) if type(law) is ConstantLaw else None
         )
         self.events: list[tuple[float, str, float]] = []
         self.envelope = envelope
@@ -241,11 +241,8 @@ class FollowerController:
             d = p - self._soft_lo
             if v * v > self._two_a * d:
                 adm.v_mps, adm.a_mps2 = -math.sqrt(self._two_a * d) if d > 0.0 else 0.0, 0.0
+        # Past a wall the braking above has already stopped any velocity further out.
         if p > self._soft_hi:
             adm.x_m = self._soft_hi - adm.origin_m
-            if adm.v_mps > 0.0:
-                adm.v_mps, adm.a_mps2 = 0.0, 0.0
         elif p < self._soft_lo:
             adm.x_m = self._soft_lo - adm.origin_m
-            if adm.v_mps < 0.0:
-                adm.v_mps, adm.a_mps2 = 0.0, 0.0

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from coopcarry.admittance import Admittance
+from coopcarry.admittance import Admittance, rk4_amplification
 from coopcarry.impedance import ConstantLaw, ScheduleLaw
 
 
@@ -106,7 +106,7 @@ def test_bad_arguments():
         Admittance(mass_kg=1.0, dt_s=0.0)
 
 
-@pytest.mark.parametrize("mass_kg", [1.0, 0.0])
+@pytest.mark.parametrize("mass_kg", [1.0, 2.5, 0.0])
 def test_commanded_acceleration_is_the_model_at_the_end_of_the_period(mass_kg):
     """a = (f - c v - k x) / m at the period's end (m > 0); the velocity's slope for m = 0."""
     law = ScheduleLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
@@ -121,3 +121,64 @@ def test_commanded_acceleration_is_the_model_at_the_end_of_the_period(mass_kg):
         else:
             assert adm.a_mps2 == pytest.approx((adm.v_mps - v_before) / 1e-3, rel=1e-12)
     assert adm.a_mps2 != 0.0
+
+
+def _one_period_map(mass_kg, c, k, dt):
+    """The unforced RK4 period as a matrix, read off the integrator on unit initial states."""
+    cols = []
+    for x0, v0 in ((1.0, 0.0), (0.0, 1.0)):
+        adm = Admittance(mass_kg=mass_kg, dt_s=dt)
+        adm.x_m, adm.v_mps = x0, v0
+        adm.integrate(0.0, c, k, c, k, c, k)
+        cols.append((adm.x_m, adm.v_mps))
+    return np.array(cols).T
+
+
+@pytest.mark.parametrize(
+    ("mass_kg", "c", "k"),
+    [(1.0, 100.0, 100.0), (2.0, 30.0, 5e4), (0.5, 1e3, 0.0), (7.3, 16.0, 0.0), (1.0, 2787.0, 0.0)],
+)
+def test_rk4_amplification_is_the_spectral_radius_of_one_period(mass_kg, c, k):
+    """For m > 0 the period maps (x, v) linearly; its spectral radius is the largest growth per
+    period, whichever mode it belongs to (the slow one of an overdamped pair included)."""
+    radius = max(abs(np.linalg.eigvals(_one_period_map(mass_kg, c, k, 1e-3))))
+    assert float(rk4_amplification(mass_kg, c, k, 1e-3)) == pytest.approx(radius, rel=1e-11)
+
+
+def test_rk4_amplification_of_the_first_order_form_and_degenerate_impedances():
+    """m = 0: one mode, x' = -k/c x, so the period multiplies x by R(-k dt / c). No damping at
+    all (division by zero) is unstable, and says so without a warning."""
+    adm = Admittance(mass_kg=0.0, dt_s=1e-3)
+    adm.x_m = 1.0
+    adm.integrate(0.0, 16.0, 4e3, 16.0, 4e3, 16.0, 4e3)
+    assert float(rk4_amplification(0.0, 16.0, 4e3, 1e-3)) == pytest.approx(abs(adm.x_m), rel=1e-12)
+    assert float(rk4_amplification(0.0, 0.0, 100.0, 1e-3)) == math.inf
+    assert float(rk4_amplification(0.0, 0.0, 0.0, 1e-3)) == math.inf  # 0 / 0
+    both = rk4_amplification(1.0, [100.0, 3000.0], [100.0, 0.0], 1e-3)
+    assert both.shape == (2,) and both[0] < 1.0 < both[1]
+
+
+def test_step_evaluates_the_law_at_the_stage_times_with_the_periods_start_state():
+    calls = []
+
+    def law(t_s, x_m, v_mps, f_n):
+        calls.append((t_s, x_m, v_mps, f_n))
+        return 20.0 + 100.0 * abs(v_mps) + abs(f_n), 10.0 + 1e3 * abs(x_m)
+
+    adm = Admittance(mass_kg=1.0, dt_s=1e-3)
+    for i in range(20):
+        x, v = adm.x_m, adm.v_mps
+        c0, k0 = adm.step(3.0, law, 0.25 + i * 1e-3)
+        t = 0.25 + i * 1e-3
+        assert calls[-3:] == [(t, x, v, 3.0), (t + 0.5e-3, x, v, 3.0), (t + 1e-3, x, v, 3.0)]
+        assert (c0, k0) == law(t, x, v, 3.0)
+    assert adm.v_mps > 0.0 and adm.x_m > 0.0
+
+
+def test_a_new_admittance_rests_at_its_origin_and_names_bad_arguments():
+    adm = Admittance(mass_kg=2.0, dt_s=1e-3, origin_m=0.1)
+    assert (adm.x_m, adm.v_mps, adm.a_mps2, adm.position_m) == (0.0, 0.0, 0.0, 0.1)
+    with pytest.raises(ValueError, match=r"^mass_kg must be >= 0, got -1.0$"):
+        Admittance(mass_kg=-1.0, dt_s=1e-3)
+    with pytest.raises(ValueError, match=r"^dt_s must be > 0, got 0.0$"):
+        Admittance(mass_kg=1.0, dt_s=0.0)

@@ -8,6 +8,7 @@ import pytest
 from coopcarry.admittance import Admittance
 from coopcarry.controller import FollowerController, OnsetRule
 from coopcarry.impedance import ConstantLaw, ScheduleLaw
+from coopcarry.safety import UNLIMITED
 
 DT = 1e-3
 
@@ -161,3 +162,174 @@ def test_the_logged_impedance_is_the_one_the_step_started_with():
     assert (ctl.damping_nspm, ctl.stiffness_npm) == law.damping_stiffness(0.0, 0.0, 0.0, 0.0)
     ctl.step(2 * DT, 5.0)
     assert ctl.damping_nspm == pytest.approx(16.0 + 84.0 * math.exp(-DT / 0.09), rel=1e-14)
+
+
+class _RecordingLaw:
+    """A law whose values depend on every argument, recording each call ``(t, x, v, f)``."""
+
+    def __init__(self, c_nspm: float = 50.0) -> None:
+        self.c = c_nspm
+        self.calls: list[tuple[float, float, float, float]] = []
+
+    def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+        self.calls.append((t_s, x_m, v_mps, f_n))
+        return self.c + 10.0 * t_s + 100.0 * abs(v_mps) + 0.1 * abs(f_n), 5.0 + 1000.0 * abs(x_m)
+
+
+class _SpyAdmittance(Admittance):
+    """Records the stage impedances the controller hands to the RK4 period."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.stages: list[tuple[float, ...]] = []
+
+    def integrate(self, f, c0, k0, c1, k1, c2, k2):
+        self.stages.append((c0, k0, c1, k1, c2, k2))
+        super().integrate(f, c0, k0, c1, k1, c2, k2)
+
+
+def _rule(**kw):
+    base = dict(
+        mode="force",
+        force_threshold_n=1.0,
+        velocity_threshold_mps=0.01,
+        end_velocity_mps=0.005,
+        end_force_n=0.5,
+        end_hold_s=0.1,
+        min_duration_s=0.2,
+    )
+    return OnsetRule(**{**base, **kw})
+
+
+def _follower(law, rule, mass_kg=0.0, dt_s=DT):
+    """A follower resting at c = 100 N s/m (``mass_kg = 0``: v = f / c within the period)."""
+    adm = Admittance(mass_kg=mass_kg, dt_s=dt_s)
+    return FollowerController(law=law, rest=ConstantLaw(100.0, 0.0), admittance=adm, rule=rule)
+
+
+def test_the_laws_see_the_stage_times_and_the_periods_start_state():
+    """Each period calls the law at the law clock's t, t + h/2 and t + h with the position,
+    velocity and force of the period's start; at rest the rest law's clock stays at 0."""
+    move, rest = _RecordingLaw(50.0), _RecordingLaw(100.0)
+    adm = Admittance(mass_kg=1.0, dt_s=DT)
+    ctl = FollowerController(law=move, rest=rest, admittance=adm, rule=_rule())
+    assert rest.calls == [(0.0, 0.0, 0.0, 0.0)] and not move.calls  # the initial values
+    assert (ctl.damping_nspm, ctl.stiffness_npm) == (100.0, 5.0)
+    assert ctl.law is move and ctl.rest is rest and ctl.envelope is UNLIMITED
+    assert ctl.onset_time_s == 0.0 and ctl.state == ctl.REST
+    for i in range(40):  # rest, drifting under 0.8 N
+        t = 0.5 + i * DT
+        x, v = adm.x_m, adm.v_mps
+        ctl.step(t, 0.8)
+        assert rest.calls[-3:] == [(0.0, x, v, 0.8), (0.5 * DT, x, v, 0.8), (DT, x, v, 0.8)]
+    assert adm.v_mps > 0.0 and not move.calls
+    v = adm.v_mps
+    ctl.step(0.54, 3.0)  # onset: x is rebased to 0 and the movement law's clock starts at 0
+    assert ctl.onset_time_s == 0.54 and ctl.state == ctl.MOVE
+    assert move.calls == [(0.0, 0.0, v, 3.0), (0.5 * DT, 0.0, v, 3.0), (DT, 0.0, v, 3.0)]
+    for i in range(1, 40):
+        t = 0.54 + i * DT
+        tl = t - 0.54
+        x, v = adm.x_m, adm.v_mps
+        ctl.step(t, 3.0)
+        assert move.calls[-3:] == [
+            (tl, x, v, 3.0),
+            (tl + 0.5 * DT, x, v, 3.0),
+            (tl + DT, x, v, 3.0),
+        ]
+
+
+def test_a_non_constant_rest_law_is_evaluated_every_period():
+    """Only exactly ConstantLaw takes the constant shortcut: a rest law that depends on the
+    velocity changes its damping as the robot drifts."""
+    rest = _RecordingLaw(100.0)
+    adm = _SpyAdmittance(mass_kg=1.0, dt_s=DT)
+    ctl = FollowerController(law=_RecordingLaw(), rest=rest, admittance=adm, rule=_rule())
+    for i in range(200):
+        ctl.step(i * DT, 0.8)
+    c0s = [s[0] for s in adm.stages]
+    assert c0s[0] == 100.0 + 0.1 * 0.8 and c0s[-1] > 100.0 + 100.0 * 0.9 * abs(adm.v_mps)
+    # And a constant movement law with a stiffness is held at its value in every stage.
+    adm2 = _SpyAdmittance(mass_kg=1.0, dt_s=DT)
+    ctl2 = FollowerController(law=ConstantLaw(16.0, 40.0), rest=ConstantLaw(100.0, 0.0),
+                              admittance=adm2, rule=_rule())  # fmt: skip
+    ctl2.step(0.0, 3.0)
+    ctl2.step(DT, 3.0)
+    assert adm2.stages[-1] == (16.0, 40.0) * 3
+
+
+@pytest.mark.parametrize(("end_hold_s", "ticks"), [(0.1, 100), (0.0, 1), (0.0035, 4)])
+def test_the_movement_ends_on_the_quiet_tick_that_completes_the_end_hold(end_hold_s, ticks):
+    """Quiet (|v| < 5 mm/s and |f| < 0.5 N) for end_hold_s / dt periods, at least one: the
+    state turns REST on the tick that completes the count, not one earlier or later."""
+    ctl = _follower(ConstantLaw(16.0, 0.0), _rule(end_hold_s=end_hold_s, min_duration_s=0.0))
+    adm = ctl.adm
+    first_quiet = None
+    for i in range(400):
+        f = 3.0 if i < 50 else 0.02  # 0.02 N / 16 N s/m = 1.25 mm/s: quiet
+        quiet = abs(adm.v_mps) < 0.005 and abs(f) < 0.5
+        if quiet and first_quiet is None and ctl.state == ctl.MOVE:
+            first_quiet = i
+        ctl.step(i * DT, f)
+        if ctl.state == ctl.REST:
+            break
+    assert first_quiet == 51  # v was still 3/16 m/s at the start of tick 50
+    assert i == first_quiet + ticks - 1
+
+
+def test_the_movement_lasts_at_least_its_minimum_duration():
+    """Quiet from 2 ms after onset: rest comes exactly min_duration_s after onset (a clock
+    of 1/1024 s so the times are exact)."""
+    dt = 1.0 / 1024
+    rule = _rule(end_hold_s=0.0, min_duration_s=0.25)
+    ctl = _follower(ConstantLaw(16.0, 0.0), rule, dt_s=dt)
+    for i in range(2048):
+        ctl.step(i * dt, 3.0 if i == 512 else 0.0)
+    assert [(round(e[0] * 1024), e[1]) for e in ctl.events] == [(512, "onset"), (768, "rest")]
+
+
+def test_forces_and_velocities_exactly_at_a_threshold_do_not_cross_it():
+    """Strictly above the onset thresholds, strictly below the end thresholds. The first-order
+    admittance makes v = f / c exact: 1 N / 100 N s/m is exactly the 1 cm/s threshold."""
+
+    def run(mode, f, law=None, n=3):
+        ctl = _follower(law or ConstantLaw(16.0, 0.0), _rule(mode=mode))
+        for i in range(n):
+            ctl.step(i * DT, f)
+        return ctl
+
+    assert run("force", 1.0).state == FollowerController.REST
+    assert run("force", math.nextafter(1.0, 2.0)).state == FollowerController.MOVE
+    c100 = ConstantLaw(100.0, 0.0)  # the constant law has no rest state: 100 N s/m throughout
+    assert run("velocity", 1.0, law=c100).state == FollowerController.REST  # v = 0.01 exactly
+    assert run("velocity", 1.0001, law=c100).state == FollowerController.MOVE
+    # End: |f| = 0.5 N exactly is not quiet (c = 1000 N s/m keeps v at 0.5 mm/s).
+    held = run("force", 3.0, law=ConstantLaw(1000.0, 0.0), n=1)
+    for i in range(1, 600):
+        held.step(i * DT, 0.5)
+    assert held.state == FollowerController.MOVE
+    # |v| = 5 mm/s exactly (0.25 N / 50 N s/m) is not quiet either.
+    slow = run("force", 3.0, law=ConstantLaw(50.0, 0.0), n=1)
+    for i in range(1, 600):
+        slow.step(i * DT, 0.25)
+    assert slow.adm.v_mps == 0.005 and slow.state == FollowerController.MOVE
+
+
+def test_either_fires_on_the_force_alone_and_on_the_velocity_alone():
+    force_only = _controller(mode="either")
+    force_only.step(0.0, 5.0)  # velocity still 0
+    assert force_only.state == force_only.MOVE
+    ctl = _follower(ConstantLaw(16.0, 0.0), _rule(mode="either", force_threshold_n=1e9), 1.0)
+    adm = ctl.adm
+    for i in range(3000):
+        ctl.step(i * DT, 1.5)
+        if ctl.state == ctl.MOVE:
+            break
+    assert ctl.state == ctl.MOVE and abs(adm.v_mps) > 0.01
+
+
+def test_an_unknown_onset_mode_is_named():
+    with pytest.raises(
+        ValueError, match=r"^unknown onset mode 'any'; valid: force, velocity, either, both$"
+    ):
+        OnsetRule(mode="any")

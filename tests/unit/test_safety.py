@@ -135,6 +135,51 @@ def test_the_soft_walls_stop_the_set_point_and_let_it_leave_at_once():
     assert min(xs) == -0.05
 
 
+def _first_order(env):
+    """A follower whose set-point velocity is the force (c = 1 N s/m, no mass, no stiffness,
+    no onset), based at 5 cm: each case below sets the velocity exactly."""
+    adm = Admittance(mass_kg=0.0, dt_s=DT, origin_m=0.05)
+    rule = OnsetRule(mode="force", force_threshold_n=1e9)
+    law = ConstantLaw(1.0, 0.0)
+    return FollowerController(law=law, rest=law, admittance=adm, rule=rule, envelope=env)
+
+
+def _from(ctl, position_m, force_n):
+    ctl.adm.x_m, ctl.adm.v_mps, ctl.adm.a_mps2 = position_m - ctl.adm.origin_m, 0.0, 0.0
+    return ctl.step(1.0, force_n)
+
+
+def test_each_envelope_stage_on_exact_velocities():
+    """Walls at -0.1 and 0.2 m, 2 m/s, braking at 100 m/s^2 (v^2 <= 200 d at distance d)."""
+    env = dataclasses.replace(
+        UNLIMITED, soft_limits_m=(-0.1, 0.2), max_velocity_mps=2.0, braking_mps2=100.0
+    )
+    ctl = _first_order(env)
+    # The velocity limit, both ways; a velocity exactly at the limit is left as it is.
+    assert _from(ctl, 0.05, 3.0)[1:] == (2.0, 0.0)
+    assert _from(ctl, 0.05, -3.0)[1:] == (-2.0, 0.0)
+    assert _from(ctl, 0.05, 2.0)[1:] == (2.0, 2.0 / DT)
+    assert _from(ctl, 0.05, -2.0)[1:] == (-2.0, -2.0 / DT)
+    # Braking towards either wall: the speed it can still stop from.
+    p, v, a = _from(ctl, 0.19, 1.5)
+    assert 0.19 < p < 0.2 and v == math.sqrt(200.0 * (0.2 - p)) and a == 0.0
+    p, v, a = _from(ctl, -0.09, -1.5)
+    assert -0.1 < p < -0.09 and v == -math.sqrt(200.0 * (p + 0.1)) and a == 0.0
+    # Slower than that: untouched (0.5 m/s, 3.5 mm out, where 200 d = 0.7 > 0.25).
+    assert _from(ctl, 0.196, 0.5)[1:] == (0.5, 0.5 / DT)
+    assert _from(ctl, -0.096, -0.5)[1:] == (-0.5, -0.5 / DT)
+    # Past a wall: stopped on it (x measured from the 5 cm base).
+    p, v, a = _from(ctl, 0.1999, 1.0)
+    assert (v, a) == (0.0, 0.0) and ctl.adm.x_m == 0.2 - 0.05 and p == pytest.approx(0.2)
+    p, v, a = _from(ctl, -0.0999, -1.0)
+    assert (v, a) == (0.0, 0.0) and ctl.adm.x_m == -0.1 - 0.05 and p == pytest.approx(-0.1)
+    # Past a wall and moving back: put on the wall, the velocity kept.
+    p, v, _ = _from(ctl, 0.25, -0.5)
+    assert v == -0.5 and p == pytest.approx(0.2)
+    p, v, _ = _from(ctl, -0.15, 0.5)
+    assert v == 0.5 and p == pytest.approx(-0.1)
+
+
 def test_the_rate_limit_bounds_every_change_of_the_logged_impedance():
     env = dataclasses.replace(
         UNLIMITED, max_damping_rate_nspmps=2000.0, max_stiffness_rate_npmps=10000.0
@@ -154,6 +199,43 @@ def test_the_rate_limit_bounds_every_change_of_the_logged_impedance():
     assert rate_limit(5.0, 1.0, 0.0) == 5.0 and rate_limit(5.0, 1.0, 1.0) == 2.0
 
 
+class _SpyAdmittance(Admittance):
+    """Records the stage impedances the controller hands to each RK4 period."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.stages = []
+
+    def integrate(self, f, c0, k0, c1, k1, c2, k2):
+        self.stages.append((c0, k0, c1, k1, c2, k2))
+        super().integrate(f, c0, k0, c1, k1, c2, k2)
+
+
+@pytest.mark.parametrize("which", ["damping", "stiffness"])
+def test_one_rate_limit_alone_limits_its_stages_by_half_and_whole_periods(which):
+    """With only one of the two limits on, that impedance's stages move at most half the
+    period's allowance by mid-period and the whole allowance by its end; the other is free."""
+    rate = {"damping": 500.0, "stiffness": 800.0}[which]
+    env = dataclasses.replace(
+        UNLIMITED,
+        max_damping_rate_nspmps=rate if which == "damping" else 0.0,
+        max_stiffness_rate_npmps=rate if which == "stiffness" else 0.0,
+    )
+    adm = _SpyAdmittance(mass_kg=1.0, dt_s=DT)
+    rule = OnsetRule(mode="force", force_threshold_n=1.0)
+    ctl = FollowerController(law=Jump(), rest=ConstantLaw(100.0, 0.0), admittance=adm,
+                             rule=rule, envelope=env)  # fmt: skip
+    ctl.step(0.0, 2.0)  # onset: the law jumps to (20, 50) from the rest state's (100, 0)
+    c0, k0, c1, k1, c2, k2 = adm.stages[0]
+    step = rate * DT
+    if which == "damping":
+        assert (c0, c1, c2) == (100.0 - step, 100.0 - 1.5 * step, 100.0 - 2.0 * step)
+        assert (k0, k1, k2) == (50.0, 50.0, 50.0)
+    else:
+        assert (k0, k1, k2) == (step, 1.5 * step, 2.0 * step)
+        assert (c0, c1, c2) == (20.0, 20.0, 20.0)
+
+
 def test_a_hold_freezes_the_set_point_and_resumes_at_rest():
     ctl = _controller(ConstantLaw(20.0, 0.0), UNLIMITED)
     for i in range(100):
@@ -162,8 +244,10 @@ def test_a_hold_freezes_the_set_point_and_resumes_at_rest():
     for i in range(100, 150):
         x, v, a = ctl.step(i * DT, 1e9, hold=True)  # the force is ignored
         assert (x, v, a) == (x_hold, 0.0, 0.0) and ctl.state == ControllerState.HOLD
+        assert (ctl.adm.v_mps, ctl.adm.a_mps2) == (0.0, 0.0)  # the resume starts from rest
     x, _, _ = ctl.step(0.15, 0.0)
     assert ctl.state == ControllerState.REST and ctl.adm.origin_m == x_hold
+    assert abs(x - x_hold) < 1e-12  # no force, no velocity: it stays
     assert [e[1] for e in ctl.events] == ["onset", "hold", "resume"]
 
 
