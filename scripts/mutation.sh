@@ -25,11 +25,11 @@ export COOPCARRY_PROPERTY_SCALE=${COOPCARRY_PROPERTY_SCALE:-0.1}
 # group | modules (globs under src/) | tests
 read -r -d '' GROUPS_TABLE <<'EOF' || true
 trajectory|src/coopcarry/trajectory.py|tests/unit/test_trajectory.py tests/unit/test_metrics.py
-impedance|src/coopcarry/impedance.py src/coopcarry/comparison_laws.py|tests/unit/test_impedance.py tests/unit/test_comparison_laws.py tests/unit/test_controller.py tests/unit/test_properties.py
+impedance|src/coopcarry/impedance.py src/coopcarry/comparison_laws.py|tests/unit/test_impedance.py tests/unit/test_comparison_laws.py tests/unit/test_controller.py tests/unit/test_scenario.py tests/unit/test_properties.py::test_any_accepted_impedance_gives_finite_commands_within_the_envelope
 admittance|src/coopcarry/admittance.py src/coopcarry/controller.py|tests/unit/test_admittance.py tests/unit/test_controller.py tests/unit/test_safety.py tests/unit/test_properties.py::test_any_accepted_impedance_gives_finite_commands_within_the_envelope tests/unit/test_properties.py::test_rk4_growth_predicts_what_stepping_the_admittance_does tests/unit/test_properties.py::test_the_scenario_refuses_an_impedance_its_admittance_cannot_integrate
 human|src/coopcarry/human.py|tests/unit/test_human.py tests/integration/test_humans.py
 metrics|src/coopcarry/metrics.py src/coopcarry/minjerk_fit.py src/coopcarry/smoothness.py|tests/unit/test_metrics.py tests/unit/test_movement_measures.py
-scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_properties.py
+scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_properties.py::test_a_mutated_leaf_validates_or_names_its_key_in_one_line tests/unit/test_properties.py::test_validate_on_an_edited_file_exits_0_or_2_with_one_line tests/unit/test_properties.py::test_the_leaf_generator_reaches_both_outcomes tests/unit/test_properties.py::test_the_scenario_refuses_an_impedance_its_admittance_cannot_integrate
 gate|src/coopcarry/gate.py|tests/unit/test_gate.py
 safety|src/coopcarry/safety.py src/coopcarry/faults.py|tests/unit/test_safety.py tests/unit/test_fault_monitor.py tests/integration/test_faults.py tests/integration/test_envelope.py
 identification|src/coopcarry/identification/*.py|tests/unit/test_identification_regressor.py tests/unit/test_identification_recursive.py tests/unit/test_identification_ensemble.py tests/unit/test_identification_grip.py tests/unit/test_identify_csv.py tests/unit/test_identification_battery.py tests/unit/test_identification_artefact.py

@@ -5,11 +5,11 @@ comes from what a lab measures, the object's position and velocity and the force
 partners; the intended plan serves only to cut the record into movement windows and for the
 errors named ``..._vs_plan``.
 
-* **Windows.**  Movement ``j`` is looked at from the middle of the hold before it (the first
-  one, and the first of every repeated trial, from half-way between its trial's start and its
-  own start, at most 0.5 s before it) to the end of its hold.  The **plan window** runs from
-  ``plan.start_s`` to the last movement's planned end plus its hold: the summary is computed
-  over it, so it does not depend on ``duration_s``.
+* **Windows** (half-open, ``[start, end)``).  Movement ``j`` is looked at from the middle of
+  the hold before it (the first one, and the first of every repeated trial, from half-way
+  between its trial's start and its own start, at most 0.5 s before it) to the end of its
+  hold.  The **plan window** runs from ``plan.start_s`` to the last movement's planned end plus
+  its hold: the summary is computed over it, so it does not depend on ``duration_s``.
 * **Fit.**  A least-squares minimum-jerk movement with free onset, duration, start and
   amplitude is fitted to the measured object position over the movement's window
   (:mod:`coopcarry.minjerk_fit`): ``fit.onset_s``, ``fit.duration_s``, ``fit.amplitude_m``.
@@ -128,7 +128,7 @@ class MetricsAccumulator:
         +x, as measured (the F/T sensor's human-force estimate and the motor force).
         """
         self._count += int(time_s.size)
-        a, b = np.searchsorted(time_s, self._keep, side="left")
+        a, b = np.searchsorted(time_s, self._keep)  # windows are half-open: [start, end)
         if b > a:
             cols = (time_s, object_x_m, object_v_mps, ref_x_m, ref_v_mps, human_force_n,
                     robot_force_n)  # fmt: skip
@@ -175,8 +175,7 @@ class MetricsAccumulator:
         """The summary of ``movements`` (their entries) over the window of the planned ones."""
         t = a["t"]
         end = planned[-1].end_time_s + planned[-1].hold_s if planned else 0.0
-        i0, i1 = np.searchsorted(t, [planned[0].start_time_s if planned else 0.0, end],
-                                 side="left")  # fmt: skip
+        i0, i1 = np.searchsorted(t, [planned[0].start_time_s if planned else 0.0, end])
         w = slice(int(i0), int(i1))
         fh, fr = a["fh"][w], a["fr"][w]
         summary: dict[str, Any] = {}
@@ -218,7 +217,7 @@ class MetricsAccumulator:
             "window_s": [lo, hi],
         }
         t = a["t"]
-        i0, i1 = (int(i) for i in np.searchsorted(t, [lo, hi], side="left"))
+        i0, i1 = (int(i) for i in np.searchsorted(t, [lo, hi]))
         if i1 - i0 < 8 or mv.amplitude_m == 0.0:
             return entry
         tw, x, v = t[i0:i1], a["x"][i0:i1], a["v"][i0:i1]
@@ -237,19 +236,13 @@ class MetricsAccumulator:
         entry["internal_force_rms_n"] = rms(fi)
         entry["internal_force_peak_n"] = float(np.max(np.abs(fi)))
         entry["load_share_human"] = load_share(fh, fr)
-        r0 = int(np.searchsorted(tw, hi - REST_TAIL_FRACTION * mv.hold_s, side="left"))
-        if mv.hold_s > 0 and r0 < tw.size:
+        r0 = int(np.searchsorted(tw, hi - REST_TAIL_FRACTION * mv.hold_s))
+        if r0 < tw.size:  # (no hold: r0 is past the window's last sample)
             entry["rest_velocity_rms_mps"] = rms(v[r0:])
-        # Start the fit at the 5 %-of-peak crossings, extrapolated to a minimum-jerk profile's
-        # ends; the least-squares fit then does not depend on them.
-        moving = sign * v > SPEED_FRACTION * max(peak, 0.0)
-        if not (peak > 0.0 and moving.any()):
+        start = fit_start(tw, sign * v, dt)
+        if start is None:
             return entry  # no motion in the planned direction: nothing to fit
-        t_on = float(tw[int(np.argmax(moving))])
-        t_off = float(tw[len(moving) - 1 - int(np.argmax(moving[::-1]))])
-        d_guess = max((t_off - t_on) / (1.0 - 2.0 * TAU_AT_FRACTION), 2 * dt)
-        on_guess = t_on - TAU_AT_FRACTION * d_guess
-        fit = fit_minimum_jerk(tw, x, onset_guess_s=on_guess, duration_guess_s=d_guess)
+        fit = fit_minimum_jerk(tw, x, onset_guess_s=start[0], duration_guess_s=start[1])
         entry["fit"] = {
             "onset_s": fit.onset_s,
             "duration_s": fit.duration_s,
@@ -263,6 +256,23 @@ class MetricsAccumulator:
             _, v_fit = fit.evaluate(tw[inside])
             entry["velocity_error_fitted"] = rms(v[inside] - v_fit) / fit.peak_speed_mps
         return entry
+
+
+def fit_start(time_s: np.ndarray, speed_mps: np.ndarray, dt_s: float) -> tuple[float, float] | None:
+    """Where the minimum-jerk fit starts: ``(onset_s, duration_s)`` from the first and last
+    samples above SPEED_FRACTION of the peak of ``speed_mps`` (the velocity in the planned
+    direction), extrapolated to the ends of a minimum-jerk profile that crosses the threshold
+    there (at ``tau = TAU_AT_FRACTION`` and ``1 - TAU_AT_FRACTION``).  Exact, to a sample, for a
+    minimum-jerk movement; the least-squares fit does not depend on it.  ``None`` without motion
+    in the planned direction."""
+    peak = float(np.max(speed_mps))
+    moving = speed_mps > SPEED_FRACTION * peak
+    if not (peak > 0.0 and moving.any()):
+        return None
+    t_on = float(time_s[int(np.argmax(moving))])
+    t_off = float(time_s[len(moving) - 1 - int(np.argmax(moving[::-1]))])
+    duration = max((t_off - t_on) / (1.0 - 2.0 * TAU_AT_FRACTION), 2 * dt_s)
+    return t_on - TAU_AT_FRACTION * duration, duration
 
 
 def _max_all(values: list[float], n: int) -> float:

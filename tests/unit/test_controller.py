@@ -333,3 +333,12 @@ def test_an_unknown_onset_mode_is_named():
         ValueError, match=r"^unknown onset mode 'any'; valid: force, velocity, either, both$"
     ):
         OnsetRule(mode="any")
+
+
+def test_the_quiet_count_starts_at_the_onset():
+    """A one-tick push into heavy damping (3 N / 1000 N s/m = 3 mm/s): quiet from the first
+    period after onset, so rest comes exactly end_hold_s / dt periods later."""
+    ctl = _follower(ConstantLaw(1000.0, 0.0), _rule(min_duration_s=0.0))
+    for i in range(300):
+        ctl.step(i * DT, 3.0 if i == 0 else 0.0)
+    assert [(round(e[0] / DT), e[1]) for e in ctl.events] == [(0, "onset"), (100, "rest")]

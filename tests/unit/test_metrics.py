@@ -10,6 +10,7 @@ from coopcarry.metrics import (
     METRICS_VERSION,
     MetricsAccumulator,
     compute_metrics,
+    fit_start,
     metrics_document,
     movement_windows,
     rms,
@@ -392,9 +393,15 @@ def test_each_movement_reports_its_own_sparc_and_load_sharing():
         np.where(t < 3.0, -mass * a, mass * a / 2),
     )
     got = _metrics(x, v, plan, t, fh=fh, fr=fr)["movements"]
-    for (lo, hi), g in zip(movement_windows(plan), got, strict=True):
+    # A 7 Hz tremor on the speed: its spectrum reaches the 10 Hz cut-off, so SPARC depends on
+    # the sample rate it is given (a smooth profile's does not).
+    shaky = v + 0.05 * np.sin(2 * np.pi * 7.0 * t)
+    for (lo, hi), g in zip(
+        movement_windows(plan), _metrics(x, shaky, plan, t)["movements"], strict=True
+    ):
         w = (t >= lo) & (t < hi)
-        assert g["sparc"] == pytest.approx(sparc(np.abs(v[w]), 1 / DT), rel=1e-9)
+        assert g["sparc"] == pytest.approx(sparc(np.abs(shaky[w]), 1 / DT), rel=1e-9)
+        assert g["sparc"] != pytest.approx(sparc(np.abs(shaky[w]), 2 / DT), rel=1e-3)
     # First: the robot brakes with half the human's force, so the internal force is m a (its
     # window, 0.5-3.5 s, ends in a hold); second: an even split, no internal force.
     w0 = (t >= 0.5) & (t < 3.5)
@@ -521,3 +528,49 @@ def test_single_precision_records_give_the_double_precision_result():
     want = _metrics(x32.astype(float), v32.astype(float), plan, t.astype(float),
                     fh=f32.astype(float), fr=f32.astype(float))  # fmt: skip
     assert got == want
+
+
+@pytest.mark.parametrize(("duration", "onset"), [(1.0, 1.0), (0.37, 0.2113)])
+def test_the_fit_starts_at_a_minimum_jerk_movements_own_onset_and_duration(duration, onset):
+    """The 5 %-of-peak crossings of a minimum-jerk speed, extrapolated to its ends: the true
+    onset and duration to within the sampling (1 ms)."""
+    t = np.arange(0.0, 3.0, DT)
+    _, v, _ = minimum_jerk(t, start_m=0.0, end_m=0.1, duration_s=duration, t0_s=onset)
+    on, dur = fit_start(t, v, DT)
+    assert on == pytest.approx(onset, abs=1.2 * DT) and dur == pytest.approx(duration, abs=2.4 * DT)
+
+
+def test_the_fit_starts_from_the_first_and_last_samples_above_5_percent_of_the_peak():
+    t = 0.5 + 0.01 * np.arange(40)
+    speed = np.zeros(40)
+    speed[10:21] = 1.0
+    speed[30], speed[31], speed[5] = 0.06, 0.04, -3.0  # above, below, and against the plan
+    on, dur = fit_start(t, speed, 0.01)
+    from coopcarry.metrics import TAU_AT_FRACTION as tau
+
+    assert dur == pytest.approx((t[30] - t[10]) / (1 - 2 * tau), rel=1e-12)
+    assert on == pytest.approx(t[10] - tau * dur, rel=1e-12)
+    assert tau == pytest.approx(0.0594, abs=1e-4)  # 16 tau^2 (1 - tau)^2 = 0.05
+    assert 16 * tau**2 * (1 - tau) ** 2 == pytest.approx(0.05, rel=1e-12)
+    # One sample above the threshold: the shortest start, two sample periods.
+    one = np.zeros(40)
+    one[12] = 0.3
+    assert fit_start(t, one, 0.01) == pytest.approx((t[12] - tau * 0.02, 0.02), rel=1e-12)
+    assert fit_start(t, -np.abs(speed), 0.01) is None  # no motion in the planned direction
+    assert fit_start(t, np.zeros(40), 0.01) is None
+
+
+def test_a_window_of_eight_samples_is_measured_and_one_of_seven_is_not():
+    """Sampled every 0.375 s from -0.25 s: the first window, [0.5, 3.5), holds 8 samples, the
+    second, [2.75, 5.3), 7. With one sample in the last 0.2 s, the final rest position is
+    that sample."""
+    plan = _plan()
+    t = -0.25 + 0.375 * np.arange(16)
+    x, v, _ = plan.evaluate(t)
+    x = x + np.where(t > 3.1, -0.01, 0.0)  # the window's last sample 1 cm short
+    got = _metrics(x, v, plan, t)["movements"]
+    assert "peak_speed_mps" in got[0] and "peak_speed_mps" not in got[1]
+    w = (t >= 0.5) & (t < 3.5)
+    assert w.sum() == 8
+    assert got[0]["overshoot_m"] == pytest.approx(float(np.max(x[w] - x[w][-1])), rel=1e-12)
+    assert got[0]["overshoot_m"] == pytest.approx(0.01, rel=1e-9)
