@@ -40,7 +40,7 @@ from typing import Annotated, Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, create_model
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, create_model
 
 FloatOrArray = Any
 """A float, or a float64 array of shape ``(N,)``."""
@@ -353,7 +353,8 @@ def params_model(
 
 
 def _lists_for_tuples(annotation: Any) -> Any:
-    """``tuple[X, ...]`` (possibly inside ``Annotated``) accepting the list TOML gives, as a tuple.
+    """A ``tuple[...]`` annotation (possibly inside ``Annotated``) that also takes the list TOML
+    gives, as a tuple; any other annotation as it is.
 
     The parameter models are strict, and strict pydantic takes only tuples for a tuple field.
     """
@@ -361,11 +362,13 @@ def _lists_for_tuples(annotation: Any) -> Any:
     if origin is Annotated:
         inner, *meta = typing.get_args(annotation)
         return Annotated[(_lists_for_tuples(inner), *meta)]
-    args = typing.get_args(annotation)
-    if origin is tuple and len(args) == 2 and args[1] is Ellipsis:
-        item = args[0]
-        return Annotated[Sequence[item], AfterValidator(tuple)]  # type: ignore[valid-type]
+    if origin is tuple:
+        return Annotated[annotation, BeforeValidator(_list_to_tuple)]
     return annotation
+
+
+def _list_to_tuple(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
 
 
 _REGISTRY: dict[str, LawEntry] = {}

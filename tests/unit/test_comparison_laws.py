@@ -5,6 +5,7 @@ Expected values are worked out from the published descriptions (see
 the accelerating side or a threshold read as ``<=`` fails one of these.
 """
 
+import dataclasses
 import math
 
 import numpy as np
@@ -169,3 +170,91 @@ def test_in_a_run_intention_damping_is_lower_while_accelerating():
     assert accel.sum() > 100 and decel.sum() > 100
     assert np.all(c[accel] <= 30.0) and np.all(c[decel] >= 30.0)
     np.testing.assert_allclose(c, np.clip(30.0 - np.sign(e * v) * 5.0 * np.abs(e), 10, 100))
+
+
+# --- Every evaluation path against the published formulas ------------------------------------
+
+
+def _published(name, law, t, v, f):
+    """(c, k) written out from each law's published description (module docstrings)."""
+    if name == "constant":
+        return law.damping_nspm, law.stiffness_npm
+    if name in ("proposed", "damping_decay"):
+        e = math.exp(-max(t, 0.0) / law.tau_s)
+        c = law.c_inf_nspm + (law.c0_nspm - law.c_inf_nspm) * e
+        k = 0.0 if name == "damping_decay" else law.k_inf_npm + (law.k0_npm - law.k_inf_npm) * e
+        return c, k
+    if name == "arbitrary":
+        s = min(max(t / law.ramp_s, 0.0), 1.0)
+        return (law.c0_nspm + (law.c_inf_nspm - law.c0_nspm) * s,
+                law.k0_npm + (law.k_inf_npm - law.k0_npm) * s)  # fmt: skip
+    if name == "velocity_switched":
+        lo, hi = law.low_damping_nspm, law.high_damping_nspm
+        slowing = (f - lo * v) * v < 0.0
+        return (hi if slowing and abs(v) < law.switch_speed_mps else lo), 0.0
+    assert name == "intention_damping"
+    cn, g = law.nominal_damping_nspm, law.gain_spm
+    e = f - cn * v
+    c = cn - g * abs(e) if e * v > 0 else (cn + g * abs(e) if e * v < 0 else cn)
+    return min(max(c, law.min_damping_nspm), law.max_damping_nspm), 0.0
+
+
+_POINTS = [(t, v, f) for t in (-0.1, 0.0, 0.05, 0.3, 2.0)
+           for v, f in ((0.0, 0.0), (0.0, 5.0), (0.03, 5.0), (0.03, 0.48), (0.03, 0.2),
+                        (-0.03, -0.2), (0.05, -1.0), (-0.05, 1.0), (0.0499, -1.0), (0.3, 0.0),
+                        (-0.3, 20.0))]  # fmt: skip
+_LAWS = ["constant", "proposed", "arbitrary", "velocity_switched", "damping_decay",
+         "intention_damping"]  # fmt: skip
+
+
+def _own_method(law):
+    """The same law through its class's own damping_stiffness: a subclass that overrides the
+    method gets no float fast path (coopcarry.impedance._FloatFastPath)."""
+    cls = type(law)
+    sub = type(
+        "Sub", (cls,), {"damping_stiffness": lambda self, *a: cls.damping_stiffness(self, *a)}
+    )
+    return sub(*[getattr(law, f.name) for f in dataclasses.fields(law) if f.init])
+
+
+@pytest.mark.parametrize("name", _LAWS)
+def test_every_path_of_every_law_gives_the_published_value(name):
+    """The float fast path, the class's own method, arrays of N carries, scalars against a
+    time vector, and integer inputs all give the formula's value (to the last bit but for
+    exp's), with floats for floats and the broadcast shape for arrays."""
+    law = make_law(name)
+    own = _own_method(law)
+    assert "damping_stiffness" not in vars(own)
+    for t, v, f in _POINTS:
+        want = _published(name, law, t, v, f)
+        for impl in (law, own):
+            c, k = impl.damping_stiffness(t, 0.01, v, f)
+            assert type(c) is float and type(k) is float, (name, t, v, f)
+            assert (c, k) == pytest.approx(want, rel=1e-15, abs=0.0), (name, t, v, f, impl)
+    t = np.array([p[0] for p in _POINTS])
+    v = np.array([p[1] for p in _POINTS])
+    f = np.array([p[2] for p in _POINTS])
+    want = np.array([_published(name, law, *p) for p in _POINTS])
+    for impl in (law, own):
+        c, k = impl.damping_stiffness(t, np.zeros_like(t), v, f)
+        assert c.shape == k.shape == t.shape
+        np.testing.assert_allclose(np.stack([c, k], axis=1), want, rtol=1e-15, atol=0.0)
+        # One carry's state against three times: the result takes the times' shape.
+        c3, k3 = impl.damping_stiffness(
+            np.array([0.0, 0.3, 2.0]), 0.0, np.array(0.03), np.array(0.2)
+        )
+        assert c3.shape == k3.shape == (3,)
+    assert law.damping_stiffness(0, 0, 0, 0) == pytest.approx(_published(name, law, 0, 0, 0))
+
+
+def test_boundary_parameters_are_accepted_and_bad_ones_named():
+    assert (
+        VelocitySwitchedLaw(low_damping_nspm=20.0, high_damping_nspm=20.0).high_damping_nspm == 20
+    )
+    with pytest.raises(ValueError, match=r"^high_damping_nspm must be >= low_damping_nspm$"):
+        VelocitySwitchedLaw(low_damping_nspm=20.0, high_damping_nspm=19.0)
+    for cn in (10.0, 100.0):  # at either bound
+        IntentionDampingLaw(nominal_damping_nspm=cn, min_damping_nspm=10.0, max_damping_nspm=100.0)
+    rule = r"^need min_damping_nspm <= nominal_damping_nspm <= max_damping_nspm$"
+    with pytest.raises(ValueError, match=rule):
+        IntentionDampingLaw(nominal_damping_nspm=101.0, max_damping_nspm=100.0)

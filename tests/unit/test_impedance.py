@@ -1,10 +1,14 @@
 """Impedance laws: published anchor values, shapes, table interpolation, the registry."""
 
 import math
+import pickle
+import re
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 import pytest
+from pydantic import Field, ValidationError
 
 from coopcarry.impedance import (
     ConstantLaw,
@@ -161,3 +165,177 @@ def test_plugin_without_annotations_or_protocol_is_refused():
     with pytest.raises(TypeError, match="damping_stiffness"):
         register_law("test_nomethod", NoMethod)
     assert "test_noann" not in registered_laws()
+
+
+@pytest.fixture
+def registry():
+    """Registrations made by a test are removed after it."""
+    from coopcarry import impedance
+
+    before = dict(impedance._REGISTRY)
+    yield impedance
+    impedance._REGISTRY.clear()
+    impedance._REGISTRY.update(before)
+
+
+class _Plain:
+    """A plain class with annotated keyword parameters.
+
+    The first line above is its doc; this one is not.
+    """
+
+    def __init__(
+        self,
+        gain: Annotated[float, Field(ge=0.0)] = 1.0,
+        *,
+        times_s: tuple[float, ...] = (0.0, 1.0),
+        pair: tuple[float, float] = (0.1, 0.2),
+        level: float,
+    ) -> None:
+        self.gain, self.times_s, self.pair, self.level = gain, times_s, pair, level
+
+    def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+        return self.level + self.gain, 0.0
+
+
+def test_a_registered_law_is_found_built_and_validated_by_its_name(registry):
+    entry = register_law("test_plain", _Plain, defaults={"level": 7.0})
+    assert law_entry("test_plain") is entry and registered_laws()["test_plain"] is entry
+    assert (entry.name, entry.cls, entry.doc) == (
+        "test_plain",
+        _Plain,
+        "A plain class with annotated keyword parameters.",
+    )
+    law = make_law("test_plain", {"gain": 2.0, "times_s": [0, 0.5], "pair": [1, 2]})
+    assert (law.gain, law.times_s, law.pair, law.level) == (2.0, (0.0, 0.5), (1.0, 2.0), 7.0)
+    assert law.damping_stiffness(0.0, 0.0, 0.0, 0.0) == (9.0, 0.0)
+    for bad in ({"gain": -1.0}, {"gain": math.inf}, {"gain": "2"}, {"other": 1.0},
+                {"pair": [1.0, 2.0, 3.0]}, {"times_s": "01"}):  # fmt: skip
+        with pytest.raises(ValidationError):
+            entry.build(bad)
+    assert entry.build(entry.params.model_validate({"gain": 3.0})).gain == 3.0
+    # A required parameter without a default is required in the sub-table.
+    bare = register_law("test_bare", _Plain)
+    with pytest.raises(ValidationError, match="level"):
+        bare.build({})
+    assert bare.build({"level": 1.0}).level == 1.0
+
+
+def test_registration_names_what_is_wrong(registry):
+    for name in ("law", "rest", "virtual_mass_kg", "not-a-key", "1st"):
+        msg = f"invalid law name {name!r} (a Python identifier, not law/rest/...)"
+        with pytest.raises(ValueError, match=f"^{re.escape(msg)}$"):
+            register_law(name, _Plain)
+    with pytest.raises(
+        ValueError, match=r"^law 'constant' is already registered \(pass replace=True\)$"
+    ):
+        register_law("constant", _Plain)
+    with pytest.raises(
+        TypeError, match=r"^law 'test_x': defaults for unknown parameters \['nope', 'zzz'\]$"
+    ):
+        register_law("test_x", _Plain, defaults={"zzz": 1, "nope": 2})
+
+    class Star:
+        def __init__(self, *args: float) -> None: ...
+
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n): ...
+
+    with pytest.raises(
+        TypeError, match=r"^law 'test_star': \*args/\*\*kwargs cannot be declared as scenario keys$"
+    ):
+        register_law("test_star", Star)
+
+    class Unresolved:
+        def __init__(self, c: "NoSuchType" = 1.0) -> None: ...  # noqa: F821
+
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n): ...
+
+    msg = (
+        "law 'test_unres': cannot read the parameter annotations: name 'NoSuchType' is not defined"
+    )
+    with pytest.raises(TypeError, match=f"^{re.escape(msg)}$"):
+        register_law("test_unres", Unresolved)
+
+    class NoAnnotation:
+        def __init__(self, c=1.0) -> None: ...
+
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n): ...
+
+    msg = (
+        "law 'test_noann': parameter 'c' needs a type annotation (the scenario sub-table is "
+        "validated against it)"
+    )
+    with pytest.raises(TypeError, match=f"^{re.escape(msg)}$"):
+        register_law("test_noann", NoAnnotation)
+    assert not {"test_x", "test_star", "test_unres", "test_noann"} & set(registered_laws())
+
+
+def test_a_law_without_a_docstring_has_an_empty_doc_unless_given_one(registry):
+    class Quiet:
+        def __init__(self, c: float = 1.0) -> None: ...
+
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n): ...
+
+    assert register_law("test_quiet", Quiet).doc == ""
+    assert register_law("test_quiet", Quiet, doc="told", replace=True).doc == "told"
+    assert register_law("test_quiet", Quiet, doc="", replace=True).doc == ""
+
+
+def test_a_plugin_that_failed_to_load_is_named_with_its_error(registry, monkeypatch):
+    monkeypatch.setitem(registry._ENTRY_POINT_ERRORS, "test_broken", "pkg.mod:Law: ImportError: x")
+    assert registry.broken_law("test_broken") == "pkg.mod:Law: ImportError: x"
+    assert registry.broken_law("constant") is None
+    msg = (
+        "impedance law 'test_broken' is installed but failed to load (pkg.mod:Law: ImportError: x)"
+    )
+    with pytest.raises(KeyError, match=re.escape(msg)):
+        law_entry("test_broken")
+
+
+@pytest.mark.parametrize("name", ["constant", "proposed", "arbitrary", "velocity_switched",
+                                  "damping_decay", "intention_damping"])  # fmt: skip
+def test_a_law_pickles_to_an_equal_law_with_its_fast_path(name):
+    """Process pools pickle laws: the copy is equal, gives the same values and has its float
+    path back (the closure itself does not pickle)."""
+    law = make_law(name)
+    if name == "proposed":
+        law = ScheduleLaw(c0_nspm=90.0, c_inf_nspm=20.0, k0_npm=30.0, k_inf_npm=1.0, tau_s=0.1)
+    copy = pickle.loads(pickle.dumps(law))
+    assert type(copy) is type(law) and copy == law
+    assert ("damping_stiffness" in vars(copy)) == ("damping_stiffness" in vars(law))
+    for t, v, f in ((0.0, 0.0, 0.0), (0.13, 0.03, 0.2), (1.0, -0.3, 5.0)):
+        assert copy.damping_stiffness(t, 0.0, v, f) == law.damping_stiffness(t, 0.0, v, f)
+
+
+def test_evaluate_passes_a_state_dependent_law_the_rest_state():
+    """evaluate() is at rest (x = v = f = 0): velocity-switched damping is low there, intention
+    damping nominal, over every time and in the shape of the times."""
+    c, k = evaluate(make_law("velocity_switched"), [[0.0, 0.5], [1.0, 2.0]])
+    assert c.tolist() == [16.0] * 4 and k.tolist() == [0.0] * 4
+    c, _ = evaluate(make_law("intention_damping"), [0, 1, 2])
+    assert c.tolist() == [30.0] * 3 and c.dtype == np.float64
+
+
+def test_the_schedule_before_onset_and_exactly_at_it_is_the_onset_value():
+    for t in (-1.0, -1e-9, 0.0, -3, 0):
+        assert exponential_schedule(t, 100.0, 16.0, 0.09) == 100.0
+    assert exponential_schedule(0.09, 100.0, 16.0, 0.09) == pytest.approx(16.0 + 84.0 / math.e)
+
+
+def test_schedule_rules_are_named():
+    cases = [
+        (dict(shape="table", time_s=[0.0], damping_nspm=[1.0], stiffness_npm=[0.0]),
+         "shape = 'table' needs >= 2 points in time_s"),
+        (dict(shape="table", time_s=[0.0, 1.0], damping_nspm=[1.0], stiffness_npm=[0.0, 0.0]),
+         "time_s, damping_nspm and stiffness_npm must have the same length"),
+        (dict(shape="table", time_s=[0.0, 0.0], damping_nspm=[1.0, 2.0], stiffness_npm=[0.0, 0.0]),
+         "time_s must be strictly increasing"),
+        (dict(shape="cubic"), "unknown shape 'cubic'; valid: exponential, linear, table"),
+    ]  # fmt: skip
+    for kw, msg in cases:
+        with pytest.raises(ValueError, match=f"^{re.escape(msg)}$"):
+            ScheduleLaw(**kw)
+    ok = ScheduleLaw(
+        shape="table", time_s=[0.0, 1.0], damping_nspm=[1.0, 2.0], stiffness_npm=[0.0, 3.0]
+    )
+    assert ok.damping_stiffness(0.5, 0.0, 0.0, 0.0) == (1.5, 1.5)
