@@ -239,6 +239,15 @@ def test_every_path_of_every_law_gives_the_published_value(name):
         c, k = impl.damping_stiffness(t, np.zeros_like(t), v, f)
         assert c.shape == k.shape == t.shape
         np.testing.assert_allclose(np.stack([c, k], axis=1), want, rtol=1e-15, atol=0.0)
+        # A state-dependent law given scalars mixed with arrays: the result takes the broadcast
+        # shape, each entry its own value (a time-only law follows the form of the time).
+        for vm, fm in (
+            ((v, 0.2), (0.03, f)) if name in ("velocity_switched", "intention_damping") else ()
+        ):
+            cm, km = impl.damping_stiffness(0.3, 0.0, vm, fm)
+            assert cm.shape == km.shape == (len(_POINTS),)
+            wm = [_published(name, law, 0.3, vi, fi) for vi, fi in np.broadcast(vm, fm)]
+            np.testing.assert_allclose(np.stack([cm, km], axis=1), wm, rtol=1e-15, atol=0.0)
         # One carry's state against three times: the result takes the times' shape.
         c3, k3 = impl.damping_stiffness(
             np.array([0.0, 0.3, 2.0]), 0.0, np.array(0.03), np.array(0.2)

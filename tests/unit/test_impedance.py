@@ -339,3 +339,71 @@ def test_schedule_rules_are_named():
         shape="table", time_s=[0.0, 1.0], damping_nspm=[1.0, 2.0], stiffness_npm=[0.0, 3.0]
     )
     assert ok.damping_stiffness(0.5, 0.0, 0.0, 0.0) == (1.5, 1.5)
+
+
+@pytest.mark.parametrize(("name", "fast"), [("constant", True), ("proposed", True),
+                         ("arbitrary", False), ("velocity_switched", True),
+                         ("damping_decay", True), ("intention_damping", True)])  # fmt: skip
+def test_the_built_in_laws_with_a_float_fast_path_have_it_on_the_instance(name, fast):
+    """The 1 kHz loop calls a law three times per tick: those with a float fast path carry it
+    as an instance attribute (the linear ramp has none)."""
+    assert ("damping_stiffness" in vars(make_law(name))) is fast
+
+
+def test_evaluate_runs_the_schedule_over_its_times():
+    c, k = evaluate(make_law("proposed"), [0.0, 0.09, -1.0])
+    assert c.tolist() == pytest.approx([100.0, 16.0 + 84.0 / math.e, 100.0], rel=1e-15)
+    assert k.tolist() == pytest.approx([50.0, 50.0 / math.e, 50.0], rel=1e-15)
+
+
+def test_a_required_parameter_is_missing_not_invalid(registry):
+    bare = register_law("test_bare2", _Plain)
+    with pytest.raises(ValidationError) as info:
+        bare.build({})
+    assert [(e["type"], e["loc"]) for e in info.value.errors()] == [("missing", ("level",))]
+
+
+class _EntryPoint:
+    def __init__(self, name, value, load):
+        self.name, self.value, self._load = name, value, load
+        self.loads = 0
+
+    def load(self):
+        self.loads += 1
+        return self._load()
+
+
+def test_installed_plugins_are_registered_once_and_a_broken_one_is_named(registry, monkeypatch):
+    """Entry points of the group ``coopcarry.laws``: a good one is registered under its name,
+    one that fails to load is remembered with its error, one named like a registered law is
+    left alone, and the scan runs once."""
+    import importlib.metadata
+
+    def broken():
+        raise ImportError("no module named 'labs_law'")
+
+    eps = [
+        _EntryPoint("test_ep_good", "pkg.good:Law", lambda: _Plain),
+        _EntryPoint("test_ep_bad", "labs_law:Law", broken),
+        _EntryPoint("constant", "pkg.other:Constant", lambda: _Plain),
+    ]
+    groups = []
+
+    def entry_points(*, group):
+        groups.append(group)
+        return eps
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", entry_points)
+    monkeypatch.setattr(registry, "_ENTRY_POINTS_LOADED", False)
+    monkeypatch.setattr(registry, "_ENTRY_POINT_ERRORS", {})
+    laws = registered_laws()
+    assert groups == ["coopcarry.laws"]
+    assert laws["test_ep_good"].cls is _Plain and laws["test_ep_good"].name == "test_ep_good"
+    assert laws["constant"].cls is ConstantLaw and eps[2].loads == 0
+    assert "test_ep_bad" not in laws
+    assert registry.broken_law("test_ep_bad") == (
+        "labs_law:Law: ImportError: no module named 'labs_law'"
+    )
+    registered_laws()
+    law_entry("test_ep_good")
+    assert groups == ["coopcarry.laws"] and eps[0].loads == 1  # scanned once
