@@ -383,9 +383,9 @@ def test_installed_plugins_are_registered_once_and_a_broken_one_is_named(registr
         raise ImportError("no module named 'labs_law'")
 
     eps = [
+        _EntryPoint("constant", "pkg.other:Constant", lambda: _Plain),
         _EntryPoint("test_ep_good", "pkg.good:Law", lambda: _Plain),
         _EntryPoint("test_ep_bad", "labs_law:Law", broken),
-        _EntryPoint("constant", "pkg.other:Constant", lambda: _Plain),
     ]
     groups = []
 
@@ -399,11 +399,11 @@ def test_installed_plugins_are_registered_once_and_a_broken_one_is_named(registr
     laws = registered_laws()
     assert groups == ["coopcarry.laws"]
     assert laws["test_ep_good"].cls is _Plain and laws["test_ep_good"].name == "test_ep_good"
-    assert laws["constant"].cls is ConstantLaw and eps[2].loads == 0
+    assert laws["constant"].cls is ConstantLaw and eps[0].loads == 0
     assert "test_ep_bad" not in laws
     assert registry.broken_law("test_ep_bad") == (
         "labs_law:Law: ImportError: no module named 'labs_law'"
     )
     registered_laws()
     law_entry("test_ep_good")
-    assert groups == ["coopcarry.laws"] and eps[0].loads == 1  # scanned once
+    assert groups == ["coopcarry.laws"] and eps[1].loads == 1  # scanned once

@@ -497,11 +497,13 @@ def test_a_plan_without_movements_and_records_outside_the_plan_give_nan_not_erro
     assert math.isnan(empty["summary"]["human_work_j"])
     assert math.isnan(empty["summary"]["peak_human_force_n"])
     plan = _plan()  # starts at 1.0 s, its first window at 0.5 s
-    for before in (np.arange(0, 0.4, DT), np.array([0.45])):  # no sample, then one, in no window
+    # No sample, one, then some in a window but none in the plan window (from 1.0 s).
+    for before in (np.arange(0, 0.4, DT), np.array([0.45]), np.arange(0.5, 0.9, DT)):
         m = _metrics(np.zeros_like(before), np.zeros_like(before), plan, before)
         assert math.isnan(m["summary"]["plan_window_s"][0])
         assert m["summary"]["plan_window_s"][1] == pytest.approx(5.3)
-        assert all("fit" not in g and "sparc" not in g for g in m["movements"])
+        if before.size < 100:  # (the third has samples in the first window, before its start)
+            assert all("fit" not in g and "sparc" not in g for g in m["movements"])
         assert math.isnan(m["summary"]["human_work_j"])
 
 
