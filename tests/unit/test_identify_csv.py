@@ -387,7 +387,10 @@ def test_a_sign_flipped_force_is_flagged_and_its_proposed_table_refused(tmp_path
         t, x, f = np.loadtxt(name, delimiter=",", skiprows=1, unpack=True)
         flipped.append(str(_write(Path(name).with_suffix(".neg.csv"), t, x, -f)))
     out, table = tmp_path / "neg.csv", tmp_path / "neg.toml"
-    args = ["identify", *flipped, "--cutoff-hz", "30", "--out", str(out)]
+    # The grip and the channel skew are given (rigid, none): their estimation is tested on
+    # its own elsewhere, and here it would only triple the three runs' time.
+    fixed = ["--cutoff-hz", "30", "--rigid-grip", "--skew-s", "0"]
+    args = ["identify", *flipped, *fixed, "--out", str(out)]
     res = run_cli(*args, "--fit-proposed", str(table))
     assert res.returncode == 2 and not table.exists()
     assert "not written" in res.stderr and "--force" in res.stderr
@@ -399,7 +402,7 @@ def test_a_sign_flipped_force_is_flagged_and_its_proposed_table_refused(tmp_path
     assert np.all(got["implausible"][late] == 1)
     res = run_cli(*args, "--fit-proposed", str(table), "--force")
     assert res.returncode == 0 and table.exists() and "written because of --force" in res.stderr
-    res = run_cli("identify", *flipped, "--cutoff-hz", "30", "--force-sign", "-1",
+    res = run_cli("identify", *flipped, *fixed, "--force-sign", "-1",
                   "--out", str(tmp_path / "pos.csv"))  # fmt: skip
     assert res.returncode == 0 and "warning" not in res.stderr
     em, ec, ek = _ensemble_errors(tmp_path / "pos.csv")
