@@ -10,14 +10,14 @@ from coopcarry.controller import FollowerController, OnsetRule
 from coopcarry.impedance import ConstantLaw, ScheduleLaw
 from coopcarry.safety import UNLIMITED
 
+from ..spies import SpyAdmittance
+
 DT = 1e-3
 
 
-def _controller(mode="force", law=None):
-    law = law or ScheduleLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
-    adm = Admittance(mass_kg=1.0, dt_s=DT)
-    rule = OnsetRule(
-        mode=mode,
+def _rule(**kw):
+    base = dict(
+        mode="force",
         force_threshold_n=1.0,
         velocity_threshold_mps=0.01,
         end_velocity_mps=0.005,
@@ -25,6 +25,13 @@ def _controller(mode="force", law=None):
         end_hold_s=0.1,
         min_duration_s=0.2,
     )
+    return OnsetRule(**{**base, **kw})
+
+
+def _controller(mode="force", law=None):
+    law = law or ScheduleLaw(c0_nspm=100.0, c_inf_nspm=16.0, k0_npm=50.0, k_inf_npm=0.0, tau_s=0.09)
+    adm = Admittance(mass_kg=1.0, dt_s=DT)
+    rule = _rule(mode=mode)
     return FollowerController(law=law, rest=ConstantLaw(100.0, 0.0), admittance=adm, rule=rule)
 
 
@@ -176,31 +183,6 @@ class _RecordingLaw:
         return self.c + 10.0 * t_s + 100.0 * abs(v_mps) + 0.1 * abs(f_n), 5.0 + 1000.0 * abs(x_m)
 
 
-class _SpyAdmittance(Admittance):
-    """Records the stage impedances the controller hands to the RK4 period."""
-
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self.stages: list[tuple[float, ...]] = []
-
-    def integrate(self, f, c0, k0, c1, k1, c2, k2):
-        self.stages.append((c0, k0, c1, k1, c2, k2))
-        super().integrate(f, c0, k0, c1, k1, c2, k2)
-
-
-def _rule(**kw):
-    base = dict(
-        mode="force",
-        force_threshold_n=1.0,
-        velocity_threshold_mps=0.01,
-        end_velocity_mps=0.005,
-        end_force_n=0.5,
-        end_hold_s=0.1,
-        min_duration_s=0.2,
-    )
-    return OnsetRule(**{**base, **kw})
-
-
 def _follower(law, rule, mass_kg=0.0, dt_s=DT):
     """A follower resting at c = 100 N s/m (``mass_kg = 0``: v = f / c within the period)."""
     adm = Admittance(mass_kg=mass_kg, dt_s=dt_s)
@@ -243,14 +225,14 @@ def test_a_non_constant_rest_law_is_evaluated_every_period():
     """Only exactly ConstantLaw takes the constant shortcut: a rest law that depends on the
     velocity changes its damping as the robot drifts."""
     rest = _RecordingLaw(100.0)
-    adm = _SpyAdmittance(mass_kg=1.0, dt_s=DT)
+    adm = SpyAdmittance(mass_kg=1.0, dt_s=DT)
     ctl = FollowerController(law=_RecordingLaw(), rest=rest, admittance=adm, rule=_rule())
     for i in range(200):
         ctl.step(i * DT, 0.8)
     c0s = [s[0] for s in adm.stages]
     assert c0s[0] == 100.0 + 0.1 * 0.8 and c0s[-1] > 100.0 + 100.0 * 0.9 * abs(adm.v_mps)
     # And a constant movement law with a stiffness is held at its value in every stage.
-    adm2 = _SpyAdmittance(mass_kg=1.0, dt_s=DT)
+    adm2 = SpyAdmittance(mass_kg=1.0, dt_s=DT)
     ctl2 = FollowerController(law=ConstantLaw(16.0, 40.0), rest=ConstantLaw(100.0, 0.0),
                               admittance=adm2, rule=_rule())  # fmt: skip
     ctl2.step(0.0, 3.0)

@@ -13,6 +13,8 @@ from coopcarry.controller import ControllerState, FollowerController, OnsetRule
 from coopcarry.impedance import ConstantLaw
 from coopcarry.safety import UNLIMITED, EnergyTank, SafetyEnvelope, rate_limit
 
+from ..spies import SpyAdmittance
+
 DT = 1e-3
 
 
@@ -199,18 +201,6 @@ def test_the_rate_limit_bounds_every_change_of_the_logged_impedance():
     assert rate_limit(5.0, 1.0, 0.0) == 5.0 and rate_limit(5.0, 1.0, 1.0) == 2.0
 
 
-class _SpyAdmittance(Admittance):
-    """Records the stage impedances the controller hands to each RK4 period."""
-
-    def __init__(self, **kw):
-        super().__init__(**kw)
-        self.stages = []
-
-    def integrate(self, f, c0, k0, c1, k1, c2, k2):
-        self.stages.append((c0, k0, c1, k1, c2, k2))
-        super().integrate(f, c0, k0, c1, k1, c2, k2)
-
-
 @pytest.mark.parametrize("which", ["damping", "stiffness"])
 def test_one_rate_limit_alone_limits_its_stages_by_half_and_whole_periods(which):
     """With only one of the two limits on, that impedance's stages move at most half the
@@ -221,7 +211,7 @@ def test_one_rate_limit_alone_limits_its_stages_by_half_and_whole_periods(which)
         max_damping_rate_nspmps=rate if which == "damping" else 0.0,
         max_stiffness_rate_npmps=rate if which == "stiffness" else 0.0,
     )
-    adm = _SpyAdmittance(mass_kg=1.0, dt_s=DT)
+    adm = SpyAdmittance(mass_kg=1.0, dt_s=DT)
     rule = OnsetRule(mode="force", force_threshold_n=1.0)
     ctl = FollowerController(law=Jump(), rest=ConstantLaw(100.0, 0.0), admittance=adm,
                              rule=rule, envelope=env)  # fmt: skip
