@@ -10,6 +10,14 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
+# One BLAS thread per process, set before numpy loads (pytest and hypothesis do not load it),
+# here and in the CLI subprocesses, which inherit it. The suite's linear algebra is small (least
+# squares of a few columns), where OpenBLAS's threads cost more than they give on a busy
+# machine, and pytest-xdist already runs one worker per core. Measured on 2 loaded cores: an
+# 18-trial identification 35 s, against 51 s with OpenBLAS's default threads.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 # Property tests (tests/unit/test_properties.py): the same generated inputs on every run, no
 # example database on disk, no per-example deadline (a shared CI machine is noisy).
 settings.register_profile("coopcarry", derandomize=True, database=None, deadline=None)
