@@ -3,8 +3,10 @@ of mistake, and the override and file-reading paths a user's typing goes through
 
 import math
 import re
+from typing import Annotated
 
 import pytest
+from pydantic import AfterValidator, Field
 
 from coopcarry.admittance import rk4_amplification
 from coopcarry.errors import ScenarioError
@@ -280,3 +282,79 @@ def test_a_loaded_scenario_names_its_source_and_overrides(tmp_path):
     assert as_loaded(on_disk) is on_disk and as_loaded(plain.scenario).scenario is plain.scenario
     with pytest.raises(TypeError, match=r"^expected a Scenario or LoadedScenario, got dict$"):
         as_loaded({"name": "x"})
+
+
+# --- rules that only a plug-in law's parameters use ---------------------------------------
+
+
+def _plugin_rule(monkeypatch, cls, params):
+    """The message for a plug-in law ``test_rules`` given ``params`` in its sub-table."""
+    from coopcarry import impedance
+
+    entry = impedance.LawEntry("test_rules", cls, impedance.params_model(cls, name="test_rules"))
+    monkeypatch.setitem(impedance._REGISTRY, "test_rules", entry)
+    data = {"name": "x", "robot": {"impedance": {"law": "test_rules", "test_rules": params}}}
+    return _error(validate, data)
+
+
+def _odd(v: int) -> int:
+    if v % 2 == 0:
+        raise ValueError("must be odd")
+    return v
+
+
+class _Ruled:
+    def __init__(
+        self,
+        below: Annotated[float, Field(lt=1.0)] = 0.5,
+        step: Annotated[float, Field(multiple_of=0.5)] = 1.0,
+        odd: Annotated[int, AfterValidator(_odd)] = 1,
+    ) -> None: ...
+
+    def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+        return 20.0, 0.0
+
+
+@pytest.mark.parametrize(
+    ("params", "key", "rule"),
+    [
+        ({"below": 2.0}, "below", "must be < 1, got 2.0"),
+        ({"odd": 4}, "odd", "must be odd"),
+        ({"step": 0.7}, "step", "input should be a multiple of 0.5"),
+    ],
+)
+def test_the_rules_of_plugin_parameters_have_their_own_words(monkeypatch, params, key, rule):
+    err = _plugin_rule(monkeypatch, _Ruled, params)
+    _says(err, "<scenario>", f"robot.impedance.test_rules.{key}", rule)
+
+
+class _StateUnstable:
+    """Stable at rest; a damping of 3000 N s/m (dt c/m = 3) in one corner of the state only."""
+
+    def __init__(self, on: str = "v") -> None:
+        self.on = on
+
+    def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+        import numpy as np
+
+        value = {"x": x_m, "v": v_mps, "f": f_n}[self.on]
+        c = np.where(np.abs(np.asarray(value, float)) >= {"x": 0.1, "v": 1.0, "f": 50.0}[self.on],
+                     3000.0, 20.0)  # fmt: skip
+        return c, np.zeros_like(c)
+
+
+@pytest.mark.parametrize("on", ["x", "v", "f"])
+def test_a_law_unstable_only_at_some_state_is_refused(monkeypatch, on):
+    """The law is sampled over positions up to 0.1 m, velocities up to 1 m/s and forces up to
+    50 N, each passed as itself: one that diverges only there is refused at validation."""
+    from coopcarry import impedance
+
+    class Law(_StateUnstable):
+        def __init__(self, on: str = on) -> None:
+            super().__init__(on)
+
+    entry = impedance.LawEntry("test_state", Law, impedance.params_model(Law, name="test_state"))
+    monkeypatch.setitem(impedance._REGISTRY, "test_state", entry)
+    err = _error(validate, {"name": "x", "robot": {"impedance": {"law": "test_state"}}})
+    assert err.key == "robot.impedance.test_state"
+    assert "diverges with damping 3000 N s/m and stiffness 0 N/m at t = 0 s after onset" in err.rule
