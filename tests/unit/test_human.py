@@ -379,3 +379,16 @@ def test_learning_leader_adds_its_model_and_learns_from_its_feedback_force():
     assert lr.theta[0] == pytest.approx(s.stiffness_npm * 0.01)
     assert arm.planned_n - planned_before == pytest.approx(s.stiffness_npm * 0.01)
     assert any("learned load model" in e[1] for e in arm.events)
+
+
+def test_feedback_error_learner_checks_its_basis_and_keeps_each_trials_model():
+    from coopcarry.human import FeedbackErrorLearner
+
+    for bad in (np.zeros(3), np.zeros((4, 3)), np.zeros((0, 2))):
+        with pytest.raises(ValueError, match=r"^basis must have shape \(period_ticks, 2\)$"):
+            FeedbackErrorLearner(basis=bad, rate=1.0, retention=1.0)
+    one = FeedbackErrorLearner(basis=np.array([[1.0, 0.0]]), rate=1.0, retention=0.5)
+    assert one.period == 1 and one.step(2.0) == 0.0  # a one-tick trial is a trial
+    assert one.step(4.0) == pytest.approx(2.0) and one.trial == 1
+    assert one.step(0.0) == pytest.approx(0.5 * 2.0 + 4.0) and one.trial == 2
+    assert [h.tolist() for h in one.history] == [[0.0, 0.0], [2.0, 0.0], [5.0, 0.0]]
