@@ -392,3 +392,44 @@ def test_feedback_error_learner_checks_its_basis_and_keeps_each_trials_model():
     assert one.step(4.0) == pytest.approx(2.0) and one.trial == 1
     assert one.step(0.0) == pytest.approx(0.5 * 2.0 + 4.0) and one.trial == 2
     assert [h.tolist() for h in one.history] == [[0.0, 0.0], [2.0, 0.0], [5.0, 0.0]]
+
+
+def _active(subject, **kw):
+    from coopcarry.human import ActiveFollowerArm
+
+    base = dict(subject=subject, dt_s=1e-3, constant_impedance=True, tracking_lowpass_hz=2.0,
+                onset_velocity_mps=0.05, end_hold_s=0.1, rest_origin_tau_s=1.0, start_m=0.0,
+                noise_n=np.zeros(10))  # fmt: skip
+    return ActiveFollowerArm(**{**base, **kw})
+
+
+def test_active_follower_force_is_its_impedance_about_the_tracked_hand_clipped_at_its_max():
+    """No delay, no noise: after one tick the equilibrium is the hand state through two stages
+    of the tracking low-pass (alpha^2 of it from rest), the force the intrinsic impedance
+    about it, and a force beyond the subject's maximum is clipped to it, in either direction."""
+    import dataclasses
+
+    from coopcarry.filters import lowpass_alpha
+
+    s = dataclasses.replace(BUNDLED["s2"], reaction_delay_s=0.0)
+    a = lowpass_alpha(cutoff_hz=2.0, dt_s=1e-3)
+    arm = _active(s)
+    assert (arm.force_n, arm.clock_s, arm.v_eq_mps, arm.x_start_m) == (0.0, 0.0, 0.0, 0.0)
+    assert (arm.damping_nspm, arm.stiffness_npm) == (s.damping_nspm, s.stiffness_npm)
+    x, v = 0.01, 0.02
+    f = arm.step(0, 0.0, x, v)
+    x_eq, v_eq = a * a * x, a * a * v
+    assert (arm.x_start_m, arm.v_eq_mps) == pytest.approx((x_eq, v_eq), rel=1e-12)
+    assert f == pytest.approx(-(s.damping_nspm * (v - v_eq) + s.stiffness_npm * (x - x_eq)),
+                              rel=1e-12)  # fmt: skip
+    assert abs(f) < s.max_force_n
+    assert _active(s).step(0, 0.0, 10.0, 10.0) == -s.max_force_n
+    assert _active(s).step(0, 0.0, -10.0, -10.0) == s.max_force_n
+    # With the reaction delay the equilibrium is the tracked state d / dt ticks earlier: at rest
+    # at the start until then.
+    late = _active(dataclasses.replace(s, reaction_delay_s=0.003))
+    for i in range(3):
+        late.step(i, i * 1e-3, x, v)
+        assert (late.x_start_m, late.v_eq_mps) == (0.0, 0.0)
+    late.step(3, 3e-3, x, v)
+    assert late.x_start_m == pytest.approx(x_eq, rel=1e-12)
