@@ -241,9 +241,8 @@ def test_every_path_of_every_law_gives_the_published_value(name):
         np.testing.assert_allclose(np.stack([c, k], axis=1), want, rtol=1e-15, atol=0.0)
         # A state-dependent law given scalars mixed with arrays: the result takes the broadcast
         # shape, each entry its own value (a time-only law follows the form of the time).
-        for vm, fm in (
-            ((v, 0.2), (0.03, f)) if name in ("velocity_switched", "intention_damping") else ()
-        ):
+        mixed = ((v, 0.2), (0.03, f)) if name in ("velocity_switched", "intention_damping") else ()
+        for vm, fm in mixed:
             cm, km = impl.damping_stiffness(0.3, 0.0, vm, fm)
             assert cm.shape == km.shape == (len(_POINTS),)
             wm = [_published(name, law, 0.3, vi, fi) for vi, fi in np.broadcast(vm, fm)]

@@ -1,6 +1,7 @@
 """Scenario input that breaks a rule: the whole one-line message (file, key, rule) for each kind
 of mistake, and the override and file-reading paths a user's typing goes through."""
 
+import copy
 import math
 import re
 from typing import Annotated
@@ -30,6 +31,14 @@ def _error(fn, *args, **kw) -> ScenarioError:
         fn(*args, **kw)
     assert "\n" not in str(info.value)
     return info.value
+
+
+def _register(monkeypatch, name: str, cls: type) -> None:
+    """Register the plug-in law ``cls`` as ``name`` for one test."""
+    from coopcarry import impedance
+
+    entry = impedance.LawEntry(name, cls, impedance.params_model(cls, name=name))
+    monkeypatch.setitem(impedance._REGISTRY, name, entry)
 
 
 def _says(err: ScenarioError, source: str, key: str, rule: str) -> None:
@@ -134,7 +143,6 @@ def test_a_damping_that_rounds_to_zero_without_mass_is_refused_where_it_does():
 def test_a_law_of_scalars_only_is_left_to_the_loops_guard(monkeypatch):
     """A plug-in law that cannot take arrays is not sampled at validation (the loop's own
     divergence guard remains); the scenario is valid."""
-    from coopcarry import impedance
 
     class ScalarOnly:
         def __init__(self, c: float = 20.0) -> None:
@@ -143,9 +151,7 @@ def test_a_law_of_scalars_only_is_left_to_the_loops_guard(monkeypatch):
         def damping_stiffness(self, t_s, x_m, v_mps, f_n):
             return float(self.c), 0.0
 
-    params = impedance.params_model(ScalarOnly, name="test_scalar")
-    entry = impedance.LawEntry("test_scalar", ScalarOnly, params)
-    monkeypatch.setitem(impedance._REGISTRY, "test_scalar", entry)
+    _register(monkeypatch, "test_scalar", ScalarOnly)
     sc = validate({"name": "x", "robot": {"impedance": {"law": "test_scalar"}}})
     assert sc.robot.impedance.law == "test_scalar"
 
@@ -231,9 +237,10 @@ def test_applying_overrides_checks_each_key_against_the_schema():
     assert err.key == "sensor.nope" and err.rule.startswith("unknown key (valid here: ")
     out = apply_overrides({}, ["robot.impedance.proposed.tau_s=0.1", "human.subject=s3"])
     assert out == {"robot": {"impedance": {"proposed": {"tau_s": 0.1}}}, "human": {"subject": "s3"}}
-    assert "proposed" not in data["robot"]["impedance"] or (
-        data["robot"]["impedance"]["proposed"].get("tau_s") != 0.1
-    )
+    before = copy.deepcopy(data)
+    changed = apply_overrides(data, ["robot.impedance.proposed.tau_s=0.1"])
+    assert changed["robot"]["impedance"]["proposed"]["tau_s"] == 0.1
+    assert data == before  # the input is left alone
 
 
 # --- files and the loaded scenario ----------------------------------------------------------
@@ -289,10 +296,7 @@ def test_a_loaded_scenario_names_its_source_and_overrides(tmp_path):
 
 def _plugin_rule(monkeypatch, cls, params):
     """The message for a plug-in law ``test_rules`` given ``params`` in its sub-table."""
-    from coopcarry import impedance
-
-    entry = impedance.LawEntry("test_rules", cls, impedance.params_model(cls, name="test_rules"))
-    monkeypatch.setitem(impedance._REGISTRY, "test_rules", entry)
+    _register(monkeypatch, "test_rules", cls)
     data = {"name": "x", "robot": {"impedance": {"law": "test_rules", "test_rules": params}}}
     return _error(validate, data)
 
@@ -347,14 +351,12 @@ class _StateUnstable:
 def test_a_law_unstable_only_at_some_state_is_refused(monkeypatch, on):
     """The law is sampled over positions up to 0.1 m, velocities up to 1 m/s and forces up to
     50 N, each passed as itself: one that diverges only there is refused at validation."""
-    from coopcarry import impedance
 
     class Law(_StateUnstable):
         def __init__(self, on: str = on) -> None:
             super().__init__(on)
 
-    entry = impedance.LawEntry("test_state", Law, impedance.params_model(Law, name="test_state"))
-    monkeypatch.setitem(impedance._REGISTRY, "test_state", entry)
+    _register(monkeypatch, "test_state", Law)
     err = _error(validate, {"name": "x", "robot": {"impedance": {"law": "test_state"}}})
     assert err.key == "robot.impedance.test_state"
     assert "diverges with damping 3000 N s/m and stiffness 0 N/m at t = 0 s after onset" in err.rule
