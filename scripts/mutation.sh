@@ -4,6 +4,7 @@
 #   scripts/mutation.sh                 # every group
 #   scripts/mutation.sh gate admittance # some groups
 #   JOBS=2 scripts/mutation.sh gate     # parallel mutants (default 1: leaves a core free)
+#   RETEST=1 scripts/mutation.sh gate   # after adding tests: re-test only the mutants not killed
 #
 # Each group mutates some modules and runs only the tests written for them (unit tests, the
 # property tests, and integration tests that exercise the module directly). The golden-baseline
@@ -12,7 +13,10 @@
 #
 # Each group works in its own copy of the checkout, .mutation/GROUP/ (git-ignored), where mutmut
 # keeps its results: stop at any time and run again to go on; a group whose source or tests
-# changed since is re-tested where mutmut sees the change. Results: .mutation/GROUP/results.txt
+# changed since is re-tested where mutmut sees the change; a change to its tests starts it afresh,
+# unless RETEST=1: then the kills stand and every mutant not killed (survived, no tests, timed
+# out) is tested again against the current tests (sound when tests were only added or made
+# stricter, as when answering survivors; a weakened test needs the full run). Results: .mutation/GROUP/results.txt
 # (every mutant not killed, with its status) and the summary printed at the end
 # (scripts/mutation_report.py), which docs/testing.md reports.
 set -euo pipefail
@@ -21,6 +25,8 @@ root=$(pwd)
 jobs=${JOBS:-1}
 # A tenth of the property tests' examples per mutant (tests/unit/test_properties.py).
 export COOPCARRY_PROPERTY_SCALE=${COOPCARRY_PROPERTY_SCALE:-0.1}
+# The CLI tests call coopcarry.cli.main in the test process, where the mutants are (tests/conftest.py).
+export COOPCARRY_TEST_CLI_IN_PROCESS=1
 
 # group | modules (globs under src/) | tests
 read -r -d '' GROUPS_TABLE <<'EOF' || true
@@ -32,7 +38,7 @@ metrics|src/coopcarry/metrics.py src/coopcarry/minjerk_fit.py src/coopcarry/smoo
 scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_scenario_messages.py tests/unit/test_properties.py::test_a_mutated_leaf_validates_or_names_its_key_in_one_line tests/unit/test_properties.py::test_validate_on_an_edited_file_exits_0_or_2_with_one_line tests/unit/test_properties.py::test_the_leaf_generator_reaches_both_outcomes tests/unit/test_properties.py::test_the_scenario_refuses_an_impedance_its_admittance_cannot_integrate
 gate|src/coopcarry/gate.py|tests/unit/test_gate.py
 safety|src/coopcarry/safety.py src/coopcarry/faults.py|tests/unit/test_safety.py tests/unit/test_fault_monitor.py tests/integration/test_faults.py tests/integration/test_envelope.py
-identification|src/coopcarry/identification/*.py|tests/unit/test_identification_regressor.py tests/unit/test_identification_recursive.py tests/unit/test_identification_ensemble.py tests/unit/test_identification_grip.py tests/unit/test_identify_csv.py tests/unit/test_identification_battery.py tests/unit/test_identification_artefact.py
+identification|src/coopcarry/identification/*.py|tests/unit/test_identification_regressor.py tests/unit/test_identification_recursive.py tests/unit/test_identification_ensemble.py tests/unit/test_identification_grip.py tests/unit/test_identify_csv.py tests/unit/test_identification_artefact.py tests/unit/test_identification_scoring.py tests/unit/test_identification_inputs.py tests/unit/test_identification_segmentation.py
 EOF
 
 want=("$@")
@@ -80,13 +86,20 @@ PY
   stamp=$(cd "$root" && cat $files tests/conftest.py tests/__init__.py | sha256sum | cut -c1-16)
   # So does a run stopped while mutmut was writing its copy (no mutants/.generated: the copy
   # may be half-written; the results of the mutants tested survive a stop after that).
-  if [ "$(cat "$work/tests.sha" 2>/dev/null)" != "$stamp" ] || [ ! -e "$work/mutants/.generated" ]; then
+  retest=()
+  if [ "${RETEST:-0}" = 1 ] && [ -e "$work/mutants/.generated" ]; then
+    echo "$stamp" > "$work/tests.sha"
+    # Every mutant not killed, by name (mutmut re-runs named mutants whatever their result).
+    mapfile -t retest < <(cd "$work" && mutmut results 2>/dev/null | sed -n 's/^ *\([^ :]*__mutmut_[0-9]*\): .*/\1/p')
+    echo "== $name: re-testing ${#retest[@]} mutants not killed" >&2
+    [ ${#retest[@]} -eq 0 ] && continue
+  elif [ "$(cat "$work/tests.sha" 2>/dev/null)" != "$stamp" ] || [ ! -e "$work/mutants/.generated" ]; then
     rm -rf "$work/mutants"
     echo "$stamp" > "$work/tests.sha"
   fi
   echo "== mutation group $name: $modules" >&2
   (cd "$work" || exit 1
-   mutmut run --max-children "$jobs" > run.log 2>&1 &
+   mutmut run --max-children "$jobs" "${retest[@]}" > run.log 2>&1 &
    pid=$!
    # mutmut has written its copy once it starts the stats run.
    while kill -0 "$pid" 2>/dev/null && ! grep -q "Running stats" run.log 2>/dev/null; do sleep 1; done

@@ -29,7 +29,15 @@ MODELS = ROOT / "models"
 
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m coopcarry ARGS`` in a subprocess (the installed or src package)."""
+    """Run ``python -m coopcarry ARGS`` in a subprocess (the installed or src package).
+
+    With ``COOPCARRY_TEST_CLI_IN_PROCESS=1`` (set by ``scripts/mutation.sh``) the same
+    ``coopcarry.cli.main`` runs in this process instead, its output captured and an uncaught
+    exception printed as a traceback with exit code 1, as the interpreter would: mutmut's
+    mutants live in this process, and a subprocess would neither see them nor be counted.
+    """
+    if os.environ.get("COOPCARRY_TEST_CLI_IN_PROCESS") == "1":
+        return _run_cli_in_process(list(args), cwd)
     env = dict(os.environ)
     src = str(ROOT / "src")
     env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -42,6 +50,32 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[
         timeout=300,
         check=False,
     )
+
+
+def _run_cli_in_process(args: list[str], cwd: Path | None) -> subprocess.CompletedProcess[str]:
+    """``coopcarry.cli.main(args)`` in this process, as :func:`run_cli` reports a subprocess."""
+    import contextlib
+    import io
+    import traceback
+
+    from coopcarry.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(args)
+            except SystemExit as exc:  # argparse's usage errors, --help
+                code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            except Exception:
+                traceback.print_exc()
+                code = 1
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(["coopcarry", *args], code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture

@@ -297,9 +297,9 @@ def read_run(path: str | Path) -> Record:
     tf, fh = sig[FORCE]
     if tf.shape != t.shape or not np.allclose(tf, t):
         raise ScenarioError(source, FORCE, "not sampled like the encoder position")
-    ok = np.isfinite(x) & np.isfinite(fh)
-    if not ok.all():
-        raise ScenarioError(source, FORCE, "contains non-finite values")
+    for entity, values in ((ENC, x), (FORCE, fh)):
+        if not np.isfinite(values).all():
+            raise ScenarioError(source, entity, "contains non-finite values")
     _check_time(source, t)
     truth = None
     if all(e in sig for e in TRUTH.values()):

@@ -121,7 +121,12 @@ def truth_profile(
             )
     if not rows:
         return None
-    return np.asarray(np.nanmean(np.stack(rows), axis=0))
+    stack = np.stack(rows)
+    count = np.sum(~np.isnan(stack), axis=0)
+    total = np.nansum(stack, axis=0)
+    # The mean of the records that reach each grid time; NaN (without numpy's empty-slice
+    # warning) where none does.
+    return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 def profile_errors(grid_s: FloatArray, estimate: FloatArray, truth: FloatArray) -> TruthError:

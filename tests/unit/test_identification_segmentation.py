@@ -1,0 +1,202 @@
+"""Movements of a record and the onset of the arm's impedance schedule, on analytic records.
+
+The records are written here in closed form: minimum-jerk movements (forward, back), a
+follower whose damping and stiffness step up a known time *after* its movement starts and
+decay with a known time constant, and the force of eq. 9 computed from them, with noise. No
+estimator of the project makes the truth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopcarry.identification import IdentificationError, Trial
+from coopcarry.identification.segmentation import (
+    OnsetEstimate,
+    _correlation_length,
+    detect_impedance_onset,
+    impedance_onset,
+    movement_onset_estimates,
+    movement_onsets,
+    segment_movements,
+)
+
+T = 1e-3
+M, CR, DC, KR, DK, TAU = 1.5, 8.0, 25.0, 60.0, 300.0, 0.1
+
+
+def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
+    s = np.clip(u / duration, 0.0, 1.0)
+    inside = (u >= 0) & (u <= duration)
+    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
+    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
+    return x, v, a
+
+
+def _follower(t, x, v, a, onset_s, rng, noise_n=0.05):  # type: ignore[no-untyped-def]
+    """Force on the arm: rest impedance, then a step of (DC, DK) at ``onset_s`` decaying with
+    TAU, about the origin 0.0 (the movement's start)."""
+    u = t - onset_s
+    e = np.where(u >= 0.0, np.exp(-np.maximum(u, 0.0) / TAU), 0.0)
+    f = M * a + (CR + DC * e) * v + (KR + DK * e) * x
+    return f + noise_n * rng.standard_normal(t.size)
+
+
+def _perturbed(t, start_s, rng, rms=1e-3):  # type: ignore[no-untyped-def]
+    """A 4-sine perturbation (3-8 Hz) faded in from ``start_s``: position, velocity, accel."""
+    w = 2 * np.pi * rng.uniform(3.0, 8.0, 4)
+    arg = np.outer(t, w) + rng.uniform(0, 2 * np.pi, 4)
+    amp = rms * np.sqrt(2.0 / 4)
+    s, sd, sdd = (
+        amp * np.sin(arg).sum(1),
+        amp * (w * np.cos(arg)).sum(1),
+        -amp * (w**2 * np.sin(arg)).sum(1),
+    )
+    r, rd, rdd = _min_jerk(t - start_s, 1.0, 0.05)
+    return r * s, rd * s + r * sd, rdd * s + 2 * rd * sd + r * sdd
+
+
+def _late_follower(seed: int, delay_s: float = 0.08) -> tuple[Trial, float]:
+    """One 0.15 m, 0.8 s movement from 0.3 s; the impedance steps ``delay_s`` after it."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(1.8 / T) + 1) * T
+    x, v, a = _min_jerk(t - 0.3, 0.15, 0.8)
+    p, pv, pa = _perturbed(t, 0.3, rng)
+    x, v, a = x + p, v + pv, a + pa
+    onset = 0.3 + delay_s
+    f = _follower(t, x, v, a, onset, rng)
+    return Trial(t, np.round((x + 0.2) / 1e-6) * 1e-6, f), onset
+
+
+def test_the_impedance_onset_of_a_late_follower_is_found_where_the_step_is() -> None:
+    errors_ms = []
+    for seed in range(3, 9):
+        trial, onset = _late_follower(seed)
+        est = impedance_onset(trial, search_s=(0.1, 0.8))
+        assert isinstance(est, OnsetEstimate)
+        errors_ms.append(1e3 * (est.onset_s - onset))
+        # The 95 % interval holds the truth, with at least one sample either side.
+        assert est.low_s <= onset + 1e-9 and onset - 1e-9 <= est.high_s
+        assert est.low_s < est.onset_s < est.high_s
+        assert est.high_s - est.low_s < 0.05
+        # The fast scan alone, on the sample grid.
+        fast = detect_impedance_onset(trial, search_s=(0.1, 0.8))
+        assert abs(fast - onset) < 12e-3
+        assert fast == impedance_onset(trial, search_s=(0.1, 0.8), exact=False).onset_s
+        assert fast in trial.time_s
+    # Measured on these six records: 0, 0, 0, 1, -1 and 11 ms (the last with a 45 ms interval).
+    assert np.median(np.abs(errors_ms)) <= 1.0 and np.max(np.abs(errors_ms)) < 15.0
+
+
+def test_the_onset_is_searched_only_inside_the_given_range() -> None:
+    trial, _ = _late_follower(5)
+    est = impedance_onset(trial, search_s=(0.45, 0.8))  # the true onset (0.38 s) is before
+    assert 0.45 - 1e-9 <= est.onset_s <= 0.8
+    fast = impedance_onset(trial, search_s=(0.1, 0.3), exact=False)  # ... after
+    assert 0.1 - 1e-9 <= fast.onset_s <= 0.3
+    # The fast scan's interval is one sample either side.
+    assert fast.low_s == pytest.approx(fast.onset_s - T) and fast.high_s == pytest.approx(
+        fast.onset_s + T
+    )
+
+
+def test_a_window_too_short_for_the_fit_is_refused() -> None:
+    trial, _ = _late_follower(6)
+    with pytest.raises(IdentificationError, match=r"too short to locate its onset \(\d+ samples"):
+        impedance_onset(trial, search_s=(0.4, 0.41), context_s=(0.02, 0.02))
+
+
+def _back_and_forth(seed: int) -> tuple[Trial, list[float]]:
+    """Forward 0.15 m at 0.5 s, back at 2.0 s, each 0.8 s, the follower stepping 80 ms late."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(3.6 / T) + 1) * T
+    x1, v1, a1 = _min_jerk(t - 0.5, 0.15, 0.8)
+    x2, v2, a2 = _min_jerk(t - 2.0, -0.15, 0.8)
+    p, pv, pa = _perturbed(t, 0.2, rng)
+    x, v, a = x1 + x2 + p, v1 + v2 + pv, a1 + a2 + pa
+    onsets = [0.58, 2.08]
+    u1, u2 = t - onsets[0], t - onsets[1]
+    e = np.where(u1 >= 0, np.exp(-np.maximum(u1, 0) / TAU), 0.0) + np.where(
+        u2 >= 0, np.exp(-np.maximum(u2, 0) / TAU), 0.0
+    )
+    f = M * a + (CR + DC * e) * v + (KR + DK * e) * x  # one origin: 9 N of rest force after
+    f = f + 0.05 * rng.standard_normal(t.size)
+    return Trial(t, x, f), onsets
+
+
+def test_a_record_is_split_into_its_movements_and_each_onset_found() -> None:
+    trial, onsets = _back_and_forth(7)
+    mv = segment_movements(trial.time_s, trial.position_m)
+    assert [m.direction for m in mv] == [1, -1]
+    # Segments tile the record, split half-way between the movements.
+    assert mv[0].start == 0 and mv[-1].stop == trial.time_s.size
+    assert mv[0].stop == mv[1].start == (mv[0].moving_stop + mv[1].moving_start) // 2
+    t = trial.time_s
+    # The 2 Hz speed crosses 20 % of its peak (0.28 m/s) near 0.14 of the duration from
+    # each start, and falls below it symmetrically before the end.
+    for m, start in zip(mv, (0.5, 2.0), strict=True):
+        assert start + 0.05 < t[m.moving_start] < start + 0.2
+        assert start + 0.6 < t[m.moving_stop] < start + 0.75
+    est = movement_onset_estimates(trial, mv)
+    for e, onset in zip(est, onsets, strict=True):
+        assert abs(e.onset_s - onset) < 3e-3
+        assert e.low_s <= onset + 1e-9 <= e.high_s + 2e-9
+    fast = movement_onsets(trial, mv)
+    np.testing.assert_allclose(fast, onsets, atol=10e-3)
+    np.testing.assert_array_equal(
+        fast, [e.onset_s for e in movement_onset_estimates(trial, mv, exact=False)]
+    )
+
+
+def test_pauses_shorter_than_the_merge_gap_join_blocks_of_one_direction() -> None:
+    t = np.arange(round(3.0 / T) + 1) * T
+    # Two 0.1 m strokes forward, 0.2 s apart (under the 0.3 s merge gap): one movement.
+    x = _min_jerk(t - 0.5, 0.1, 0.6)[0] + _min_jerk(t - 1.3, 0.1, 0.6)[0]
+    assert len(segment_movements(t, x)) == 1
+    # 0.5 s apart: two.
+    x = _min_jerk(t - 0.5, 0.1, 0.6)[0] + _min_jerk(t - 1.6, 0.1, 0.6)[0]
+    mv = segment_movements(t, x)
+    assert [m.direction for m in mv] == [1, 1]
+    # The merge gap as an argument: 0.6 s joins them again.
+    assert len(segment_movements(t, x, merge_gap_s=0.6)) == 1
+
+
+def test_the_speed_threshold_is_the_larger_of_absolute_and_relative() -> None:
+    t = np.arange(round(2.0 / T) + 1) * T
+    x = _min_jerk(t - 0.5, 0.01, 1.0)[0]  # peak speed 0.01875 m/s: under 0.02 m/s
+    with pytest.raises(IdentificationError, match=r"never exceeds 0\.02 m/s"):
+        segment_movements(t, x)
+    assert len(segment_movements(t, x, threshold_mps=0.01)) == 1
+    big = _min_jerk(t - 0.5, 0.3, 1.0)[0]  # peak 0.5625 m/s: the threshold is 20 %, 0.1125
+    (m,) = segment_movements(t, big)
+    s = (t[m.moving_start] - 0.5) / 1.0
+    # Minimum-jerk speed 30 s^2 (1-s)^2 = 0.2 * 1.875 at s = 0.146; the 2 Hz zero-phase filter
+    # widens the bell, so the filtered speed crosses ~25 ms earlier (an absolute 0.02 m/s
+    # threshold would cross at s = 0.03).
+    assert 0.1 < s < 0.146
+
+
+def test_the_correlation_length_of_white_and_coloured_residuals() -> None:
+    rng = np.random.default_rng(0)
+    white = rng.standard_normal(20000)
+    assert 0.95 < _correlation_length(white) < 1.1
+    # AR(1) with rho = 0.8: 1 + 2 sum rho^k = (1 + rho) / (1 - rho) = 9.
+    ar = np.empty(20000)
+    ar[0] = 0.0
+    for i in range(1, ar.size):
+        ar[i] = 0.8 * ar[i - 1] + white[i]
+    assert 7.5 < _correlation_length(ar) < 10.5
+    # A constant residual (no variance) counts as white; the sum stops at max_lag.
+    assert _correlation_length(np.full(50, 3.0)) == 1.0
+    slow = np.sin(np.linspace(0, 1.0, 5000))  # positive correlation at every lag
+    assert _correlation_length(slow, max_lag=3) == pytest.approx(
+        1.0
+        + 2.0
+        * sum(
+            float((slow - slow.mean())[:-k] @ (slow - slow.mean())[k:])
+            / float((slow - slow.mean()) @ (slow - slow.mean()))
+            for k in (1, 2)
+        )
+    )
