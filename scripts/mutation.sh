@@ -28,7 +28,8 @@ export COOPCARRY_PROPERTY_SCALE=${COOPCARRY_PROPERTY_SCALE:-0.1}
 # The CLI tests call coopcarry.cli.main in the test process, where the mutants are (tests/conftest.py).
 export COOPCARRY_TEST_CLI_IN_PROCESS=1
 
-# group | modules (globs under src/) | tests
+# group | modules (globs under src/) | tests ("!NODE" deselects one: the end-to-end identify tests
+# of several seconds each, which would make the group take days; direct tests must kill instead)
 read -r -d '' GROUPS_TABLE <<'EOF' || true
 trajectory|src/coopcarry/trajectory.py|tests/unit/test_trajectory.py tests/unit/test_metrics.py
 impedance|src/coopcarry/impedance.py src/coopcarry/comparison_laws.py|tests/unit/test_impedance.py tests/unit/test_comparison_laws.py tests/unit/test_controller.py tests/unit/test_scenario.py tests/unit/test_properties.py::test_any_accepted_impedance_gives_finite_commands_within_the_envelope
@@ -38,7 +39,7 @@ metrics|src/coopcarry/metrics.py src/coopcarry/minjerk_fit.py src/coopcarry/smoo
 scenario|src/coopcarry/scenario.py|tests/unit/test_scenario.py tests/unit/test_scenario_messages.py tests/unit/test_properties.py::test_a_mutated_leaf_validates_or_names_its_key_in_one_line tests/unit/test_properties.py::test_validate_on_an_edited_file_exits_0_or_2_with_one_line tests/unit/test_properties.py::test_the_leaf_generator_reaches_both_outcomes tests/unit/test_properties.py::test_the_scenario_refuses_an_impedance_its_admittance_cannot_integrate
 gate|src/coopcarry/gate.py|tests/unit/test_gate.py
 safety|src/coopcarry/safety.py src/coopcarry/faults.py|tests/unit/test_safety.py tests/unit/test_fault_monitor.py tests/integration/test_faults.py tests/integration/test_envelope.py
-identification|src/coopcarry/identification/*.py|tests/unit/test_identification_regressor.py tests/unit/test_identification_recursive.py tests/unit/test_identification_ensemble.py tests/unit/test_identification_grip.py tests/unit/test_identify_csv.py tests/unit/test_identification_artefact.py tests/unit/test_identification_scoring.py tests/unit/test_identification_inputs.py tests/unit/test_identification_segmentation.py
+identification|src/coopcarry/identification/*.py|tests/unit/test_identification_regressor.py tests/unit/test_identification_recursive.py tests/unit/test_identification_ensemble.py tests/unit/test_identification_grip.py tests/unit/test_identify_csv.py tests/unit/test_identification_artefact.py tests/unit/test_identification_scoring.py tests/unit/test_identification_inputs.py tests/unit/test_identification_segmentation.py !tests/unit/test_identify_csv.py::test_a_sign_flipped_force_is_flagged_and_its_proposed_table_refused !tests/unit/test_identify_csv.py::test_ensemble_with_detected_onsets_on_perturbed_analytic_trials !tests/unit/test_identify_csv.py::test_given_skew_and_rigid_grip_are_used_and_reported !tests/unit/test_identify_csv.py::test_ensemble_with_given_onset_on_paper_protocol_trials
 EOF
 
 want=("$@")
@@ -65,6 +66,8 @@ for entry in "${selected[@]}"; do
   python - "$work/pyproject.toml" "$modules" "$tests" <<'PY'
 import sys, tomllib
 path, modules, tests = sys.argv[1], sys.argv[2].split(), sys.argv[3].split()
+deselect = [a for t in tests if t.startswith("!") for a in ("--deselect", t[1:])]
+tests = [t for t in tests if not t.startswith("!")]
 text = open(path).read()
 assert "[tool.mutmut]" not in text
 q = lambda xs: "[" + ", ".join(f'"{x}"' for x in xs) + "]"
@@ -74,7 +77,7 @@ source_paths = ["src/"]
 only_mutate = {q(modules)}
 also_copy = ["models/", "scenarios/"]
 pytest_add_cli_args_test_selection = {q(tests)}
-pytest_add_cli_args = ["-p", "no:cacheprovider", "-q"]
+pytest_add_cli_args = {q(["-p", "no:cacheprovider", "-q", *deselect])}
 """
 tomllib.loads(text)
 open(path, "w").write(text)
@@ -82,7 +85,7 @@ PY
   # mutmut re-tests a mutant when its function changed, not when the tests did: a change to
   # the group's tests (or the test helpers) starts the group afresh.
   # (A test may be named by its node id, FILE::TEST: the stamp covers the whole file.)
-  files=$(printf '%s\n' $tests | sed 's/::.*//' | sort -u)
+  files=$(printf '%s\n' $tests | sed 's/::.*//; s/^!//' | sort -u)
   stamp=$(cd "$root" && cat $files tests/conftest.py tests/__init__.py | sha256sum | cut -c1-16)
   # So does a run stopped while mutmut was writing its copy (no mutants/.generated: the copy
   # may be half-written; the results of the mutants tested survive a stop after that).

@@ -205,6 +205,7 @@ def estimate_grip(
     window_s: tuple[float, float] = (0.0, 0.5),
     stride_s: float = 0.004,
     time_constants_s: Sequence[float] = TIME_CONSTANTS_S,
+    grip: Grip | None = None,
 ) -> GripEstimate:
     """The grip compliance (and force-channel skew) that best explain the trials.
 
@@ -226,6 +227,9 @@ def estimate_grip(
         stride_s: Spacing of the fitted times [s] (a few global parameters do not need every
             sample; 4 ms makes the search four times faster than every sample at 1 kHz).
         time_constants_s: Grip time constants tried [s].
+        grip: A known grip: only the skew is searched, each skew's arm positions computed
+            from the force as that skew pairs it with the position (``time_constants_s`` is
+            then unused).
     """
     if len(skews) == 0:
         raise IdentificationError("no skew to search")
@@ -285,6 +289,12 @@ def estimate_grip(
     for skew in map(int, skews):
         rss0, _ = cost(skew, None)
         found[skew] = (rss0, RIGID)
+        if grip is not None:
+            if grip.compliance_m_per_n > 0.0:
+                tau_g = grip.time_constant_s
+                pencil = _Pencil((a_h, v_h, x_h), stack(lagged(tau_g), skew * T), forces[skew])
+                found[skew] = (pencil.rss(grip.compliance_m_per_n), grip)
+            continue
         for tau in taus:
             c, kappa = cost(skew, tau)
             if kappa > 0.0 and c < found[skew][0]:
@@ -292,7 +302,7 @@ def estimate_grip(
     rigid = found[0][0] if 0 in found else cost(int(skews[0]), None)[0]
     for skew in sorted(found, key=lambda k: found[k][0])[:3]:
         c0, g0 = found[skew]
-        if g0 is RIGID or len(taus) < 2:
+        if grip is not None or g0 is RIGID or len(taus) < 2:
             continue
         i = taus.index(g0.time_constant_s)
         lo, hi = taus[max(i - 1, 0)], taus[min(i + 1, len(taus) - 1)]

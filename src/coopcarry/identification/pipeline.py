@@ -40,7 +40,7 @@ from ..minjerk_fit import fit_minimum_jerk
 from .bandwidth import CutoffChoice, candidate_cutoffs, choose_cutoff
 from .batch import batch_least_squares
 from .errors import IdentificationError
-from .grip import RIGID, TIME_CONSTANTS_S, Grip, GripEstimate, arm_trial, estimate_grip
+from .grip import RIGID, Grip, GripEstimate, arm_trial, estimate_grip
 from .origin import OriginFit, ensemble_with_origins
 from .parametric import ProposedModelFit, fit_proposed_model_aligned, hac_lag_samples
 from .recursive import make_estimator, running_condition
@@ -398,14 +398,15 @@ def _search_channel_model(
     """Grip and skew of least residual at the probe cutoff (a given grip: the skew alone), at
     the stiffness origins ``origins_m``; ``None`` fits them without a grip."""
     probe = min(GRIP_PROBE_CUTOFF_HZ, float(candidate_cutoffs(trials[0].sample_time_s)[-1]))
-    if grip is not None:
-        trials = [arm_trial(tr, grip) for tr in trials]
     if origins_m is None:
-        al0 = align_trials(trials, onsets_s=onsets_s, cutoff_hz=probe,
+        corrected = trials if grip is None else [arm_trial(tr, grip) for tr in trials]
+        al0 = align_trials(corrected, onsets_s=onsets_s, cutoff_hz=probe,
                            horizon_s=origin_window_s[1])  # fmt: skip
         origins_m = ensemble_with_origins(al0, fit_window_s=origin_window_s).origins_m
+    # A given grip is applied inside the search, to the force as each skew pairs it with the
+    # position (applied before, to the force as recorded, it shifted the skew found).
     return estimate_grip(trials, onsets_s, cutoff_hz=probe, origins_m=origins_m, skews=skews,
-                         time_constants_s=TIME_CONSTANTS_S if grip is None else ())  # fmt: skip
+                         grip=grip)  # fmt: skip
 
 
 def _fit_pass(

@@ -1,0 +1,335 @@
+"""The ensemble pipeline step by step, on analytic arms behind a known grip and channel skew.
+
+The data are written here in closed form: minimum-jerk movements with a 4-sine perturbation,
+the arm's force of eq. 9 with the paper's decaying damping and stiffness, the handle ahead of
+the arm by the grip's deflection (a spring and damper: ``tau delta' + delta = f / k_g``,
+integrated exactly for a force linear between samples, not by the estimator's Tustin filter),
+and the force channel read some samples late. Each step of :func:`identify_ensemble` is then
+checked against that truth: the grip search, the onset re-alignment, the kinematic onsets, the
+fit of the proposed model and the whole pipeline with its steps given or searched.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coopcarry.identification import IdentificationError, Trial, align_trials
+from coopcarry.identification.grip import (
+    COMPLIANCES_M_PER_N,
+    RIGID,
+    Grip,
+    _best_compliance,
+    arm_trial,
+    estimate_grip,
+)
+from coopcarry.identification.origin import ensemble_with_origins
+from coopcarry.identification.parametric import proposed_law
+from coopcarry.identification.pipeline import (
+    _kinematic_onsets,
+    filtered_signals,
+    fit_proposed,
+    identify_ensemble,
+    refine_onsets,
+)
+from coopcarry.identification.segmentation import Movement
+
+T = 1e-3
+M, C0, CINF, K0, KINF, TAU = 1.3, 30.0, 4.0, 350.0, 40.0, 0.12
+KG, TAU_G = 4000.0, 0.003  # the grip: 4 kN/m, 3 ms (damping 12 N s/m)
+
+
+def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
+    s = np.clip(u / duration, 0.0, 1.0)
+    inside = (u >= 0) & (u <= duration)
+    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
+    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
+    return x, v, a
+
+
+def _grip_deflection(f: np.ndarray, kg: float, tau: float) -> np.ndarray:
+    """``tau d' + d = f / kg`` from rest, exact for ``f`` linear between samples."""
+    if tau == 0.0:
+        return f / kg
+    a = np.exp(-T / tau)
+    q = np.diff(f) / T
+    d = np.empty_like(f)
+    d[0] = f[0] / kg
+    for i in range(f.size - 1):
+        d[i + 1] = (f[i + 1] - q[i] * tau) / kg + (d[i] - (f[i] - q[i] * tau) / kg) * a
+    return d
+
+
+def _arm(
+    rng,
+    amplitude,
+    duration,
+    *,
+    onset=0.3,
+    kg=KG,
+    tau_g=TAU_G,
+    skew=0,
+    noise_n=0.02,
+    pre_excite=False,
+):  # type: ignore[no-untyped-def]
+    """One movement: (handle trial, arm position, onset).
+
+    Before the onset the arm is at rest (no force) or, with ``pre_excite``, perturbed with its
+    rest impedance (CINF, KINF); at the onset the damping and stiffness step to (C0, K0) and
+    decay with TAU.
+    """
+    t = np.arange(round((onset + duration + 0.6) / T) + 1) * T
+    u = t - onset
+    x, v, a = _min_jerk(u, amplitude, duration)
+    w = 2 * np.pi * rng.uniform(3.0, 9.0, 4)
+    arg = np.outer(u, w) + rng.uniform(0, 2 * np.pi, 4)
+    amp = 1e-3 * np.sqrt(2.0 / 4)
+    s, sd, sdd = (
+        amp * np.sin(arg).sum(1),
+        amp * (w * np.cos(arg)).sum(1),
+        -amp * (w**2 * np.sin(arg)).sum(1),
+    )
+    if pre_excite:
+        x, v, a = x + s, v + sd, a + sdd
+    else:
+        r, rd, rdd = _min_jerk(u, 1.0, 0.05)  # the perturbation fades in with the movement
+        x, v, a = x + r * s, v + rd * s + r * sd, a + rdd * s + 2 * rd * sd + r * sdd
+    e = np.where(u >= 0.0, np.exp(-np.maximum(u, 0.0) / TAU), 0.0)
+    f = M * a + (CINF + (C0 - CINF) * e) * v + (KINF + (K0 - KINF) * e) * x
+    handle = x + (_grip_deflection(f, kg, tau_g) if np.isfinite(kg) else 0.0)
+    f = f + noise_n * rng.standard_normal(t.size)
+    if skew:  # the force channel reads `skew` samples late
+        f = np.concatenate([np.full(skew, f[0]), f[:-skew]])
+    return Trial(t, handle + 0.05, f), x, onset
+
+
+def _set(seed: int, n: int = 8, **kw):  # type: ignore[no-untyped-def]
+    rng = np.random.default_rng(seed)
+    shapes = [(amp, dur) for dur in (0.6, 0.9, 1.2) for amp in (0.12, 0.16, 0.2)]
+    out = [_arm(rng, amp, dur, **kw) for amp, dur in shapes]
+    return [o[0] for o in out[:n]], np.array([o[2] for o in out[:n]]), [o[1] for o in out[:n]]
+
+
+def _truth(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    e = np.exp(-t / TAU)
+    return CINF + (C0 - CINF) * e, KINF + (K0 - KINF) * e
+
+
+# --- the grip ------------------------------------------------------------------------------
+
+
+def test_a_grip_describes_itself_for_the_cli() -> None:
+    assert RIGID.describe() == "rigid"
+    assert RIGID.stiffness_npm == float("inf") and RIGID.damping_nspm == 0.0
+    g = Grip(1.0 / 4000.0, 0.003)
+    assert g.describe() == "4 kN/m, time constant 3 ms (damping 12 N s/m)"
+
+
+def test_the_best_compliance_is_refined_between_grid_neighbours() -> None:
+    target = 3.3e-4  # m/N: between two grid points
+
+    def cost(kappa: float) -> float:
+        return 5.0 + (np.log(kappa) - np.log(target)) ** 2 if kappa > 0 else 50.0
+
+    rss, kappa = _best_compliance(cost)
+    assert kappa == pytest.approx(target, rel=0.02)
+    assert rss == pytest.approx(5.0, abs=1e-3)
+    assert target not in COMPLIANCES_M_PER_N
+    # Rigid (compliance 0) the best: returned as such, with its cost.
+    assert _best_compliance(lambda k: 1.0 + k) == (1.0, 0.0)
+    # The softest grid point the best: the search stays inside the grid.
+    rss, kappa = _best_compliance(lambda k: 9.0 - k if k > 0 else 99.0)
+    assert kappa == pytest.approx(COMPLIANCES_M_PER_N[-1], rel=0.02)
+    assert rss < 9.0
+
+
+def test_the_grip_search_finds_the_grip_and_the_channel_skew() -> None:
+    trials, onsets, _ = _set(1, skew=2)
+    est = estimate_grip(
+        trials, onsets, cutoff_hz=64.0, origins_m=np.zeros(len(trials)), skews=(-1, 0, 1, 2, 3)
+    )
+    assert est.skew_samples == 2
+    assert est.grip.stiffness_npm == pytest.approx(KG, rel=0.1)
+    assert est.grip.time_constant_s == pytest.approx(TAU_G, abs=0.001)
+    np.testing.assert_array_equal(est.skews, [-1, 0, 1, 2, 3])
+    assert int(np.argmin(est.skew_residual_rms_n)) == 3
+    assert est.residual_rms_n == pytest.approx(est.skew_residual_rms_n[3])
+    # The model explains the force better than a rigid grip without skew (measured: 0.077 N
+    # against 0.138 N).
+    assert est.residual_rms_n < 0.6 * est.rigid_residual_rms_n
+
+
+@pytest.mark.parametrize("skew", [0, 1, 2])
+def test_with_the_grip_known_the_skew_alone_is_found(skew: int) -> None:
+    trials, onsets, _ = _set(9, skew=skew)
+    given = Grip(1.0 / KG, TAU_G)
+    est = estimate_grip(
+        trials, onsets, cutoff_hz=64.0, origins_m=np.zeros(len(trials)), skews=range(-3, 4),
+        grip=given,
+    )  # fmt: skip
+    assert est.grip == given and est.skew_samples == skew
+    # Measured: the true skew's residual is at most 0.62 of every other skew's.
+    others = np.delete(est.skew_residual_rms_n, skew + 3)
+    assert est.residual_rms_n < 0.7 * others.min()
+
+
+def test_a_rigid_sensor_comes_out_rigid_and_unskewed() -> None:
+    trials, onsets, _ = _set(2, kg=np.inf)
+    est = estimate_grip(
+        trials, onsets, cutoff_hz=64.0, origins_m=np.zeros(len(trials)), skews=(-1, 0, 1)
+    )
+    assert est.skew_samples == 0
+    assert est.grip.stiffness_npm > 200e3  # rigid, or too stiff to matter
+    assert est.residual_rms_n <= est.rigid_residual_rms_n
+    # Without time constants only the rigid grip is tried.
+    est = estimate_grip(
+        trials, onsets, cutoff_hz=64.0, origins_m=np.zeros(len(trials)), time_constants_s=()
+    )
+    assert est.grip is RIGID and est.residual_rms_n == est.rigid_residual_rms_n
+
+
+def test_the_grip_search_refuses_what_it_cannot_fit() -> None:
+    trials, onsets, _ = _set(3, n=4)
+    with pytest.raises(IdentificationError, match="no skew to search"):
+        estimate_grip(trials, onsets, cutoff_hz=64.0, origins_m=np.zeros(4), skews=())
+    with pytest.raises(IdentificationError, match="no valid samples in the grip fit window"):
+        estimate_grip(trials, onsets + 10.0, cutoff_hz=64.0, origins_m=np.zeros(4))
+
+
+def test_the_arm_position_behind_the_found_grip_is_the_arm_s() -> None:
+    trials, _, arms = _set(4, n=1)
+    got = arm_trial(trials[0], Grip(1.0 / KG, TAU_G))
+    deflection = trials[0].position_m - 0.05 - arms[0]
+    # The correction removes the deflection (up to ~3 mm at the peak force) to within 2 %.
+    err = got.position_m - 0.05 - arms[0]
+    assert np.max(np.abs(deflection)) > 1e-3
+    assert np.max(np.abs(err)) < 0.02 * np.max(np.abs(deflection)) + 1e-5
+
+
+# --- onsets --------------------------------------------------------------------------------
+
+
+def test_the_kinematic_onsets_are_the_minimum_jerk_starts() -> None:
+    trials, onsets, _ = _set(5, n=4, kg=np.inf)
+    moves = []
+    for tr, on in zip(trials, onsets, strict=True):
+        i = int(np.searchsorted(tr.time_s, on + 0.1))  # crossing a speed threshold, later
+        j = int(np.searchsorted(tr.time_s, on + 0.5))
+        moves.append(Movement(0, tr.time_s.size, i, j, 1))
+    got = _kinematic_onsets(trials, moves)
+    np.testing.assert_allclose(got, onsets, atol=5e-3)
+
+
+def test_refined_onsets_undo_relative_misalignment_and_keep_the_median() -> None:
+    trials, onsets, _ = _set(6, kg=np.inf)
+    al = align_trials(trials, onsets_s=onsets, cutoff_hz=12.0, horizon_s=0.6)
+    fit = ensemble_with_origins(al, fit_window_s=(0.0, 0.5))
+    off = np.array([6, 0, 0, -4, 0, 0, 3, 0])  # samples
+    got = refine_onsets(trials, onsets + off * T, fit, cutoff_hz=12.0, max_shift_s=0.01)
+    np.testing.assert_allclose((got - onsets) / T, 0.0, atol=1.01)
+    # An offset shared by every trial cannot be seen: the median shift is removed.
+    got = refine_onsets(trials, onsets + (off + 5) * T, fit, cutoff_hz=12.0, max_shift_s=0.02)
+    np.testing.assert_allclose((got - onsets) / T, 5.0, atol=1.01)
+    # Shifts are limited to max_shift_s: 6 samples off with 3 allowed moves 3.
+    got = refine_onsets(trials, onsets + off * T, fit, cutoff_hz=12.0, max_shift_s=0.003)
+    assert round((got[0] - onsets[0]) / T) == 3
+    # Filtered signals handed in give the same answer as computed here.
+    kept = [filtered_signals(tr, 12.0) for tr in trials]
+    np.testing.assert_array_equal(
+        refine_onsets(
+            trials, onsets + off * T, fit, cutoff_hz=12.0, max_shift_s=0.01, filtered=kept
+        ),
+        refine_onsets(trials, onsets + off * T, fit, cutoff_hz=12.0, max_shift_s=0.01),
+    )
+
+
+def test_the_filtered_signals_are_position_from_start_and_its_derivatives() -> None:
+    t = np.arange(3000) * T
+    w = 2 * np.pi * 1.0
+    tr = Trial(t, 0.2 + 0.01 * np.sin(w * t), 3.0 * np.cos(w * t))
+    x, v, a, f = filtered_signals(tr, 20.0)
+    mid = slice(500, 2500)  # away from the filter's ends
+    np.testing.assert_allclose(x[mid], 0.01 * np.sin(w * t[mid]), atol=2e-5)
+    np.testing.assert_allclose(v[mid], 0.01 * w * np.cos(w * t[mid]), atol=2e-4)
+    np.testing.assert_allclose(a[mid], -0.01 * w**2 * np.sin(w * t[mid]), atol=2e-3)
+    np.testing.assert_allclose(f[mid], 3.0 * np.cos(w * t[mid]), atol=5e-3)
+
+
+# --- the whole pipeline --------------------------------------------------------------------
+
+
+def _rms_relative(est) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    ens = est.fit.ensemble
+    g = ens.time_since_onset_s
+    w = (g >= 0.05) & (g <= 0.4)
+    c, k = _truth(g[w])
+    rc = np.sqrt(np.mean((ens.damping_nspm[w] - c) ** 2)) / C0
+    rk = np.sqrt(np.mean((ens.stiffness_npm[w] - k) ** 2)) / K0
+    return float(rc), float(rk)
+
+
+def test_the_ensemble_with_every_step_given_recovers_the_impedance() -> None:
+    trials, onsets, _ = _set(7, kg=np.inf)
+    # One onset for every record: shift each record so its movement starts at 0.3 s (it does).
+    est = identify_ensemble(trials, onset_s=0.3, cutoff_hz=12.0, grip=RIGID, skew_samples=0)
+    rc, rk = _rms_relative(est)
+    # Measured: 1.6 % and 5.8 % (the 12 Hz filter's bias on the 0.12 s decay).
+    assert rc < 0.05 and rk < 0.1
+    assert est.grip is RIGID and est.skew_samples == 0 and est.cutoff_hz == 12.0
+    assert est.grip_estimate is None and est.cutoff_choice is None
+    assert est.detected_onsets_s is None and est.onset_interval_s is None
+    np.testing.assert_array_equal(est.onsets_s, onsets)
+    np.testing.assert_array_equal(est.record_index, np.arange(len(trials)))
+    # The output grid runs to the horizon (1 s by default, cut to the shortest tail: 1.2 s).
+    assert est.fit.ensemble.time_since_onset_s[-1] == pytest.approx(1.0, abs=T)
+    # The proposed model fitted to it, from 40 ms (measured: k0 +3 %, the others within 2 %).
+    p = fit_proposed(est)
+    assert p.mass_kg == pytest.approx(M, rel=0.03)
+    assert p.damping0_nspm == pytest.approx(C0, rel=0.05)
+    assert p.damping_inf_nspm == pytest.approx(CINF, rel=0.05)
+    assert p.stiffness0_npm == pytest.approx(K0, rel=0.1)
+    assert p.stiffness_inf_npm == pytest.approx(KINF, rel=0.05)
+    assert p.tau_s == pytest.approx(TAU, rel=0.05)
+    law = proposed_law(p)
+    assert law.shape == "exponential" and law.tau_s == p.tau_s
+    assert law.k0_npm == max(p.stiffness0_npm, 0.0)
+
+
+def test_the_ensemble_detects_and_realigns_the_onsets() -> None:
+    trials, onsets, _ = _set(8, kg=np.inf, pre_excite=True)
+    est = identify_ensemble(trials, cutoff_hz=12.0, grip=RIGID, skew_samples=0)
+    assert est.detected_onsets_s is not None and est.onset_interval_s is not None
+    np.testing.assert_allclose(est.detected_onsets_s, onsets, atol=0.015)
+    np.testing.assert_allclose(est.onsets_s, onsets, atol=0.01)
+    # Each interval holds its onset and is at least a sample wide either side.
+    lo, hi = est.onset_interval_s[:, 0], est.onset_interval_s[:, 1]
+    assert (lo < est.onsets_s).all() and (est.onsets_s < hi).all()
+    assert ((lo <= onsets + T) & (onsets - T <= hi)).mean() >= 0.75
+    rc, rk = _rms_relative(est)
+    assert rc < 0.15 and rk < 0.15
+
+
+def test_the_ensemble_searches_the_grip_and_skew_when_not_given() -> None:
+    trials, _, _ = _set(9, skew=1)
+    est = identify_ensemble(trials, onset_s=0.3, cutoff_hz=12.0)
+    assert est.grip_estimate is not None
+    assert est.skew_samples == 1
+    assert est.grip.stiffness_npm == pytest.approx(KG, rel=0.15)
+    assert est.grip.time_constant_s == pytest.approx(TAU_G, abs=0.0015)
+    rc, rk = _rms_relative(est)
+    assert rc < 0.1 and rk < 0.1
+    # With the grip given, the skew alone is searched, with that grip.
+    given = Grip(1.0 / KG, TAU_G)
+    est = identify_ensemble(trials, onset_s=0.3, cutoff_hz=12.0, grip=given)
+    assert est.grip == given and est.skew_samples == 1
+    assert est.grip_estimate is not None and est.grip_estimate.grip == given
+
+
+def test_the_ensemble_needs_four_movements_and_an_onset_inside_each_record() -> None:
+    trials, _, _ = _set(10, n=3, kg=np.inf)
+    with pytest.raises(IdentificationError, match="at least 4 movements in all, got 3"):
+        identify_ensemble(trials, onset_s=0.3, cutoff_hz=8.0, grip=RIGID, skew_samples=0)
+    trials, _, _ = _set(10, n=4, kg=np.inf)
+    with pytest.raises(IdentificationError, match=r"onset 99\.0 s is outside the record"):
+        identify_ensemble(trials, onset_s=99.0, cutoff_hz=8.0, grip=RIGID, skew_samples=0)
