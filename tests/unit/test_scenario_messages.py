@@ -6,6 +6,7 @@ import math
 import re
 from typing import Annotated
 
+import numpy as np
 import pytest
 from pydantic import AfterValidator, Field
 
@@ -360,3 +361,270 @@ def test_a_law_unstable_only_at_some_state_is_refused(monkeypatch, on):
     err = _error(validate, {"name": "x", "robot": {"impedance": {"law": "test_state"}}})
     assert err.key == "robot.impedance.test_state"
     assert "diverges with damping 3000 N s/m and stiffness 0 N/m at t = 0 s after onset" in err.rule
+
+
+# --- rules across fields: each one broken on its own, and the boundary it draws --------------
+
+_FAULT = {"kind": "sensor_nan", "start_s": 1.0, "duration_s": 0.1}
+_OFC_MSG = "needs robot.impedance.virtual_mass_kg > 0 (the mass the human expects)"
+_CROSS = [
+    # (bundled file, overrides, key, rule)
+    ("exp2_proposed", {"duration_s": 9.4}, "duration_s",
+     "must cover the plan, which ends at 9.5 s (got 9.4)"),
+    ("exp2_proposed", {"plan.perturbation.kind": "multisine"}, "plan.perturbation.kind",
+     "needs plan.leader = 'robot'"),
+    ("exp1_follower_perturbed", {"plan.perturbation.band_hz": [5.0, 5.0]},
+     "plan.perturbation.band_hz", "must be [low, high], low < high"),
+    ("exp2_proposed", {"safety.soft_limits_m": [0.2, 0.2]}, "safety.soft_limits_m",
+     "must be [low, high], low < high"),
+    ("exp2_proposed", {"safety.soft_limits_m": [0.1, 0.3]}, "plan.start_m",
+     "must lie within safety.soft_limits_m [0.1, 0.3]"),
+    ("exp2_proposed", {"safety.soft_limits_m": [-0.3, -0.1]}, "plan.start_m",
+     "must lie within safety.soft_limits_m [-0.3, -0.1]"),
+    ("exp2_proposed", {"safety.tank.initial_energy_j": 1.5}, "safety.tank.initial_energy_j",
+     "must be <= safety.tank.capacity_j (1 J)"),
+    ("exp2_proposed", {"faults": [_FAULT, {**_FAULT, "start_s": 14.0}]}, "faults[1].start_s",
+     "must be before the run's end (14 s)"),
+    ("exp2_proposed", {"faults": [_FAULT, {**_FAULT, "magnitude": 2.0}]}, "faults[1].magnitude",
+     "is unused by sensor_nan: leave it out"),
+    ("exp2_ofc", {"human.leader.control_period_s": 0.0015}, "human.leader.control_period_s",
+     "must be a whole multiple of robot.control_period_s (0.001 s)"),
+    ("exp2_ofc", {"human.leader.control_period_s": 0.0004, "human.leader.delay_s": 0.0},
+     "human.leader.control_period_s",
+     "must be a whole multiple of robot.control_period_s (0.001 s)"),
+    ("exp2_ofc", {"human.leader.delay_s": 0.055}, "human.leader.delay_s",
+     "must be a whole number of control periods (0.01 s)"),
+    ("exp2_ofc", {"plan.leader": "robot"}, "human.leader.model", "ofc needs plan.leader = 'human'"),
+    ("exp2_ofc", {"robot.present": False}, "human.leader.partner_model",
+     "needs a robot (robot.present = true)"),
+    ("exp2_ofc", {"robot.impedance.virtual_mass_kg": 0.0}, "human.leader.partner_model", _OFC_MSG),
+    ("exp2_ofc", {"human.arm.activation_tau_s": 0.0}, "human.arm.activation_tau_s",
+     "must be > 0 for the ofc leader"),
+    ("exp2_ofc", {"human.feedforward.model": "human_like"}, "human.feedforward.model",
+     "applies to the equilibrium_point leader; the ofc leader has human.leader.partner_model"),
+    ("exp2_human_alone", {"plan.leader": "robot"}, "robot.present",
+     "false needs plan.leader = 'human'"),
+    ("exp2_proposed", {"robot.servo.latency_s": 0.0015}, "robot.servo.latency_s",
+     "must be a whole number of control periods (0.001 s)"),
+    ("exp2_proposed", {"sensor.delay_s": 0.0005}, "sensor.delay_s",
+     "must be a whole number of control periods (0.001 s)"),
+    # repeated trials and adaptation
+    ("exp1_follower", {"human.leader.trials": 2}, "human.leader.trials",
+     "needs plan.leader = 'human'"),
+    ("exp2_proposed", {"human.leader.trials": 2, "plan.start_m": 0.05}, "human.leader.trials",
+     "needs a plan that ends where it starts (plan.start_m = 0.05, last to_m = 0)"),
+    ("exp1_follower", {"human.partner.model": "follower"}, "human.partner.model",
+     "needs plan.leader = 'human'"),
+    ("exp2_human_pair", {"robot.present": False}, "human.partner.model",
+     "needs robot.present = true (the motor renders the partner's hand)"),
+    ("exp2_ofc", {"human.partner.model": "follower", "human.leader.partner_model": "actual_law"},
+     "human.leader.partner_model",
+     "actual_law has no law to model with a human partner (use none or human_like)"),
+    ("exp2_human_pair", {"human.feedforward.model": "robot_law"}, "human.feedforward.model",
+     "robot_law has no law to model with a human partner (use human_like)"),
+    ("exp2_proposed", {"human.leader.cost_of_time.weight": 1.0}, "human.leader.cost_of_time.weight",
+     "applies to the ofc leader (the equilibrium-point leader follows its plan)"),
+    ("exp2_proposed", {"scene.object_added_mass_by_trial_kg": [0.0, 1.0]},
+     "scene.object_added_mass_by_trial_kg",
+     "needs one value per trial (human.leader.trials = 1), got 2"),
+    ("exp2_load_adaptation", {"human.leader.adaptation.model": "feedback_error",
+                              "human.leader.model": "ofc"},
+     "human.leader.adaptation.model", "feedback_error applies to the equilibrium_point leader"),
+    ("exp2_load_adaptation", {"human.leader.adaptation.model": "load_model",
+                              "human.leader.model": "equilibrium_point"},
+     "human.leader.adaptation.model", "load_model applies to the ofc leader"),
+    ("exp2_load_adaptation", {"human.leader.trials": 1,
+                              "scene.object_added_mass_by_trial_kg": [0.0]},
+     "human.leader.adaptation.model", "needs human.leader.trials >= 2"),
+]  # fmt: skip
+
+
+def _cross(file: str, overrides: dict) -> dict:
+    from coopcarry.scenario import apply_overrides
+
+    return apply_overrides(read_toml(SCENARIOS / f"{file}.toml"), overrides)
+
+
+@pytest.mark.parametrize(("file", "overrides", "key", "rule"), _CROSS)
+def test_each_rule_across_fields_names_its_key(file, overrides, key, rule):
+    _says(_error(validate, _cross(file, overrides), source="s.toml"), "s.toml", key, rule)
+
+
+@pytest.mark.parametrize("setup", [
+    {"plan.leader": "robot", "robot.present": True},
+    {"robot.present": False},
+    {"human.partner.model": "follower"},
+], ids=["robot-leads", "no-robot", "human-partner"])  # fmt: skip
+def test_faults_need_the_robot_following_the_human(setup):
+    base = "exp2_human_pair" if "human.partner.model" in setup else "exp2_proposed"
+    data = _cross(base, {**setup, "faults": [_FAULT]})
+    _says(
+        _error(validate, data, source="s.toml"), "s.toml", "faults[0].kind",
+        "faults need the robot following the human (plan.leader = 'human', robot.present = "
+        "true, human.partner.model = 'none')",
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "kind", ["sensor_spike", "sensor_bias_step", "sensor_drift", "human_shove"]
+)
+def test_faults_with_a_magnitude_need_one_and_the_others_refuse_one(kind):
+    data = _cross("exp2_proposed", {"faults": [{**_FAULT, "kind": kind}]})
+    _says(
+        _error(validate, data, source="s.toml"), "s.toml", "faults[0].magnitude",
+        f"must be non-zero for {kind}",
+    )  # fmt: skip
+    validate(_cross("exp2_proposed", {"faults": [{**_FAULT, "kind": kind, "magnitude": -3.0}]}))
+    for other in ("sensor_dropout", "sensor_stuck", "grip_loss"):
+        data = _cross("exp2_proposed", {"faults": [{**_FAULT, "kind": other, "magnitude": 1.0}]})
+        assert _error(validate, data).rule == f"is unused by {other}: leave it out"
+
+
+@pytest.mark.parametrize(("file", "overrides"), [
+    ("exp2_proposed", {"duration_s": 9.5}),  # the plan ends exactly at the run's end
+    ("exp2_proposed", {"safety.soft_limits_m": [0.0, 0.3]}),  # the start on a soft limit
+    ("exp2_proposed", {"safety.soft_limits_m": [-0.3, 0.0]}),
+    ("exp2_proposed", {"safety.tank.initial_energy_j": 1.0}),  # a full tank
+    ("exp2_proposed", {"faults": [{**_FAULT, "start_s": 13.999}]}),
+    ("exp1_follower_perturbed", {"plan.perturbation.band_hz": [5.0, 5.01]}),
+    ("exp2_ofc", {"human.leader.control_period_s": 0.001, "human.leader.delay_s": 0.05}),
+    ("exp2_ofc", {"human.leader.control_period_s": 0.003, "human.leader.delay_s": 0.051}),
+    ("exp2_ofc", {"human.leader.partner_model": "none", "robot.present": False}),
+    ("exp2_ofc", {"human.leader.partner_model": "none", "robot.impedance.virtual_mass_kg": 0.0}),
+    ("exp2_proposed", {"robot.servo.latency_s": 0.003, "sensor.delay_s": 0.002}),
+    ("exp2_proposed", {"human.leader.trials": 2}),
+    ("exp2_proposed", {"scene.object_added_mass_by_trial_kg": [1.0]}),
+    ("exp2_human_pair", {"human.feedforward.model": "human_like"}),
+])  # fmt: skip
+def test_the_boundaries_of_the_rules_across_fields_are_valid(file, overrides):
+    validate(_cross(file, overrides), source="s.toml")
+
+
+class _OneSided:
+    """Stable (20 N s/m) except where ``pred(t, x, v, f)`` holds: 3000 N s/m (dt c/m = 3)."""
+
+    pred = staticmethod(lambda t, x, v, f: np.zeros_like(t, dtype=bool))
+
+    def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+        c = np.where(self.pred(*(np.asarray(a, float) for a in (t_s, x_m, v_mps, f_n))),
+                     3000.0, 20.0)  # fmt: skip
+        return c, np.zeros_like(c)
+
+
+@pytest.mark.parametrize(
+    ("corner", "pred"),
+    [
+        ("x <= -0.1 m", lambda t, x, v, f: x <= -0.1 + 1e-12),
+        ("x >= 0.1 m", lambda t, x, v, f: x >= 0.1 - 1e-12),
+        ("v <= -1 m/s", lambda t, x, v, f: v <= -1.0 + 1e-12),
+        ("v >= 1 m/s", lambda t, x, v, f: v >= 1.0 - 1e-12),
+        ("f <= -50 N", lambda t, x, v, f: f <= -50.0 + 1e-9),
+        ("f >= 50 N", lambda t, x, v, f: f >= 50.0 - 1e-9),
+        ("at rest, x = v = f = 0", lambda t, x, v, f: (x == 0) & (v == 0) & (f == 0) & (t > 1)),
+        ("at the run's end", lambda t, x, v, f: t >= 14.0 - 1e-9),
+    ],
+)
+def test_each_extreme_of_the_sampled_states_is_sampled(monkeypatch, corner, pred):
+    """The validation samples the law at both signs of each extreme (docstring of the check):
+    a law that diverges only on one side of one of them is refused."""
+
+    class Law(_OneSided):
+        pass
+
+    Law.pred = staticmethod(pred)
+    _register(monkeypatch, "test_corner", Law)
+    err = _error(validate, {"name": "x", "robot": {"impedance": {"law": "test_corner"}}})
+    assert "diverges with damping 3000 N s/m and stiffness 0 N/m" in err.rule, corner
+
+
+def test_a_law_of_constants_is_sampled_at_every_state(monkeypatch):
+    """A law may return plain numbers for arrays: they stand for every sampled state."""
+
+    class Constant:
+        def __init__(self, c: float = 20.0, k: float = 0.0) -> None:
+            self.c, self.k = c, k
+
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+            return self.c, self.k
+
+    _register(monkeypatch, "test_const", Constant)
+    imp = {"law": "test_const", "test_const": {"c": 3000.0}}
+    err = _error(validate, {"name": "x", "robot": {"impedance": imp}})
+    assert "diverges with damping 3000 N s/m and stiffness 0 N/m at t = 0 s after onset" in (
+        err.rule
+    )
+    # The stiffness limit is dt sqrt(k/m) < 2.828: 5e6 N/m is stable at 1 kg and 1 ms, twice
+    # that is not (each pair is evaluated as given, damping and stiffness in their places).
+    for k, ok in ((5e6, True), (1e7, False), (0.0, True)):
+        imp = {"law": "test_const", "test_const": {"c": 0.0, "k": k}}
+        data = {"name": "x", "robot": {"impedance": imp}}
+        if ok:
+            validate(data)
+        else:
+            assert "stiffness 1e+07 N/m" in _error(validate, data).rule
+
+
+def test_without_mass_the_damping_must_stay_positive_where_the_law_is_evaluated(monkeypatch):
+    class Law:
+        def __init__(self, c: float = 2.0, nan_after_s: float = 5.0) -> None:
+            self.c, self.nan_after_s = c, nan_after_s
+
+        def damping_stiffness(self, t_s, x_m, v_mps, f_n):
+            t = np.asarray(t_s, float)
+            return np.where(t > self.nan_after_s, np.nan, self.c), np.full_like(t, 10.0)
+
+    _register(monkeypatch, "test_nan", Law)
+    massless = {"virtual_mass_kg": 0.0, "rest": {"damping_nspm": 20.0, "stiffness_npm": 0.0}}
+    # A NaN damping is not > 0: named at the first time it appears (215 x 14 s / 600 = 5.02 s).
+    data = {"name": "x", "robot": {"impedance": {**massless, "law": "test_nan"}}}
+    _says(
+        _error(validate, data), "<scenario>", "robot.impedance.test_nan",
+        "damping must stay > 0 when virtual_mass_kg = 0 (it is nan N s/m at t = 5.02 s after "
+        "onset)",
+    )  # fmt: skip
+    # A small positive damping without mass is fine (dt k/c = 0.02 here), and with a mass a
+    # damping of zero is too: the rule is for the massless admittance only.
+    validate({"name": "x", "robot": {"impedance": {
+        **massless, "law": "test_nan", "test_nan": {"c": 0.5, "nan_after_s": 100.0}}}})  # fmt: skip
+    validate({"name": "x", "robot": {"impedance": {
+        "law": "test_nan", "test_nan": {"c": 0.0, "nan_after_s": 100.0}}}})  # fmt: skip
+
+
+def test_a_value_that_must_be_a_table_says_so():
+    _says(_error(validate, {"name": "x", "robot": 3}), "<scenario>", "robot",
+          "must be a table, got 3")  # fmt: skip
+    _says(_error(validate, {"name": "x", "robot": {"impedance": "stiff"}}, source="a.toml"),
+          "a.toml", "robot.impedance", "must be a table, got 'stiff'")  # fmt: skip
+
+
+def test_a_file_that_is_not_utf8_cannot_be_read(tmp_path):
+    p = tmp_path / "latin1.toml"
+    p.write_bytes('name = "Müller"\n'.encode("latin-1"))
+    err = _error(read_toml, p)
+    assert (err.source, err.key) == (str(p), "")
+    assert err.rule.startswith("cannot read: 'utf-8' codec can't decode byte 0xfc")
+
+
+def test_override_values_are_toml_and_bare_words_strings():
+    assert parse_override("a=true") == (["a"], True)
+    assert parse_override("a=false") == (["a"], False)
+    assert parse_override("a=inf") == (["a"], math.inf)
+    parts, nan = parse_override("a=nan")
+    assert parts == ["a"] and math.isnan(nan)
+    assert parse_override("a=word") == (["a"], "word")
+    assert parse_override("Robot.Law_2=1") == (["Robot", "Law_2"], 1)  # any case, digits
+    err = _error(parse_override, "a-b=1")
+    assert err.source == "--set"  # the default source of a --set string
+    err = _error(override_pairs, ["a-b=1"], source="api")
+    assert err.source == "api"  # ... and the caller's, through a list of them
+    assert _error(override_pairs, ["a-b=1"]).source == "--set"
+
+
+def test_an_override_mapping_copies_nested_values_and_writes_toml_with_equals_signs():
+    inner = [1.0, 2.0]
+    value = [inner, [3.0]]
+    pairs = override_pairs({"plan.targets": value, "name": "a=b", "Upper.Key": 1})
+    inner.append(9.0)
+    assert pairs[0][1] == [[1.0, 2.0], [3.0]]  # a deep copy
+    assert pairs[1][2] == 'name="a=b"'
+    assert pairs[2][0] == ["Upper", "Key"]
