@@ -191,3 +191,273 @@ def test_jitter_within_the_uniform_tolerance_is_accepted(run_dir) -> None:
     sig[FORCE] = (t.copy(), sig[FORCE][1])
     box["signals"] = sig
     assert read_run(folder).trial.time_s[60] == t[60]
+
+
+# --- exact rules of the run input ------------------------------------------------------------
+
+
+def _exact(fn, *args, **kw) -> tuple[str, str, str]:
+    with pytest.raises(ScenarioError) as exc:
+        fn(*args, **kw)
+    return (exc.value.source, exc.value.key, exc.value.rule)
+
+
+def test_each_refusal_of_a_run_names_the_file_the_signal_and_the_rule(run_dir) -> None:
+    folder, box = run_dir
+    src = str(folder / "run.rrd")
+    assert _exact(read_run, folder / "x") == (
+        str(folder / "x"),
+        "run.rrd",
+        "no such file (a run folder holds run.rrd)",
+    )
+    box["signals"] = ValueError("x")
+    assert _exact(read_run, folder) == (src, "", "not a readable .rrd (ValueError)")
+    sig = _signals()
+    del sig[FORCE]
+    box["signals"] = sig
+    assert _exact(read_run, folder) == (src, FORCE, "signal missing from the recording")
+    sig = _signals()
+    sig[FORCE] = (sig[FORCE][0] + 1.0, sig[FORCE][1])
+    box["signals"] = sig
+    assert _exact(read_run, folder) == (src, FORCE, "not sampled like the encoder position")
+    sig = _signals()
+    sig[ENC][1][3] = np.nan
+    box["signals"] = sig
+    assert _exact(read_run, folder) == (src, ENC, "contains non-finite values")
+    box["signals"] = _signals(50)
+    assert _exact(read_run, folder) == (src, "time_s", "too short: 50 samples, need >= 100")
+    sig = _signals()
+    sig[ENC][0][9] = sig[ENC][0][8]
+    sig[FORCE] = (sig[ENC][0].copy(), sig[FORCE][1])
+    box["signals"] = sig
+    assert _exact(read_run, folder) == (
+        src,
+        "time_s",
+        "must be strictly increasing (row 10 of the data)",
+    )
+    sig = _signals()
+    sig[ENC][0][30:] += 0.5 * DT
+    sig[FORCE] = (sig[ENC][0].copy(), sig[FORCE][1])
+    box["signals"] = sig
+    source, key, rule = _exact(read_run, folder)
+    assert (source, key) == (src, "time_s")
+    assert rule.startswith("must be uniformly sampled (step 0.0015 s at data row 31, mean ")
+
+
+def test_an_integer_truth_is_read_as_floats(run_dir) -> None:
+    folder, box = run_dir
+    sig = _signals()
+    for entity in TRUTH.values():
+        sig[entity] = (sig[entity][0], np.full(N, 3, dtype=np.int64))
+    box["signals"] = sig
+    rec = read_run(folder)
+    assert rec.truth is not None and rec.truth["mass_kg"].dtype == np.float64
+
+
+# --- CSV files, rule by rule ------------------------------------------------------------------
+
+
+def _csv(tmp_path: Path, rows: list[str], name: str = "lab.csv", header: str = "") -> Path:
+    p = tmp_path / name
+    p.write_text((header or "time_s,position_m,force_n") + "\n" + "\n".join(rows) + "\n")
+    return p
+
+
+def _rows(n: int = 120, dt: float = 1e-3, sep: str = ",") -> list[str]:
+    return [sep.join((f"{i * dt:.9g}", f"{0.001 * i:.9g}", f"{0.5 * i:.9g}")) for i in range(n)]
+
+
+def test_csv_layout_rules_name_their_option(tmp_path: Path) -> None:
+    from coopcarry.identification.io import CsvLayout, read_csv
+
+    p = _csv(tmp_path, _rows())
+    rule = "time unit s|ms|us, position unit m|mm|um"
+    assert _exact(read_csv, p, CsvLayout(time_unit="h")) == (str(p), "unit", rule)
+    assert _exact(read_csv, p, CsvLayout(position_unit="km")) == (str(p), "unit", rule)
+    assert _exact(read_csv, p, CsvLayout(force_sign=2.0)) == (
+        "--force-sign",
+        "2.0",
+        "must be +1 or -1",
+    )
+
+
+def test_csv_units_and_force_sign_are_applied(tmp_path: Path) -> None:
+    from coopcarry.identification.io import CsvLayout, read_csv
+
+    p = _csv(tmp_path, _rows(dt=1.0))  # 1 ms steps written in ms
+    rec = read_csv(p, CsvLayout(time_unit="ms", position_unit="mm", force_sign=-1.0))
+    np.testing.assert_allclose(rec.trial.time_s[:3], [0.0, 1e-3, 2e-3])
+    np.testing.assert_allclose(rec.trial.position_m[:3], [0.0, 1e-6, 2e-6])
+    np.testing.assert_allclose(rec.trial.force_n[:3], [-0.0, -0.5, -1.0])
+    assert rec.source == str(p) and rec.notes == () and rec.truth is None
+    p = _csv(tmp_path, _rows(dt=1000.0), name="us.csv")
+    rec = read_csv(p, CsvLayout(time_unit="us"))
+    np.testing.assert_allclose(rec.trial.time_s[:2], [0.0, 1e-3])
+
+
+def test_csv_content_rules(tmp_path: Path) -> None:
+    from coopcarry.identification.io import read_csv
+
+    p = _csv(tmp_path, [], name="empty.csv", header="# only a comment")
+    assert _exact(read_csv, p) == (
+        str(p),
+        "header",
+        "empty file; need a header time_s,position_m,force_n",
+    )
+    p = _csv(tmp_path, _rows(), name="cols.csv", header="time_s,position_m")
+    assert _exact(read_csv, p) == (
+        str(p), "force_n",
+        "missing column (the header has time_s, position_m; map other names with "
+        "--columns time=...,position=...,force=...)",
+    )  # fmt: skip
+    rows = _rows()
+    rows[4] = "0.004,abc,2.0"
+    p = _csv(tmp_path, rows, name="text.csv")
+    assert _exact(read_csv, p) == (str(p), "position_m", "line 6: 'abc' is not a finite number")
+    rows = _rows()
+    rows[4] = "0.004,0.004"  # a short row: the missing cell is empty
+    p = _csv(tmp_path, rows, name="short_row.csv")
+    assert _exact(read_csv, p) == (str(p), "force_n", "line 6: '' is not a finite number")
+    p = _csv(tmp_path, _rows(99), name="short.csv")
+    assert _exact(read_csv, p) == (str(p), "time_s", "too short: 99 samples, need >= 100")
+    assert read_csv(_csv(tmp_path, _rows(100), name="hundred.csv")).trial.time_s.size == 100
+
+
+def test_csv_columns_in_any_order_and_extra_columns(tmp_path: Path) -> None:
+    from coopcarry.identification.io import read_csv
+
+    rows = [f"{0.5 * i},x{i},{i * 1e-3},{0.001 * i + 0.2}" for i in range(120)]
+    p = _csv(tmp_path, rows, header="force_n,note,time_s,position_m")
+    rec = read_csv(p)
+    np.testing.assert_allclose(rec.trial.force_n[:2], [0.0, 0.5])
+    np.testing.assert_allclose(rec.trial.position_m[:2], [0.0, 0.001])  # from its first sample
+
+
+def test_csv_delimiters_decimal_commas_comments_bom_and_line_endings(tmp_path: Path) -> None:
+    from coopcarry.identification.io import read_csv
+
+    rows = [f"{i * 1e-3:.3f};{0.001 * i:.4f};{0.5 * i:.1f}".replace(".", ",") for i in range(120)]
+    text = "\ufefftime_s;position_m;force_n\r\n  # indented comment\r\n\r\n" + "\r\n".join(rows)
+    p = tmp_path / "excel.csv"
+    p.write_bytes(text.encode("utf-8"))
+    rec = read_csv(p)
+    np.testing.assert_allclose(rec.trial.time_s[:3], [0.0, 1e-3, 2e-3])
+    np.testing.assert_allclose(rec.trial.force_n[:3], [0.0, 0.5, 1.0])
+    tabbed = _csv(tmp_path, _rows(sep="\t"), name="tab.csv", header="time_s\tposition_m\tforce_n")
+    np.testing.assert_allclose(read_csv(tabbed).trial.force_n[:2], [0.0, 0.5])
+    # With commas between the columns a comma cannot be a decimal one: "1,5" is two cells.
+    rows = _rows()
+    rows[2] = '0.002,"0,5",1.0'
+    p = _csv(tmp_path, rows, name="quoted.csv")
+    assert _exact(read_csv, p) == (str(p), "position_m", "line 4: '0,5' is not a finite number")
+
+
+def test_csv_time_rules_name_the_line(tmp_path: Path) -> None:
+    from coopcarry.identification.io import read_csv
+
+    rows = _rows()
+    rows[10] = rows[9]  # the same time twice: data row 11, file line 13 (header, a comment)
+    p = tmp_path / "dup.csv"
+    p.write_text("time_s,position_m,force_n\n# comment\n" + "\n".join(rows) + "\n")
+    assert _exact(read_csv, p) == (str(p), "time_s", "line 13: time must increase")
+    p = _csv(tmp_path, _rows(dt=1e-7), name="fast.csv")  # 10 MHz: no unit makes it plausible
+    assert _exact(read_csv, p) == (
+        str(p),
+        "time_s",
+        "median step 1e-07 s is not a sampling rate of 20 Hz to 1 MHz",
+    )
+    p = _csv(tmp_path, _rows(dt=0.1), name="slow.csv")  # 10 Hz in s, or 10 kHz in ms
+    assert _exact(read_csv, p)[2] == "looks like milliseconds: median step 0.1; pass --time-unit ms"
+    p = _csv(tmp_path, _rows(dt=1.0), name="ms.csv")
+    assert _exact(read_csv, p) == (
+        str(p),
+        "time_s",
+        "looks like milliseconds: median step 1; pass --time-unit ms",
+    )
+    p = _csv(tmp_path, _rows(dt=1000.0), name="us.csv")
+    assert _exact(read_csv, p) == (
+        str(p),
+        "time_s",
+        "looks like microseconds: median step 1000; pass --time-unit us",
+    )
+    # Near the ends of the plausible range, 20 Hz and 1 MHz.
+    assert read_csv(_csv(tmp_path, _rows(dt=0.04), name="25hz.csv")).trial.time_s.size == 120
+    assert read_csv(_csv(tmp_path, _rows(dt=2e-6), name="500khz.csv")).trial.time_s.size == 120
+
+
+def _stepped(steps: dict[int, float], n: int = 120) -> list[str]:
+    t = np.arange(n) * 1e-3
+    for i, extra in steps.items():
+        t[i:] += extra
+    return [f"{ti:.9g},{0.001 * k:.9g},{0.5 * k:.9g}" for k, ti in enumerate(t)]
+
+
+def test_csv_jitter_and_gaps_are_resampled_with_a_note(tmp_path: Path) -> None:
+    from coopcarry.identification.io import read_csv
+
+    p = _csv(tmp_path, _stepped({50: 0.05e-3}), name="jitter.csv")
+    rec = read_csv(p)
+    assert rec.notes == (
+        f"{p}: resampled to a uniform 1000 Hz grid (largest jitter 5 % of the period, "
+        "0 dropped samples filled by linear interpolation)",
+    )
+    np.testing.assert_allclose(np.diff(rec.trial.time_s), 1e-3, rtol=1e-9)
+    p = _csv(tmp_path, _stepped({50: 1e-3}), name="gap1.csv")  # one sample missing
+    rec = read_csv(p)
+    assert rec.notes[0].endswith("1 dropped sample filled by linear interpolation)")
+    assert rec.trial.time_s.size == 121
+    # The position at the filled sample is interpolated: 0.001 m per row, half-way.
+    i = int(np.argmin(np.abs(rec.trial.time_s - 0.050)))
+    assert rec.trial.position_m[i] == pytest.approx(0.0495)
+    p = _csv(tmp_path, _stepped({50: 2e-3}), name="gap2.csv")
+    assert read_csv(p).notes[0].endswith("2 dropped samples filled by linear interpolation)")
+    p = _csv(tmp_path, _stepped({50: 3e-3}), name="gap3.csv")  # three missing: too many
+    assert _exact(read_csv, p) == (
+        str(p), "time_s",
+        "line 52: step 0.004 s is neither the median period 0.001 s within 10% nor a gap of at "
+        "most 2 dropped samples",
+    )  # fmt: skip
+    p = _csv(tmp_path, _stepped({50: 0.15e-3}), name="jitter15.csv")
+    assert _exact(read_csv, p)[2].startswith("line 52: step 0.00115 s is neither")
+    # Below the uniform-sampling tolerance nothing is resampled.
+    p = _csv(tmp_path, _stepped({50: 1e-10}), name="tiny.csv")
+    assert read_csv(p).notes == ()
+
+
+def test_column_roles_parse_and_refuse() -> None:
+    from coopcarry.identification.io import parse_columns
+
+    assert parse_columns("time=t [s], force = F=x") == {"time": "t [s]", "force": "F=x"}
+    rule = "must be ROLE=COLUMN with ROLE time, position or force"
+    assert _exact(parse_columns, "speed=v") == ("--columns", "speed=v", rule)
+    assert _exact(parse_columns, "time=t,position") == ("--columns", "position", rule)
+    assert _exact(parse_columns, "time=") == ("--columns", "time=", rule)
+    assert _exact(parse_columns, " , ") == ("--columns", " , ", rule)
+
+
+def test_written_csv_columns(tmp_path: Path) -> None:
+    from coopcarry.identification.io import write_csv
+
+    p = tmp_path / "out.csv"
+    write_csv(p, [("i", np.array([1, 2])), ("ok", np.array([True, False])),
+                  ("x", np.array([1.0 / 3.0, np.nan]))])  # fmt: skip
+    assert p.read_bytes() == b"i,ok,x\r\n1,True,0.3333333333\r\n2,False,nan\r\n"
+    write_csv(p, [("x", np.array([0.5])), ("y", np.array([2.0, 3.0]))])  # the first sets n
+    assert p.read_text().splitlines() == ["x,y", "0.5,2"]
+
+
+def test_a_skew_longer_than_half_the_record_is_refused() -> None:
+    from coopcarry.identification.errors import IdentificationError
+    from coopcarry.identification.skew import deskewed
+    from coopcarry.identification.trials import Trial
+
+    t = np.arange(11) * 1e-3
+    tr = Trial(t, np.arange(11.0), 100.0 + np.arange(11.0))
+    assert deskewed(tr, 4).force_n[0] == 104.0  # 4 < 11 // 2 = 5
+    assert deskewed(tr, -4).force_n[0] == 100.0 and deskewed(tr, -4).position_m[0] == 4.0
+    assert deskewed(tr, 0) is tr
+    with pytest.raises(IdentificationError) as exc:
+        deskewed(tr, 5)
+    assert str(exc.value) == "skew of 5 samples is too long for a 11-sample record"
+    with pytest.raises(IdentificationError):
+        deskewed(tr, -5)
