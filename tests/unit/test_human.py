@@ -433,3 +433,147 @@ def test_active_follower_force_is_its_impedance_about_the_tracked_hand_clipped_a
         assert (late.x_start_m, late.v_eq_mps) == (0.0, 0.0)
     late.step(3, 3e-3, x, v)
     assert late.x_start_m == pytest.approx(x_eq, rel=1e-12)
+
+
+# --- the passive follower's states, tick by tick ---------------------------------------------
+
+
+def _follower(**kw):  # type: ignore[no-untyped-def]
+    s = kw.pop("subject", BUNDLED["s1"])
+    base = dict(subject=s, noise_n=np.zeros(3000), dt_s=DT, onset_velocity_mps=0.005,
+                end_hold_s=0.2, rest_origin_tau_s=0.2, start_m=0.0)  # fmt: skip
+    return FollowerArm(**{**base, **kw}), s
+
+
+def test_a_new_follower_rests_at_the_schedule_s_final_values() -> None:
+    arm, s = _follower(start_m=0.03)
+    assert arm.state == FollowerArm.REST and arm.clock_s == 0.0 and arm.force_n == 0.0
+    assert (arm.damping_nspm, arm.stiffness_npm) == (s.follower_c_inf_nspm, s.follower_k_inf_npm)
+    assert arm.x_start_m == 0.03 and arm.mass_kg == s.hand_mass_kg and arm.dt_s == DT
+    assert arm.end_ticks == 200 and arm.events == []
+
+
+def test_the_follower_s_movement_ends_after_end_hold_below_half_the_onset_speed() -> None:
+    """Felt at a speed above 5 mm/s (not at exactly 5), clock after the reaction delay, back at
+    rest after 200 ticks below 2.5 mm/s (exactly 2.5 is not below); the clock restarts at 0."""
+    arm, s = _follower()
+
+    def speed(t: float) -> float:
+        if t < 0.2:
+            return 0.005  # exactly the onset speed: not felt
+        if t < 0.3:
+            return 0.0
+        if t < 1.0:
+            return 0.1
+        if t < 1.2:
+            return 0.0025  # exactly half: not quiet
+        return 0.001
+
+    x, states, clocks = 0.0, [], []
+    for i in range(1800):
+        t = i * DT
+        v = speed(t)
+        arm.step(i, t, x, v)
+        states.append(arm.state)
+        clocks.append(arm.clock_s)
+        x += v * DT
+    kinds = [(round(e[0], 6), e[1]) for e in arm.events]
+    delay = round(0.3 + round(s.reaction_delay_s / DT) * DT, 6)
+    assert kinds == [
+        (0.3, "human felt onset"),
+        (delay, "human schedule clock started"),
+        (round(1.2 + 199 * DT, 6), "human back at rest"),  # the 200th quiet tick
+    ]
+    i_end = round((1.2 + 199 * DT) / DT)
+    assert states[i_end - 1] == FollowerArm.MOVE and states[i_end] == FollowerArm.REST
+    assert clocks[i_end - 1] == pytest.approx(1.2 + 198 * DT - delay) and clocks[i_end] == 0.0
+    # Back at rest: the rest impedance again.
+    assert (arm.damping_nspm, arm.stiffness_npm) == (s.follower_c_inf_nspm, s.follower_k_inf_npm)
+
+
+def test_without_end_hold_the_first_quiet_tick_ends_the_movement() -> None:
+    arm, s = _follower(
+        end_hold_s=0.0, subject=BUNDLED["s1"].with_overrides({"reaction_delay_s": 0.0})
+    )
+    assert arm.end_ticks == 1
+    arm.step(0, 0.0, 0.0, 0.1)  # felt, clock started at once
+    assert arm.state == FollowerArm.MOVE
+    arm.step(1, DT, 0.0, 0.1)
+    assert arm.state == FollowerArm.MOVE
+    arm.step(2, 2 * DT, 0.0, 0.0)  # one quiet tick
+    assert arm.state == FollowerArm.REST and arm.events[-1][1] == "human back at rest"
+
+
+def test_the_follower_s_origin_relaxes_towards_the_hand_only_at_rest() -> None:
+    arm, s = _follower()
+    alpha = first_order_alpha(time_constant_s=0.2, dt_s=DT)
+    for i in range(50):
+        f = arm.step(i, i * DT, 0.01, 0.0)  # held 1 cm away, at rest
+    expected = 0.01 * (1.0 - (1.0 - alpha) ** 50)
+    assert arm.x_start_m == pytest.approx(expected, rel=1e-12)
+    assert f == pytest.approx(-s.follower_k_inf_npm * (0.01 - expected), rel=1e-12)
+    arm.step(50, 50 * DT, 0.01, 0.2)  # a movement is felt: the origin freezes
+    frozen = arm.x_start_m
+    for i in range(51, 80):
+        arm.step(i, i * DT, 0.01 + 0.2 * (i - 50) * DT, 0.2)
+    assert arm.x_start_m == frozen
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_the_follower_s_force_is_clipped_at_the_subject_s_maximum_both_ways(sign: float) -> None:
+    arm, s = _follower()
+    f = arm.step(0, 0.0, 0.0, -sign * 1e4)  # damping times a huge speed
+    assert f == sign * s.max_force_n
+
+
+def test_the_active_follower_s_noise_adds_to_its_force() -> None:
+    from coopcarry.human import ActiveFollowerArm, motor_noise_sd
+
+    s = BUNDLED["s1"].with_overrides({"motor_noise_n": 0.3, "motor_noise_cv": 0.0})
+    xi = np.array([1.5, -2.0, 0.5])
+    arm = ActiveFollowerArm(subject=s, dt_s=DT, constant_impedance=True, tracking_lowpass_hz=2.0,
+                            onset_velocity_mps=0.005, end_hold_s=0.2, rest_origin_tau_s=0.2,
+                            start_m=0.0, noise_n=xi)  # fmt: skip
+    for i in range(3):
+        assert arm.step(i, i * DT, 0.0, 0.0) == pytest.approx(xi[i] * motor_noise_sd(0.3, 0.0, 0.0))
+
+
+def test_the_leader_s_planned_command_adds_the_feedforward() -> None:
+    s = BUNDLED["s2"].with_overrides({"max_force_n": 1e4})
+    n = 3
+    arm = LeaderArm(subject=s, x_eq_m=np.full(n, 0.1), v_eq_mps=np.full(n, 0.2),
+                    f_ff_n=np.array([5.0, -7.0, 0.0]), noise_n=np.zeros(n), dt_s=DT)  # fmt: skip
+    for i, ff in enumerate((5.0, -7.0, 0.0)):
+        arm.step(i, i * DT, 0.0, 0.0, 0.0, 0.0, 0.0)
+        assert arm.planned_n == pytest.approx(s.stiffness_npm * 0.1 + s.damping_nspm * 0.2 + ff)
+    # A new leader starts settled: force 0, its command holding start_m.
+    fresh = LeaderArm(subject=s, dt_s=DT, start_m=0.05)
+    assert fresh.force_n == 0.0
+    assert fresh.command_n == fresh.activation_n == fresh.planned_n == s.stiffness_npm * 0.05
+
+
+def test_the_felt_response_is_the_partner_s_onset_rule_on_the_human_s_senses() -> None:
+    from coopcarry.human import PartnerModel, felt_response
+    from coopcarry.impedance import ScheduleLaw
+
+    kw = dict(force_threshold_n=2.0, velocity_threshold_mps=0.01)
+    # Strictly above each threshold, either sign; exactly at it is not felt.
+    for mode in ((True, False, False), (False, True, False)):
+        use_f, use_v, both = mode
+        rule = dict(kw, use_force=use_f, use_velocity=use_v, need_both=both)
+        f, v = (3.0, 0.0) if use_f else (0.0, 0.02)
+        assert felt_response(f, v, **rule) and felt_response(-f, -v, **rule)
+        f, v = (2.0, 0.0) if use_f else (0.0, 0.01)
+        assert not felt_response(f, v, **rule)
+    both = dict(kw, use_force=True, use_velocity=True, need_both=True)
+    assert felt_response(3.0, 0.02, **both)
+    assert not felt_response(3.0, 0.0, **both) and not felt_response(0.0, 0.02, **both)
+    either = dict(kw, use_force=True, use_velocity=True, need_both=False)
+    assert felt_response(3.0, 0.0, **either) and felt_response(0.0, 0.02, **either)
+    # The partner model passes its own mode on.
+    law = ScheduleLaw(shape="exponential", c0_nspm=1.0, c_inf_nspm=1.0, k0_npm=0.0, k_inf_npm=0.0,
+                      tau_s=1.0)  # fmt: skip
+    pm = PartnerModel(law=law, movements=((0.0, 1.0, 0.0),), clock="felt_response",
+                      force_threshold_n=2.0, velocity_threshold_mps=0.01, use_force=True,
+                      use_velocity=True, need_both=True)  # fmt: skip
+    assert not pm.felt_response(3.0, 0.0) and pm.felt_response(3.0, 0.02)
