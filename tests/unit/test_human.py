@@ -492,7 +492,7 @@ def test_the_follower_s_movement_ends_after_end_hold_below_half_the_onset_speed(
 
 
 def test_without_end_hold_the_first_quiet_tick_ends_the_movement() -> None:
-    arm, s = _follower(
+    arm, _ = _follower(
         end_hold_s=0.0, subject=BUNDLED["s1"].with_overrides({"reaction_delay_s": 0.0})
     )
     assert arm.end_ticks == 1
