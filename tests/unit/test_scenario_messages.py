@@ -628,3 +628,49 @@ def test_an_override_mapping_copies_nested_values_and_writes_toml_with_equals_si
     assert pairs[0][1] == [[1.0, 2.0], [3.0]]  # a deep copy
     assert pairs[1][2] == 'name="a=b"'
     assert pairs[2][0] == ["Upper", "Key"]
+
+
+def test_a_plug_in_law_that_failed_to_load_is_named_where_it_is_used(monkeypatch):
+    from coopcarry import scenario
+
+    monkeypatch.setattr(
+        scenario, "broken_law", lambda n: "ImportError: no module x" if n == "bad" else None
+    )
+    rule = "plug-in law installed but failed to load (ImportError: no module x)"
+    for imp, key in (({"law": "bad"}, "law"), ({"bad": {"a": 1}}, "bad")):
+        err = _error(validate, {"name": "x", "robot": {"impedance": imp}}, source="s.toml")
+        _says(err, "s.toml", f"robot.impedance.{key}", rule)
+
+
+def test_validation_leaves_its_input_alone():
+    data = read_toml(SCENARIOS / "exp2_proposed.toml")
+    before = copy.deepcopy(data)
+    validate(data)
+    assert data == before
+
+
+def test_the_admittance_is_checked_only_where_the_robot_follows_the_human():
+    """Only a follower admittance is integrated: a robot-led run, a run without a robot and a
+    run between two humans accept an impedance the follower's RK4 could not integrate."""
+    unstable = {"robot.impedance.rest.damping_nspm": 3000.0}
+    for file in ("exp1_follower", "exp2_human_alone", "exp2_human_pair"):
+        validate(_cross(file, unstable))
+    assert _error(validate, _cross("exp2_proposed", unstable)).key == "robot.impedance.rest"
+
+
+def test_more_rules_across_fields():
+    _says(_error(validate, _cross("exp2_proposed", {
+        "robot.impedance.virtual_mass_kg": 0.0, "robot.impedance.proposed.c_inf_nspm": 0.0}),
+        source="s.toml"), "s.toml", "robot.impedance.proposed",
+        "damping must stay > 0 when virtual_mass_kg = 0")  # fmt: skip
+    data = _cross(
+        "exp2_ofc", {"human.leader.trials": 2, "human.leader.adaptation.model": "load_model"}
+    )
+    _says(_error(validate, data, source="s.toml"), "s.toml", "human.leader.adaptation.model",
+          "load_model needs human.leader.partner_model = 'none' (it learns the whole load; a "
+          "partner schedule on top would count the partner twice)")  # fmt: skip
+    # The ofc leader may model its partner's actual law when the partner is the robot.
+    validate(_cross("exp2_ofc", {"human.leader.partner_model": "actual_law"}))
+    # An unknown key of an override names --set as its source.
+    err = _error(apply_overrides, read_toml(SCENARIOS / "exp2_proposed.toml"), ["plan.nope=1"])
+    assert (err.source, err.key) == ("--set", "plan.nope")
