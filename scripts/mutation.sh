@@ -16,7 +16,9 @@
 # changed since is re-tested where mutmut sees the change; a change to its tests starts it afresh,
 # unless RETEST=1: then the kills stand and every mutant not killed (survived, no tests, timed
 # out) is tested again against the current tests (sound when tests were only added or made
-# stricter, as when answering survivors; a weakened test needs the full run). Results: .mutation/GROUP/results.txt
+# stricter, as when answering survivors; a weakened test needs the full run). Adding a test FILE
+# to a group's list changes mutmut's configuration, which resets every result: the group then
+# runs in full, RETEST or not. Results: .mutation/GROUP/results.txt
 # (every mutant not killed, with its status) and the summary printed at the end
 # (scripts/mutation_report.py), which docs/testing.md reports.
 set -euo pipefail
