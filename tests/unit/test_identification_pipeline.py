@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from coopcarry.identification import IdentificationError, Trial, align_trials
+from coopcarry.identification.batch import batch_least_squares
 from coopcarry.identification.grip import (
     COMPLIANCES_M_PER_N,
     RIGID,
@@ -26,10 +27,13 @@ from coopcarry.identification.grip import (
 from coopcarry.identification.origin import ensemble_with_origins
 from coopcarry.identification.parametric import proposed_law
 from coopcarry.identification.pipeline import (
+    DEFAULT_TUNING,
+    METHODS,
     _kinematic_onsets,
     filtered_signals,
     fit_proposed,
     identify_ensemble,
+    identify_samples,
     refine_onsets,
 )
 from coopcarry.identification.segmentation import Movement
@@ -333,3 +337,164 @@ def test_the_ensemble_needs_four_movements_and_an_onset_inside_each_record() -> 
     trials, _, _ = _set(10, n=4, kg=np.inf)
     with pytest.raises(IdentificationError, match=r"onset 99\.0 s is outside the record"):
         identify_ensemble(trials, onset_s=99.0, cutoff_hz=8.0, grip=RIGID, skew_samples=0)
+
+
+# --- batch least squares and the per-sample pipeline -----------------------------------------
+# The batch reference is written from the textbook formulas (normal equations, s^2 (X^T X)^-1,
+# the condition numbers of X and of X with unit columns) in plain numpy. The per-sample record
+# is two movements (forward, back) of a constant arm about each movement's start.
+
+
+MS, CS, KS = 1.4, 18.0, 250.0  # the per-sample record's constant arm
+
+
+def test_batch_least_squares_is_the_textbook_fit() -> None:
+    rng = np.random.default_rng(0)
+    X = rng.standard_normal((200, 3)) * np.array([1.0, 100.0, 0.01])  # very different units
+    y = X @ np.array([2.0, -0.03, 400.0]) + 0.1 * rng.standard_normal(200)
+    X[7, 1] = np.nan  # rows with a NaN are left out
+    y[11] = np.inf
+    res = batch_least_squares(X, y)
+    ok = np.isfinite(X).all(1) & np.isfinite(y)
+    A, b = X[ok], y[ok]
+    theta = np.linalg.solve(A.T @ A, A.T @ b)
+    r = b - A @ theta
+    s2 = r @ r / (A.shape[0] - 3)
+    cov = s2 * np.linalg.inv(A.T @ A)
+    np.testing.assert_allclose(res.theta, theta, rtol=1e-9)
+    np.testing.assert_allclose(res.covariance, cov, rtol=1e-7)
+    np.testing.assert_allclose(res.std_error, np.sqrt(np.diag(cov)), rtol=1e-7)
+    assert res.residual_rms == pytest.approx(np.sqrt(np.mean(r**2)), rel=1e-9)
+    assert res.n_rows == 198
+    sv = np.linalg.svd(A, compute_uv=False)
+    assert res.cond_raw == pytest.approx(sv[0] / sv[-1], rel=1e-9)
+    sv_s = np.linalg.svd(A / np.linalg.norm(A, axis=0), compute_uv=False)
+    assert res.cond_scaled == pytest.approx(sv_s[0] / sv_s[-1], rel=1e-9)
+    assert res.cond_scaled < 2.0 < 1e3 < res.cond_raw  # scaling removes the units' spread
+
+
+def test_batch_least_squares_refuses_what_it_cannot_fit() -> None:
+    X = np.ones((5, 2))
+    with pytest.raises(IdentificationError) as e:
+        batch_least_squares(X, np.ones(4))
+    assert str(e.value) == "phi must have shape (N, n) and y shape (N,), got (5, 2) and (4,)"
+    with pytest.raises(IdentificationError) as e:
+        batch_least_squares(np.ones(5), np.ones(5))
+    assert "got (5,) and (5,)" in str(e.value)
+    with pytest.raises(IdentificationError) as e:
+        batch_least_squares(np.ones((2, 2)), np.ones(2))
+    assert str(e.value) == "need at least 3 valid rows for 2 parameters, got 2"
+    assert (
+        batch_least_squares(np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]), np.ones(3)).n_rows == 3
+    )
+    Z = np.column_stack([np.ones(6), np.zeros(6), np.arange(6.0)])
+    with pytest.raises(IdentificationError) as e:
+        batch_least_squares(Z, np.ones(6))
+    assert str(e.value) == "regressor column(s) [1] are 0"
+    D = np.column_stack([np.arange(6.0), 2.0 * np.arange(6.0)])
+    with pytest.raises(IdentificationError) as e:
+        batch_least_squares(D, np.ones(6))
+    assert str(e.value) == "regressor is rank deficient (rank 1 < 2)"
+
+
+def _record(seed: int = 0) -> tuple[Trial, float]:
+    """Forward 0.15 m at 0.5 s and back at 2.5 s (1 s each), perturbed throughout; a constant
+    arm about the position where each movement starts. Returns the record and the split time
+    (half-way between the movements)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(4.2 / T) + 1) * T
+    x1, v1, a1 = _min_jerk(t - 0.5, 0.15, 1.0)
+    x2, v2, a2 = _min_jerk(t - 2.5, -0.15, 1.0)
+    x, v, a = x1 + x2, v1 + v2, a1 + a2
+    for _ in range(4):
+        w, ph = 2 * np.pi * rng.uniform(2.0, 8.0), rng.uniform(0, 2 * np.pi)
+        amp = 8e-4
+        x = x + amp * np.sin(w * t + ph)
+        v = v + amp * w * np.cos(w * t + ph)
+        a = a - amp * w**2 * np.sin(w * t + ph)
+    origin = np.where(t < 2.0, x[0], x[round(2.0 / T)])  # each segment's first sample
+    f = MS * a + CS * v + KS * (x - origin) + 0.02 * rng.standard_normal(t.size)
+    return Trial(t, x, f), 2.0
+
+
+def test_batch_recovers_each_movement_s_impedance_with_x_from_its_segment_start() -> None:
+    rec, split = _record()
+    res = identify_samples(rec, method="batch")
+    # Two segments, split half-way between the movements (within the 2 Hz filter's smear).
+    first = int(np.argmax(res.segment == 1))
+    assert res.segment[0] == 0 and res.segment[-1] == 1
+    assert abs(rec.time_s[first] - split) < 0.1
+    assert set(np.unique(res.segment)) == {0, 1}
+    for s in (0, 1):
+        m, c, k = res.physical[res.segment == s][0]
+        assert m == pytest.approx(MS, rel=0.03)
+        assert c == pytest.approx(CS, rel=0.05)
+        assert k == pytest.approx(KS, rel=0.03)
+        # One estimate per segment, on every sample of it; its condition numbers likewise.
+        assert np.ptp(res.physical[res.segment == s], axis=0).max() == 0.0
+        assert np.ptp(res.condition_number[res.segment == s]) == 0.0
+        assert (
+            res.condition_number_raw[res.segment == s][0]
+            > res.condition_number[res.segment == s][0]
+        )
+    np.testing.assert_array_equal(res.coefficients, res.physical)  # physical regressor: m, c, k
+    np.testing.assert_array_equal(res.time_s, rec.time_s)
+    # The time since onset counts from each segment's detected impedance onset, near the
+    # movement starts (the arm's impedance is constant: any onset in the rest fits).
+    assert res.onsets_s.shape == (2,)
+    for s, start in ((0, 0.5), (1, 2.5)):
+        sel = res.segment == s
+        np.testing.assert_allclose(res.time_s[sel] - res.time_since_onset_s[sel], res.onsets_s[s])
+        assert start - 0.5 <= res.onsets_s[s] <= start + 0.5
+
+
+def test_without_detection_the_onset_is_the_speed_threshold_crossing_and_given_one_is_used() -> (
+    None
+):
+    rec, _ = _record(1)
+    res = identify_samples(rec, method="batch", detect_onsets=False)
+    # 20 % of the 0.28 m/s peak, crossed ~0.1 s after each start (zero-phase 2 Hz filter).
+    assert 0.5 < res.onsets_s[0] < 0.7 and 2.5 < res.onsets_s[1] < 2.7
+    res = identify_samples(rec, method="batch", onset_s=0.5)
+    assert (res.segment == 0).all() and res.onsets_s.tolist() == [0.5]
+    np.testing.assert_allclose(res.time_since_onset_s, rec.time_s - 0.5)
+    with pytest.raises(IdentificationError, match=r"onset 9\.0 s is outside the record"):
+        identify_samples(rec, method="batch", onset_s=9.0)
+
+
+@pytest.mark.parametrize("method", ["ff", "kf"])
+def test_recursive_methods_converge_to_the_arm_in_each_movement(method: str) -> None:
+    rec, _ = _record(2)
+    res = identify_samples(rec, method=method)
+    for s, end in ((0, 1.9), (1, 4.1)):
+        i = round(end / T)
+        assert res.segment[i] == s
+        _, c, k = res.physical[i]
+        assert k == pytest.approx(KS, rel=0.1) and c == pytest.approx(CS, rel=0.2)
+    assert np.isfinite(res.condition_number[round(1.9 / T)])
+    # Another tuning gives another answer (it is passed on).
+    other = identify_samples(rec, method=method, tuning=DEFAULT_TUNING[method] * 0.5)
+    assert not np.array_equal(other.physical, res.physical)
+
+
+def test_the_paper_regressor_gives_arx_coefficients_and_their_physical_values() -> None:
+    full, _ = _record(3)
+    first = full.time_s < 2.0  # the first movement alone: one origin
+    rec = Trial(full.time_s[first], full.position_m[first], full.force_n[first])
+    res = identify_samples(rec, method="batch", regressor="paper", onset_s=0.5)
+    a = res.coefficients[-1]
+    m, c, k = res.physical[-1]
+    # Eqs. 10-11 with eq. 9's force: a1 = m/T^2 + c/T + k, a2 = -2m/T^2 - c/T, a3 = m/T^2
+    # (inverted: m = a3 T^2, c = -(a2 + 2 a3) T, k = a1 + a2 + a3).
+    assert m == pytest.approx(a[2] * T**2, rel=1e-9)
+    assert c == pytest.approx(-(a[1] + 2 * a[2]) * T, rel=1e-9)
+    assert k == pytest.approx(a.sum(), rel=1e-6)
+    assert k == pytest.approx(KS, rel=0.1)
+
+
+def test_an_unknown_method_lists_the_valid_ones() -> None:
+    rec, _ = _record()
+    with pytest.raises(IdentificationError) as e:
+        identify_samples(rec, method="ensemble")
+    assert str(e.value) == f"unknown method 'ensemble'; valid: {', '.join(METHODS)}"
+    assert METHODS == ("ff", "kf", "ng", "ug", "batch", "ensemble")
