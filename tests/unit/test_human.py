@@ -577,3 +577,77 @@ def test_the_felt_response_is_the_partner_s_onset_rule_on_the_human_s_senses() -
                       force_threshold_n=2.0, velocity_threshold_mps=0.01, use_force=True,
                       use_velocity=True, need_both=True)  # fmt: skip
     assert not pm.felt_response(3.0, 0.0) and pm.felt_response(3.0, 0.02)
+
+
+def test_the_leader_teaches_its_learner_the_intrinsic_feedback_force_and_adds_its_feedforward():
+    """The learner is taught k (x_eq - x) + c (v_eq - v) of every tick, and its feedforward of
+    the next trial is added to the planned command; the trial change is an event."""
+    from coopcarry.human import FeedbackErrorLearner
+
+    s = BUNDLED["s2"].with_overrides({"max_force_n": 1e4})
+    n = 4
+    basis = np.column_stack([np.array([1.0, 0.0, 2.0, 0.0]), np.array([0.0, 1.0, 0.0, 3.0])])
+    lr = FeedbackErrorLearner(basis=basis, rate=1.0, retention=1.0)
+    x_eq, v_eq = np.array([0.1, 0.2, 0.3, 0.4]), np.array([1.0, 0.5, 0.0, -0.5])
+    arm = LeaderArm(subject=s, x_eq_m=np.tile(x_eq, 2), v_eq_mps=np.tile(v_eq, 2),
+                    f_ff_n=np.zeros(2 * n), noise_n=np.zeros(2 * n), dt_s=DT,
+                    learner=lr)  # fmt: skip
+    x, v = np.array([0.05, 0.1, 0.35, 0.3]), np.array([0.5, 0.5, 0.5, 0.5])
+    fb = s.stiffness_npm * (x_eq - x) + s.damping_nspm * (v_eq - v)
+    for i in range(n):  # trial 0: no feedforward yet
+        arm.step(i, i * DT, x[i], v[i], 0.0, 0.0, 0.0)
+        assert arm.planned_n == pytest.approx(s.stiffness_npm * x_eq[i] + s.damping_nspm * v_eq[i])
+    assert lr.trial == 0 and arm.events == []
+    theta = np.linalg.lstsq(basis, fb, rcond=None)[0]
+    for i in range(n):  # trial 1: the model of trial 0's feedback, added
+        arm.step(n + i, (n + i) * DT, x[i], v[i], 0.0, 0.0, 0.0)
+        expected = s.stiffness_npm * x_eq[i] + s.damping_nspm * v_eq[i] + basis[i] @ theta
+        assert arm.planned_n == pytest.approx(expected, rel=1e-9)
+    np.testing.assert_allclose(lr.theta, theta, rtol=1e-9)
+    (event,) = arm.events
+    assert event[0] == pytest.approx(n * DT)
+    assert event[1] == (
+        f"human learned load model mass {theta[0]:.3f} kg damping {theta[1]:.2f} N s/m"
+    )
+
+
+def test_the_internal_model_moves_on_to_each_planned_movement():
+    """Two planned movements: the model's clock restarts for the second; after both, nothing."""
+    from coopcarry.human import PartnerModel
+    from coopcarry.impedance import ScheduleLaw
+
+    s = BUNDLED["s2"].with_overrides({"max_force_n": 1e4})
+    law = ScheduleLaw(shape="exponential", c0_nspm=10.0, c_inf_nspm=10.0, k0_npm=100.0,
+                      k_inf_npm=100.0, tau_s=1.0)  # fmt: skip
+    pm = PartnerModel(law=law, movements=((0.0, 0.01, 0.0), (0.02, 0.03, 0.1)),
+                      clock="planned_start", force_threshold_n=1.0,
+                      velocity_threshold_mps=0.01)  # fmt: skip
+    n = 40
+    arm = LeaderArm(subject=s, x_eq_m=np.full(n, 0.15), v_eq_mps=np.full(n, 0.2),
+                    f_ff_n=np.zeros(n), noise_n=np.zeros(n), dt_s=1e-3, partner=pm)  # fmt: skip
+    base = s.stiffness_npm * 0.15 + s.damping_nspm * 0.2
+    extra = []
+    for i in range(n):
+        arm.step(i, i * 1e-3, 0.0, 0.0, 0.0, 0.0, 0.0)
+        extra.append(arm.planned_n - base)
+    extra = np.array(extra)
+    # First movement (0-10 ms, from 0): 10 * 0.2 + 100 * 0.15; a pause; the second (20-30 ms,
+    # from 0.1): 10 * 0.2 + 100 * 0.05; then nothing.
+    np.testing.assert_allclose(extra[:10], 17.0)
+    np.testing.assert_allclose(extra[10:20], 0.0, atol=1e-9)
+    np.testing.assert_allclose(extra[20:30], 7.0)
+    np.testing.assert_allclose(extra[30:], 0.0, atol=1e-9)
+    assert [round(e[0], 6) for e in arm.events] == [0.0, 0.02]
+
+
+def test_the_follower_s_second_movement_ends_like_its_first() -> None:
+    """The quiet count restarts at 0 after each movement: both end 200 ticks after going quiet."""
+    arm, _ = _follower(subject=BUNDLED["s1"].with_overrides({"reaction_delay_s": 0.0}))
+    x = 0.0
+    for i in range(3000):
+        t = i * DT
+        v = 0.1 if (0.1 <= t < 0.5 or 1.0 <= t < 1.4) else 0.0
+        arm.step(i, t, x, v)
+        x += v * DT
+    ends = [round(e[0], 6) for e in arm.events if e[1] == "human back at rest"]
+    assert ends == [round(0.5 + 199 * DT, 6), round(1.4 + 199 * DT, 6)]
