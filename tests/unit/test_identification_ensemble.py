@@ -266,3 +266,120 @@ def test_the_batched_onset_costs_are_the_least_squares_of_each_candidate() -> No
     # and the true onset is the best candidate
     costs = _onset_costs(t, cols, f, cands, 0.1)
     assert abs(cands[np.argmin(costs)] - 0.8) <= 7 * T
+
+
+# --- the proposed model's intervals against the textbook formulas ----------------------------
+
+
+def _reference_covariances(p: np.ndarray, trial, t, acc, vel, pos, f, lag: int):  # type: ignore[no-untyped-def]
+    """s^2 (J^T J)^-1 and the Newey-West covariance with Bartlett weights 1 - l/(L+1), scores
+    J_t r_t correlated within a trial only, scaled by n/(n-6); J by central differences."""
+
+    def model(q: np.ndarray) -> np.ndarray:
+        m, c0, ci, k0, ki, tau = q
+        e = np.exp(-t / tau)
+        return m * acc + (ci + (c0 - ci) * e) * vel + (ki + (k0 - ki) * e) * pos
+
+    r = f - model(p)
+    J = np.empty((f.size, 6))
+    for j in range(6):
+        h = 1e-6 * max(abs(p[j]), 1e-3)
+        dp = np.zeros(6)
+        dp[j] = h
+        J[:, j] = -(model(p + dp) - model(p - dp)) / (2 * h)  # d residual / d p
+    n, dof = f.size, f.size - 6
+    JtJ_inv = np.linalg.inv(J.T @ J)
+    cov = (r @ r) / dof * JtJ_inv
+    s = J * r[:, None]
+    meat = s.T @ s
+    for ell in range(1, lag + 1):
+        w = 1.0 - ell / (lag + 1)
+        for i in range(1, f.size):
+            if i - ell >= 0 and trial[i] == trial[i - ell]:
+                meat += w * (np.outer(s[i], s[i - ell]) + np.outer(s[i - ell], s[i]))
+    return cov, JtJ_inv @ meat @ JtJ_inv * n / dof, r
+
+
+def test_the_proposed_model_s_intervals_are_the_textbook_ones(synthetic) -> None:
+    import scipy.stats
+
+    from coopcarry.identification.parametric import _model_parts, fit_proposed_model_aligned
+
+    trials, onsets = synthetic
+    al = align_trials(trials[:6], onsets_s=onsets[:6], cutoff_hz=30.0, horizon_s=0.3)
+    fit = fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.3), hac_lag_samples=7)
+    parts = _model_parts(al, (0.0, 0.3))
+    cov, cov_hac, r = _reference_covariances(fit.values, *parts, lag=7)
+    np.testing.assert_allclose(fit.covariance, cov, rtol=1e-4, atol=1e-12 * np.abs(cov).max())
+    np.testing.assert_allclose(fit.covariance_hac, cov_hac, rtol=1e-4,
+                               atol=1e-12 * np.abs(cov_hac).max())  # fmt: skip
+    tq = scipy.stats.t.ppf(0.975, parts[-1].size - 6)
+    np.testing.assert_allclose(fit.ci95_halfwidth, tq * np.sqrt(np.diag(cov)), rtol=1e-4)
+    np.testing.assert_allclose(fit.ci95_halfwidth_hac, tq * np.sqrt(np.diag(cov_hac)), rtol=1e-4)
+    assert fit.residual_rms_n == pytest.approx(np.sqrt(np.mean(r**2)), rel=1e-9)
+    assert fit.n_samples == parts[-1].size
+    lo, hi = fit.ci95("tau_s")
+    assert (hi - lo) / 2 == pytest.approx(fit.ci95_halfwidth_hac[5], rel=1e-12)
+    lo, hi = fit.ci95("mass_kg", hac=False)
+    assert (lo + hi) / 2 == pytest.approx(fit.mass_kg) and (hi - lo) / 2 == pytest.approx(
+        fit.ci95_halfwidth[0]
+    )
+    # The fit is the least-squares minimum: scipy from the truth finds the same point.
+    import scipy.optimize
+
+    t, acc, vel, pos, f = parts[1:]
+
+    def res(q: np.ndarray) -> np.ndarray:
+        m, c0, ci, k0, ki, tau = q
+        e = np.exp(-t / tau)
+        return f - m * acc - (ci + (c0 - ci) * e) * vel - (ki + (k0 - ki) * e) * pos
+
+    ref = scipy.optimize.least_squares(res, TRUTH, method="lm", xtol=1e-14, ftol=1e-14)
+    np.testing.assert_allclose(fit.values, ref.x, rtol=1e-4)
+
+
+def test_the_proposed_model_s_small_rules() -> None:
+    from coopcarry.identification.parametric import (
+        ProposedModelFit,
+        fit_proposed_model_aligned,
+        hac_lag_samples,
+        proposed_law,
+    )
+
+    assert hac_lag_samples(None, 1e-3) == 100
+    assert hac_lag_samples(30.0, 1e-3) == 100 and hac_lag_samples(6.0, 1e-3) == 500
+    assert hac_lag_samples(7.0, 1e-3) == 429  # ceil(428.57)
+    trials, onsets = make_set(seed=4)
+    al = align_trials(trials[:4], onsets_s=onsets[:4], cutoff_hz=30.0, horizon_s=0.3)
+    with pytest.raises(IdentificationError, match="hac_lag_samples must be >= 0, got -1"):
+        fit_proposed_model_aligned(al, hac_lag_samples=-1)
+    fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.3), hac_lag_samples=0)  # 0 is white
+    with pytest.raises(
+        IdentificationError, match="need at least 12 samples in the fit window, got 8"
+    ):
+        fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.001))  # 2 samples x 4 trials
+    fit = fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.3), hac_lag_samples=10)
+    with pytest.raises(IdentificationError) as e:
+        fit.ci95("mass")
+    assert str(e.value) == f"unknown parameter 'mass'; valid: {', '.join(PARAMETER_NAMES)}"
+    sched = fit.schedule()
+    assert sched.time_s.size == 1001 and sched.time_s[-1] == pytest.approx(1.0)
+    np.testing.assert_allclose(sched.stiffness_npm, fit.stiffness_npm(sched.time_s))
+    np.testing.assert_allclose(sched.damping_nspm, fit.damping_nspm(sched.time_s))
+    assert sched.mass_kg == fit.mass_kg
+    assert fit.schedule(duration_s=0.5, sample_time_s=0.01).time_s.size == 51
+    for bad in ({"duration_s": 0.0}, {"sample_time_s": 0.0}):
+        with pytest.raises(IdentificationError, match="duration_s and sample_time_s must be > 0"):
+            fit.schedule(**bad)
+    k = fit.stiffness_npm(np.array([0.0, fit.tau_s]))
+    assert k[0] == pytest.approx(fit.stiffness0_npm)
+    assert k[1] == pytest.approx(
+        fit.stiffness_inf_npm + (fit.stiffness0_npm - fit.stiffness_inf_npm) / np.e
+    )
+    neg = ProposedModelFit(**{**fit.__dict__, "damping0_nspm": -2.0, "stiffness_inf_npm": -1.0})
+    law = proposed_law(neg)
+    assert (law.c0_nspm, law.k_inf_npm) == (0.0, 0.0)  # clipped at 0
+    assert (law.c_inf_nspm, law.k0_npm) == (fit.damping_inf_nspm, fit.stiffness0_npm)
+    assert law.shape == "exponential" and law.tau_s == fit.tau_s
+    law = proposed_law(ProposedModelFit(**{**fit.__dict__, "damping0_nspm": 0.5}))
+    assert law.c0_nspm == 0.5  # a small positive value kept
