@@ -383,3 +383,32 @@ def test_the_proposed_model_s_small_rules() -> None:
     assert law.shape == "exponential" and law.tau_s == fit.tau_s
     law = proposed_law(ProposedModelFit(**{**fit.__dict__, "damping0_nspm": 0.5}))
     assert law.c0_nspm == 0.5  # a small positive value kept
+
+
+def test_the_kinematic_onset_is_the_last_sample_of_the_last_rest_run() -> None:
+    """A hand-made record: at rest, a twitch (3 mm/s: above the 0.2 mm/s rest floor, below the
+    20 mm/s threshold), rest again, then a 50 mm/s ramp. The onset is the last sample of the
+    last run of ``rest_samples`` quiet samples before the ramp."""
+    n = 400
+    t = np.arange(n) * T
+    x = np.full(n, 0.25)  # far from zero: the position is taken from its first sample
+    x[100:103] += [3e-6, 6e-6, 3e-6]  # a twitch, back at once
+    x[250:] += 0.05 * (t[250:] - t[250])  # a 50 mm/s ramp from sample 250
+    tr = Trial(t, x, np.zeros(n))
+    on = detect_onset(tr, cutoff_hz=None)
+    assert on == t[249]  # the last sample at rest
+    # A rest run longer than any quiet stretch (about 146 samples after the twitch, 98 before):
+    # none is found, and the onset is the first sample.
+    assert detect_onset(tr, cutoff_hz=None, rest_samples=150) == t[0]
+    assert detect_onset(tr, cutoff_hz=None, rest_samples=140) == t[249]
+    # A threshold the ramp does not pass: refused, with the record's top speed.
+    with pytest.raises(
+        IdentificationError, match=r"never exceeds threshold_mps=0\.1 \(max 0\.05 m/s\)"
+    ):
+        detect_onset(tr, cutoff_hz=None, threshold_mps=0.1)
+    with pytest.raises(IdentificationError, match="rest_samples must be >= 1, got 0"):
+        detect_onset(tr, rest_samples=0)
+    assert detect_onset(tr, cutoff_hz=None, rest_samples=1) == t[249]
+    # No rest run at all before the detection: the first sample.
+    ramp = Trial(t, 0.05 * t, np.zeros(n))
+    assert detect_onset(ramp, cutoff_hz=None) == t[0]
