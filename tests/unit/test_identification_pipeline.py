@@ -40,7 +40,7 @@ from coopcarry.identification.segmentation import Movement
 
 T = 1e-3
 M, C0, CINF, K0, KINF, TAU = 1.3, 30.0, 4.0, 350.0, 40.0, 0.12
-KG, TAU_G = 4000.0, 0.003  # the grip: 4 kN/m, 3 ms (damping 12 N s/m)
+KG, TAU_G = 4000.0, 0.004  # the grip: 4 kN/m, 4 ms (damping 16 N s/m), between grid points
 
 
 def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
@@ -155,12 +155,12 @@ def test_the_grip_search_finds_the_grip_and_the_channel_skew() -> None:
     )
     assert est.skew_samples == 2
     assert est.grip.stiffness_npm == pytest.approx(KG, rel=0.1)
-    assert est.grip.time_constant_s == pytest.approx(TAU_G, abs=0.001)
+    assert est.grip.time_constant_s == pytest.approx(TAU_G, abs=0.0005)  # refined off the grid
     np.testing.assert_array_equal(est.skews, [-1, 0, 1, 2, 3])
     assert int(np.argmin(est.skew_residual_rms_n)) == 3
     assert est.residual_rms_n == pytest.approx(est.skew_residual_rms_n[3])
-    # The model explains the force better than a rigid grip without skew (measured: 0.077 N
-    # against 0.138 N).
+    # The model explains the force better than a rigid grip without skew (measured: 0.069 N
+    # against 0.144 N).
     assert est.residual_rms_n < 0.6 * est.rigid_residual_rms_n
 
 
