@@ -498,3 +498,53 @@ def test_an_unknown_method_lists_the_valid_ones() -> None:
         identify_samples(rec, method="ensemble")
     assert str(e.value) == f"unknown method 'ensemble'; valid: {', '.join(METHODS)}"
     assert METHODS == ("ff", "kf", "ng", "ug", "batch", "ensemble")
+
+
+def test_the_onset_intervals_widen_the_detectors_by_the_alignment_s_uncertainty() -> None:
+    """Each interval is the detector's own (moved with the re-alignment), widened on both sides
+    by the standard error of the median offset (1.96 x 1.2533 sigma / sqrt(n), sigma from the
+    MAD of detections about the alignment) and half a sample (module docstring of _fit_pass)."""
+    from coopcarry.identification.segmentation import movement_onset_estimates
+
+    trials, _, _ = _set(8, kg=np.inf, pre_excite=True)
+    est = identify_ensemble(trials, cutoff_hz=12.0, grip=RIGID, skew_samples=0)
+    moves = segment_movements_of(trials)
+    det = [
+        movement_onset_estimates(tr, [mv], cutoff_hz=30.0)[0]
+        for tr, mv in zip(trials, moves, strict=True)
+    ]
+    np.testing.assert_array_equal(est.detected_onsets_s, [e.onset_s for e in det])
+    d = est.detected_onsets_s - est.onsets_s
+    sigma = 1.4826 * np.median(np.abs(d - np.median(d)))
+    half = 1.96 * 1.2533 * sigma / np.sqrt(d.size) + 0.5 * T
+    low = est.onsets_s + np.array([e.low_s - e.onset_s for e in det]) - half
+    high = est.onsets_s + np.array([e.high_s - e.onset_s for e in det]) + half
+    np.testing.assert_allclose(
+        est.onset_interval_s, np.column_stack([low, high]), rtol=0, atol=1e-12
+    )
+
+
+def segment_movements_of(trials):  # type: ignore[no-untyped-def]
+    """Each trial's one movement as the pipeline sees it (segment_movements on the trial)."""
+    from coopcarry.identification.segmentation import segment_movements
+
+    out = []
+    for tr in trials:
+        (mv,) = segment_movements(tr.time_s, tr.position_m)
+        out.append(mv)
+    return out
+
+
+def test_without_a_cutoff_the_ensemble_chooses_one_by_cross_validation() -> None:
+    from coopcarry.identification.bandwidth import choose_cutoff
+
+    trials, onsets, _ = _set(7, kg=np.inf)
+    est = identify_ensemble(trials, onset_s=0.3, grip=RIGID, skew_samples=0)
+    assert est.cutoff_choice is not None
+    choice = choose_cutoff(trials, onsets)
+    assert est.cutoff_hz == choice.cutoff_hz
+    np.testing.assert_array_equal(est.cutoff_choice.cv_rms_n, choice.cv_rms_n)
+    # A noise-free position and 0.02 N of force noise: nothing to smooth, the top candidate.
+    assert est.cutoff_hz == 128.0
+    rc, rk = _rms_relative(est)
+    assert rc < 0.05 and rk < 0.1
