@@ -28,6 +28,8 @@ import scipy.linalg
 
 from coopcarry.identification import Trial
 
+from .analytic import min_jerk
+
 AMPLITUDES_M = (0.1, 0.15, 0.2)
 DURATIONS_S = (0.5, 0.6, 0.7, 0.8, 1.0, 1.2)
 SCORE_WINDOW_S = (0.02, 0.4)
@@ -105,15 +107,6 @@ class Record:
     onset_s: float
 
 
-def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
-    s = np.clip(u / duration, 0.0, 1.0)
-    inside = (u >= 0.0) & (u <= duration)
-    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
-    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
-    return x, v, a
-
-
 class _Multisine:
     """Sum of 8 sines at random frequencies in the band, random phases, given RMS."""
 
@@ -170,7 +163,7 @@ def _handle(case: Case, rng: np.random.Generator, amplitude: float, duration: fl
         pert = _Prbs(rng, case.band_hz, case.perturbation_rms_m, length_s)
 
     def kinematics(t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        x, v, a = _min_jerk(t - onset, amplitude, duration)
+        x, v, a = min_jerk(t - onset, amplitude, duration)
         p, pv, pa = pert(t)
         return x + p, v + pv, a + pa
 

@@ -22,18 +22,11 @@ from coopcarry.identification import (
     fit_proposed_model,
 )
 
+from ..analytic import min_jerk
+
 T = 1e-3
 M, C0, CINF, K0, KINF, TAU = 1.2, 30.0, 3.0, 300.0, 20.0, 0.1
 TRUTH = np.array([M, C0, CINF, K0, KINF, TAU])
-
-
-def min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
-    s = np.clip(u / duration, 0.0, 1.0)
-    inside = (u >= 0) & (u <= duration)
-    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
-    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
-    return x, v, a
 
 
 def make_trial(

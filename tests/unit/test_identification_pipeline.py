@@ -38,18 +38,11 @@ from coopcarry.identification.pipeline import (
 )
 from coopcarry.identification.segmentation import Movement
 
+from ..analytic import min_jerk
+
 T = 1e-3
 M, C0, CINF, K0, KINF, TAU = 1.3, 30.0, 4.0, 350.0, 40.0, 0.12
 KG, TAU_G = 4000.0, 0.004  # the grip: 4 kN/m, 4 ms (damping 16 N s/m), between grid points
-
-
-def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
-    s = np.clip(u / duration, 0.0, 1.0)
-    inside = (u >= 0) & (u <= duration)
-    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
-    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
-    return x, v, a
 
 
 def _grip_deflection(f: np.ndarray, kg: float, tau: float) -> np.ndarray:
@@ -85,7 +78,7 @@ def _arm(
     """
     t = np.arange(round((onset + duration + 0.6) / T) + 1) * T
     u = t - onset
-    x, v, a = _min_jerk(u, amplitude, duration)
+    x, v, a = min_jerk(u, amplitude, duration)
     w = 2 * np.pi * rng.uniform(3.0, 9.0, 4)
     arg = np.outer(u, w) + rng.uniform(0, 2 * np.pi, 4)
     amp = 1e-3 * np.sqrt(2.0 / 4)
@@ -97,7 +90,7 @@ def _arm(
     if pre_excite:
         x, v, a = x + s, v + sd, a + sdd
     else:
-        r, rd, rdd = _min_jerk(u, 1.0, 0.05)  # the perturbation fades in with the movement
+        r, rd, rdd = min_jerk(u, 1.0, 0.05)  # the perturbation fades in with the movement
         x, v, a = x + r * s, v + rd * s + r * sd, a + rdd * s + 2 * rd * sd + r * sdd
     e = np.where(u >= 0.0, np.exp(-np.maximum(u, 0.0) / TAU), 0.0)
     f = M * a + (CINF + (C0 - CINF) * e) * v + (KINF + (K0 - KINF) * e) * x
@@ -403,8 +396,8 @@ def _record(seed: int = 0) -> tuple[Trial, float]:
     (half-way between the movements)."""
     rng = np.random.default_rng(seed)
     t = np.arange(round(4.2 / T) + 1) * T
-    x1, v1, a1 = _min_jerk(t - 0.5, 0.15, 1.0)
-    x2, v2, a2 = _min_jerk(t - 2.5, -0.15, 1.0)
+    x1, v1, a1 = min_jerk(t - 0.5, 0.15, 1.0)
+    x2, v2, a2 = min_jerk(t - 2.5, -0.15, 1.0)
     x, v, a = x1 + x2, v1 + v2, a1 + a2
     for _ in range(4):
         w, ph = 2 * np.pi * rng.uniform(2.0, 8.0), rng.uniform(0, 2 * np.pi)

@@ -22,17 +22,10 @@ from coopcarry.identification.segmentation import (
     segment_movements,
 )
 
+from ..analytic import min_jerk
+
 T = 1e-3
 M, CR, DC, KR, DK, TAU = 1.5, 8.0, 25.0, 60.0, 300.0, 0.1
-
-
-def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
-    s = np.clip(u / duration, 0.0, 1.0)
-    inside = (u >= 0) & (u <= duration)
-    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
-    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
-    return x, v, a
 
 
 def _follower(t, x, v, a, onset_s, rng, noise_n=0.05):  # type: ignore[no-untyped-def]
@@ -54,7 +47,7 @@ def _perturbed(t, start_s, rng, rms=1e-3):  # type: ignore[no-untyped-def]
         amp * (w * np.cos(arg)).sum(1),
         -amp * (w**2 * np.sin(arg)).sum(1),
     )
-    r, rd, rdd = _min_jerk(t - start_s, 1.0, 0.05)
+    r, rd, rdd = min_jerk(t - start_s, 1.0, 0.05)
     return r * s, rd * s + r * sd, rdd * s + 2 * rd * sd + r * sdd
 
 
@@ -62,7 +55,7 @@ def _late_follower(seed: int, delay_s: float = 0.08) -> tuple[Trial, float]:
     """One 0.15 m, 0.8 s movement from 0.3 s; the impedance steps ``delay_s`` after it."""
     rng = np.random.default_rng(seed)
     t = np.arange(round(1.8 / T) + 1) * T
-    x, v, a = _min_jerk(t - 0.3, 0.15, 0.8)
+    x, v, a = min_jerk(t - 0.3, 0.15, 0.8)
     p, pv, pa = _perturbed(t, 0.3, rng)
     x, v, a = x + p, v + pv, a + pa
     onset = 0.3 + delay_s
@@ -112,8 +105,8 @@ def _back_and_forth(seed: int) -> tuple[Trial, list[float]]:
     """Forward 0.15 m at 0.5 s, back at 2.0 s, each 0.8 s, the follower stepping 80 ms late."""
     rng = np.random.default_rng(seed)
     t = np.arange(round(3.6 / T) + 1) * T
-    x1, v1, a1 = _min_jerk(t - 0.5, 0.15, 0.8)
-    x2, v2, a2 = _min_jerk(t - 2.0, -0.15, 0.8)
+    x1, v1, a1 = min_jerk(t - 0.5, 0.15, 0.8)
+    x2, v2, a2 = min_jerk(t - 2.0, -0.15, 0.8)
     p, pv, pa = _perturbed(t, 0.2, rng)
     x, v, a = x1 + x2 + p, v1 + v2 + pv, a1 + a2 + pa
     onsets = [0.58, 2.08]
@@ -153,10 +146,10 @@ def test_a_record_is_split_into_its_movements_and_each_onset_found() -> None:
 def test_pauses_shorter_than_the_merge_gap_join_blocks_of_one_direction() -> None:
     t = np.arange(round(3.0 / T) + 1) * T
     # Two 0.1 m strokes forward, 0.2 s apart (under the 0.3 s merge gap): one movement.
-    x = _min_jerk(t - 0.5, 0.1, 0.6)[0] + _min_jerk(t - 1.3, 0.1, 0.6)[0]
+    x = min_jerk(t - 0.5, 0.1, 0.6)[0] + min_jerk(t - 1.3, 0.1, 0.6)[0]
     assert len(segment_movements(t, x)) == 1
     # 0.5 s apart: two.
-    x = _min_jerk(t - 0.5, 0.1, 0.6)[0] + _min_jerk(t - 1.6, 0.1, 0.6)[0]
+    x = min_jerk(t - 0.5, 0.1, 0.6)[0] + min_jerk(t - 1.6, 0.1, 0.6)[0]
     mv = segment_movements(t, x)
     assert [m.direction for m in mv] == [1, 1]
     # The merge gap as an argument: 0.6 s joins them again.
@@ -165,11 +158,11 @@ def test_pauses_shorter_than_the_merge_gap_join_blocks_of_one_direction() -> Non
 
 def test_the_speed_threshold_is_the_larger_of_absolute_and_relative() -> None:
     t = np.arange(round(2.0 / T) + 1) * T
-    x = _min_jerk(t - 0.5, 0.01, 1.0)[0]  # peak speed 0.01875 m/s: under 0.02 m/s
+    x = min_jerk(t - 0.5, 0.01, 1.0)[0]  # peak speed 0.01875 m/s: under 0.02 m/s
     with pytest.raises(IdentificationError, match=r"never exceeds 0\.02 m/s"):
         segment_movements(t, x)
     assert len(segment_movements(t, x, threshold_mps=0.01)) == 1
-    big = _min_jerk(t - 0.5, 0.3, 1.0)[0]  # peak 0.5625 m/s: the threshold is 20 %, 0.1125
+    big = min_jerk(t - 0.5, 0.3, 1.0)[0]  # peak 0.5625 m/s: the threshold is 20 %, 0.1125
     (m,) = segment_movements(t, big)
     s = (t[m.moving_start] - 0.5) / 1.0
     # Minimum-jerk speed 30 s^2 (1-s)^2 = 0.2 * 1.875 at s = 0.146; the 2 Hz zero-phase filter

@@ -17,18 +17,10 @@ import pytest
 from coopcarry.errors import ScenarioError
 from coopcarry.identification.io import read_csv
 
+from ..analytic import min_jerk
 from ..conftest import run_cli
 
 T = 1e-3
-
-
-def _min_jerk(u: np.ndarray, amplitude: float, duration: float) -> tuple[np.ndarray, ...]:
-    s = np.clip(u / duration, 0.0, 1.0)
-    inside = (u >= 0) & (u <= duration)
-    x = amplitude * (10 * s**3 - 15 * s**4 + 6 * s**5)
-    v = np.where(inside, amplitude / duration * (30 * s**2 - 60 * s**3 + 30 * s**4), 0.0)
-    a = np.where(inside, amplitude / duration**2 * (60 * s - 180 * s**2 + 120 * s**3), 0.0)
-    return x, v, a
 
 
 def _movement(
@@ -41,7 +33,7 @@ def _movement(
     """
     t = np.arange(round((onset + duration + 0.6) / T) + 1) * T
     u = t - onset
-    x, v, a = _min_jerk(u, amplitude, duration)
+    x, v, a = min_jerk(u, amplitude, duration)
     w = 2 * np.pi * rng.uniform(*band_hz, 4)
     ph = rng.uniform(0, 2 * np.pi, 4)
     amp = pert_rms * np.sqrt(2.0 / 4)
@@ -53,7 +45,7 @@ def _movement(
     )
     if pre_excite:
         return t, x + s, v + sd, a + sdd
-    r, rd, rdd = _min_jerk(u, 1.0, 0.05)  # fade the perturbation in with the movement
+    r, rd, rdd = min_jerk(u, 1.0, 0.05)  # fade the perturbation in with the movement
     return t, x + r * s, v + rd * s + r * sd, a + rdd * s + 2 * rd * sd + r * sdd
 
 
