@@ -405,3 +405,121 @@ def test_the_kinematic_onset_is_the_last_sample_of_the_last_rest_run() -> None:
     # No rest run at all before the detection: the first sample.
     ramp = Trial(t, 0.05 * t, np.zeros(n))
     assert detect_onset(ramp, cutoff_hz=None) == t[0]
+
+
+def _onset_by_the_definition(t, x, *, threshold=0.02, floor=2e-4, rest=10, cutoff=30.0,
+                             order=4):  # type: ignore[no-untyped-def]  # fmt: skip
+    """detect_onset's documented rule written out: scipy's Butterworth for the detection,
+    central differences by a loop, the last quiet window of ``rest`` samples before it."""
+    import scipy.signal
+
+    T_ = t[1] - t[0]
+    x = x - x[0]
+    xf = x
+    if cutoff is not None:
+        xf = scipy.signal.sosfiltfilt(
+            scipy.signal.butter(order, cutoff, fs=1 / T_, output="sos"), x
+        )
+
+    def speed(y):  # type: ignore[no-untyped-def]
+        return np.array([np.nan] + [abs(y[i + 1] - y[i - 1]) / (2 * T_)
+                                    for i in range(1, y.size - 1)] + [np.nan])  # fmt: skip
+
+    fast = [i for i, s in enumerate(speed(xf)) if s > threshold]
+    i1 = fast[0]
+    raw = speed(x)
+    before = raw[1:i1]
+    sigma = 1.4826 * np.median(np.abs(before - np.median(before))) if before.size else 0.0
+    level = max(floor, 5 * sigma)
+    for end in range(i1 - 1, rest - 1, -1):
+        if all(raw[end - rest + 1 : end + 1] <= level):
+            return t[end]
+    return t[0]
+
+
+def test_the_onset_is_the_documented_rule_on_noisy_records() -> None:
+    """Random records (position noise, a rest of 4 to 300 samples, a minimum-jerk start or a
+    ramp, some with a twitch) and random settings, against the rule written out."""
+    rng = np.random.default_rng(31)
+    seen = set()
+    for case in range(80):
+        n = 700
+        t = np.arange(n) * T + rng.uniform(0, 3)
+        start = int(rng.integers(4, 300))
+        x = np.full(n, rng.uniform(-0.3, 0.3))
+        u = t - t[start]
+        if case % 2:
+            x += min_jerk(u, rng.uniform(0.05, 0.2), rng.uniform(0.3, 0.8))[0]
+        else:
+            x += rng.uniform(0.03, 0.5) * np.maximum(u, 0.0)
+        x += rng.normal(0.0, 10 ** rng.uniform(-8, -5.5), n)
+        if case % 5 == 0 and start > 40:
+            x[start // 2 : start // 2 + 3] += 3e-6
+        tr = Trial(t, x, np.zeros(n))
+        if case < 30:  # the defaults
+            got, want = detect_onset(tr), _onset_by_the_definition(t, x)
+        else:
+            kw = dict(threshold=rng.uniform(0.005, 0.03), floor=10 ** rng.uniform(-5, -3),
+                      rest=int(rng.integers(1, 25)), cutoff=[None, 20.0, 45.0][case % 3],
+                      order=[2, 4, 6][case % 3])  # fmt: skip
+            got = detect_onset(tr, threshold_mps=kw["threshold"], floor_mps=kw["floor"],
+                               rest_samples=kw["rest"], cutoff_hz=kw["cutoff"],
+                               filter_order=kw["order"])  # fmt: skip
+            want = _onset_by_the_definition(t, x, **kw)
+        assert got == want, case
+        seen.add(round((got - t[start]) / T))
+    assert len(seen) > 10  # onsets early, on time and late: the cases differ
+
+
+def test_the_onset_rule_at_its_exact_boundaries() -> None:
+    """Records on a binary grid (sample time 2^-10 s, positions in 2^-20 m), where speeds are
+    exact and can equal a threshold or the floor."""
+    Tb, q = 2.0**-10, 2.0**-20
+    n = 400
+    t = np.arange(n) * Tb
+
+    def onset(steps, **kw):  # type: ignore[no-untyped-def]
+        tr = Trial(t, np.asarray(steps, dtype=float) * q, np.zeros(n))
+        return round(detect_onset(tr, **kw) / Tb)
+
+    # At rest to sample 199, then 39 mm/s: the central-difference speed is 19.5 mm/s at 199,
+    # under the default 20 mm/s threshold; the last sample at rest is 198.
+    ramp = np.concatenate([np.zeros(200), 40.0 * np.arange(1, 201)])
+    # A bump at sample 190 whose speed (at 189 and 191) equals the threshold: not above it.
+    bumped = ramp.copy()
+    bumped[190] = 8.0
+    level = 8.0 * q / (2 * Tb)
+    assert onset(bumped, cutoff_hz=None, threshold_mps=level, rest_samples=5) == 198
+    assert onset(bumped, cutoff_hz=None, threshold_mps=level * 0.999, rest_samples=5) == 188
+    # A drift whose speed equals the floor is at rest (at or below the floor).
+    drift = ramp + np.arange(n)  # 2^-10 m/s everywhere (20.5 mm/s at 199: detected there)
+    floor = q / Tb
+    assert onset(drift, cutoff_hz=None, floor_mps=floor) == 198
+    assert onset(drift, cutoff_hz=None, floor_mps=floor * 0.999) == 0
+    # The only quiet window is samples 1-10 (sample 0 has no speed): it counts.
+    early = np.concatenate([np.zeros(12), 100.0 * np.arange(1, n - 11)])
+    assert onset(early, cutoff_hz=None) == 10
+    assert onset(early, cutoff_hz=None, rest_samples=11) == 0
+    # With the default 10-sample rest: a twitch at 187 leaves 189-198 quiet, ten samples, so
+    # the onset stays 198; a twitch at 188 leaves nine, and the rest ends at 186.
+    for k, want in ((187, 198), (188, 186)):
+        tw = ramp.copy()
+        tw[k] = 3.0  # speeds at k - 1 and k + 1 above the floor
+        assert onset(tw, cutoff_hz=None) == want, k
+
+
+def test_the_proposed_model_s_default_hac_window_and_short_trials() -> None:
+    """The default Bartlett window is 100 samples; trials shorter than it contribute every
+    within-trial lag they have (and no pair across trials); 12 samples are enough to fit."""
+    from coopcarry.identification.parametric import _model_parts, fit_proposed_model_aligned
+
+    trials, onsets = make_set(seed=6)
+    al = align_trials(trials[:4], onsets_s=onsets[:4], cutoff_hz=30.0, horizon_s=0.3)
+    for window in ((0.0, 0.15), (0.0, 0.06)):  # 151 and 61 samples a trial
+        fit = fit_proposed_model_aligned(al, fit_window_s=window)
+        parts = _model_parts(al, window)
+        _, cov_hac, _ = _reference_covariances(fit.values, *parts, lag=100)
+        np.testing.assert_allclose(fit.covariance_hac, cov_hac, rtol=1e-4,
+                                   atol=1e-12 * np.abs(cov_hac).max())  # fmt: skip
+    fit = fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.002))  # 3 samples x 4 trials
+    assert fit.n_samples == 12

@@ -541,3 +541,223 @@ def test_without_a_cutoff_the_ensemble_chooses_one_by_cross_validation() -> None
     assert est.cutoff_hz == 128.0
     rc, rk = _rms_relative(est)
     assert rc < 0.05 and rk < 0.1
+
+
+# --- the grip search against a direct evaluation -------------------------------------------
+# Each candidate (grip, skew) evaluated the plain way: pair the channels by trimming them
+# (deskewed), put the arm behind the grip (arm_trial), filter and differentiate that arm's
+# position, read every stride-th sample of the window by index and fit (m, c, k) per time
+# with lstsq. The search's pencil of Gram matrices and its interpolation must give the same
+# residuals, and no grid point may beat what it returns.
+
+
+def _direct_rms(trials, onsets, grip, skew, *, cutoff=64.0, window=(0.0, 0.5), stride=4,
+                origins=None):  # type: ignore[no-untyped-def]  # fmt: skip
+    from coopcarry.identification.regressor import central_derivatives, lowpass
+    from coopcarry.identification.skew import deskewed
+
+    origins = np.zeros(len(trials)) if origins is None else origins
+    js = [j for j in range(int(window[1] / T + 1e-9) + 1) if j * T >= window[0] and j % stride == 0]
+    rows: dict[int, list[list[float]]] = {j: [] for j in js}
+    for tr, t0, o in zip(trials, onsets, origins, strict=True):
+        arm = arm_trial(deskewed(tr, skew), grip)
+        x, v, a = central_derivatives(arm.position_m - arm.position_m[0], sample_time_s=T,
+                                      cutoff_hz=cutoff)  # fmt: skip
+        f = lowpass(arm.force_n, sample_time_s=T, cutoff_hz=cutoff)
+        i0 = round((t0 - arm.time_s[0]) / T)
+        for j in js:
+            rows[j].append([a[i0 + j], v[i0 + j], x[i0 + j] - x[i0] - o, f[i0 + j]])
+    rss, n = 0.0, 0
+    for j in js:
+        r = np.array(rows[j])
+        theta = np.linalg.lstsq(r[:, :3], r[:, 3], rcond=None)[0]
+        rss += float(np.sum((r[:, 3] - r[:, :3] @ theta) ** 2))
+        n += r.shape[0]
+    return np.sqrt(rss / n)
+
+
+def test_the_grip_search_residuals_are_the_direct_fits_of_what_it_returns() -> None:
+    trials, onsets, _ = _set(11, n=6, skew=1)
+    origins = np.linspace(-0.01, 0.01, 6)
+    kw = dict(cutoff_hz=64.0, origins_m=origins, window_s=(0.02, 0.45), stride_s=0.003)
+    est = estimate_grip(trials, onsets, skews=(-1, 0, 1, 2), **kw)  # type: ignore[arg-type]
+    direct = dict(cutoff=64.0, window=(0.02, 0.45), stride=3, origins=origins)
+    # (Origins off the truth's zero: the residuals need not be small, only the same.)
+    best = est.skew_samples
+    assert est.residual_rms_n == pytest.approx(
+        _direct_rms(trials, onsets, est.grip, best, **direct), rel=1e-6
+    )
+    assert est.rigid_residual_rms_n == pytest.approx(
+        _direct_rms(trials, onsets, RIGID, 0, **direct), rel=1e-6
+    )
+    assert est.skew_residual_rms_n[best + 1] == est.residual_rms_n
+    assert est.residual_rms_n == est.skew_residual_rms_n.min()
+    # No grid point of any skew fits better than what each skew reports.
+    for k, skew in enumerate((-1, 0, 1, 2)):
+        for tau in (0.0, 0.003, 0.005):
+            for kappa in COMPLIANCES_M_PER_N[::4]:
+                g = Grip(float(kappa), tau)
+                assert est.skew_residual_rms_n[k] <= _direct_rms(
+                    trials, onsets, g, skew, **direct
+                ) * (1 + 1e-6)
+    # The rigid fit is the unskewed one; without skew 0 it is the first skew's.
+    est2 = estimate_grip(trials, onsets, skews=(2, 1), time_constants_s=(0.004,), **kw)  # type: ignore[arg-type]
+    assert est2.rigid_residual_rms_n == pytest.approx(
+        _direct_rms(trials, onsets, RIGID, 2, **direct), rel=1e-6
+    )
+    # One time constant: no refinement of it, the compliance alone searched.
+    assert est2.grip.time_constant_s == 0.004
+    np.testing.assert_array_equal(est2.skews, [2, 1])
+    assert est2.skew_samples == 1 and est2.skew_residual_rms_n[1] == est2.residual_rms_n
+    assert est2.residual_rms_n == pytest.approx(
+        _direct_rms(trials, onsets, est2.grip, 1, **direct), rel=1e-6
+    )
+
+
+def test_with_the_grip_given_each_skew_reports_the_direct_fit_of_that_grip() -> None:
+    trials, onsets, _ = _set(12, n=5, skew=2)
+    given = Grip(1.0 / KG, TAU_G)
+    origins = np.full(5, 0.004)
+    est = estimate_grip(trials, onsets, cutoff_hz=64.0, origins_m=origins, skews=(0, 1, 2, 3),
+                        grip=given)  # fmt: skip
+    for k, skew in enumerate((0, 1, 2, 3)):
+        assert est.skew_residual_rms_n[k] == pytest.approx(
+            _direct_rms(trials, onsets, given, skew, origins=origins), rel=1e-6
+        )
+    assert est.rigid_residual_rms_n == pytest.approx(
+        _direct_rms(trials, onsets, RIGID, 0, origins=origins), rel=1e-6
+    )
+    assert est.skew_samples == 2 and est.grip is given
+
+
+# --- the onset re-alignment against a loop over shifts --------------------------------------
+
+
+def _profile_fit(g, m, c, k):  # type: ignore[no-untyped-def]
+    from coopcarry.identification.ensemble import EnsembleResult
+    from coopcarry.identification.origin import OriginFit
+
+    J = g.size
+    ens = EnsembleResult(g, m, c, k, np.zeros((J, 3)), np.ones(J), np.full(J, 8), np.zeros(8))
+    return OriginFit(ens, np.zeros(8), 0.0)
+
+
+def _refined_by_loops(trials, onsets, g, m, c, k, *, cutoff, window, max_shift):  # type: ignore[no-untyped-def]
+    """Each shift tried in turn, the trial's origin fitted by lstsq, the first least cost kept."""
+    js = [j for j in range(g.size) if window[0] <= g[j] <= window[1]]
+    w = round(max_shift / T)
+    shifts = []
+    for tr, on in zip(trials, onsets, strict=True):
+        x, v, a, f = filtered_signals(tr, cutoff)
+        n = tr.time_s.size
+        i0 = round((on - tr.time_s[0]) / T)
+        best, best_d = np.inf, 0
+        for d in range(-w, w + 1):
+            if i0 + d < 1 or i0 + d + js[-1] >= n - 1:
+                continue
+            r, kk = [], []
+            for j in js:
+                i = i0 + d + j
+                r0 = f[i] - m[j] * a[i] - c[j] * v[i] - k[j] * (x[i] - x[i0 + d])
+                if np.isfinite([m[j], c[j], k[j], r0]).all():
+                    r.append(r0)
+                    kk.append(k[j])
+            r, kk = np.array(r), np.array(kk)
+            o = np.linalg.lstsq(kk[:, None], -r, rcond=None)[0][0] if np.any(kk) else 0.0
+            cost = float(np.sum((r + kk * o) ** 2))
+            if cost < best:
+                best, best_d = cost, d
+        shifts.append(best_d)
+    s = np.array(shifts, dtype=float)
+    return np.asarray(onsets) + (s - np.round(np.median(s))) * T
+
+
+def test_refined_onsets_are_the_least_cost_shifts_of_a_loop_over_shifts() -> None:
+    rng = np.random.default_rng(21)
+    trials, onsets = [], []
+    # Onsets near the start and near the end of their records (some shifts fall off), a
+    # record too short for any shift (its onset stays), and ordinary ones.
+    for n, i0 in ((900, 2), (900, 450), (700, 520), (800, 300), (260, 200), (1000, 600)):
+        t = np.arange(n) * T + rng.uniform(0, 5)
+        w = 2 * np.pi * rng.uniform(1, 6, 3)
+        x = 0.02 * np.sin(np.outer(t, w) + rng.uniform(0, 6, 3)).sum(1)
+        f = 4.0 * np.cos(np.outer(t, w) + rng.uniform(0, 6, 3)).sum(1) + rng.normal(0, 0.3, n)
+        trials.append(Trial(t, x, f))
+        onsets.append(t[i0])
+    onsets = np.array(onsets)
+    g = np.arange(300) * T
+    m = 1.0 + 0.5 * np.sin(20 * g)
+    c = 30.0 * np.exp(-g / 0.1) + 5.0
+    k = 300.0 * np.exp(-g / 0.1) - 20.0
+    m[40], k[75] = np.nan, np.nan  # not identified at two times: those are skipped
+    fit = _profile_fit(g, m, c, k)
+    for window, max_shift, cut in (((0.01, 0.15), 0.008, 20.0), ((0.0, 0.25), 0.004, 35.0)):
+        got = refine_onsets(trials, onsets, fit, cutoff_hz=cut, max_shift_s=max_shift,
+                            fit_window_s=window)  # fmt: skip
+        want = _refined_by_loops(trials, onsets, g, m, c, k, cutoff=cut, window=window,
+                                 max_shift=max_shift)  # fmt: skip
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+        assert not np.array_equal(got, onsets)  # the data make the shifts matter
+    # Without stiffness there is no origin to fit: the cost is the plain residual.
+    fit0 = _profile_fit(g, m, c, np.zeros_like(k))
+    got = refine_onsets(trials, onsets, fit0, cutoff_hz=20.0, max_shift_s=0.006,
+                        fit_window_s=(0.0, 0.2))  # fmt: skip
+    want = _refined_by_loops(trials, onsets, g, m, c, np.zeros_like(k), cutoff=20.0,
+                             window=(0.0, 0.2), max_shift=0.006)  # fmt: skip
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_the_re_alignment_reaches_the_first_and_last_shifts_a_record_allows() -> None:
+    # Force written from the profile at a true onset the shift window only just reaches: one
+    # trial's true onset is sample 1 (the first whose derivatives exist), another's leaves the
+    # compared window ending on the record's last sample with derivatives. The arm is at rest
+    # at the record's ends (where the zero-phase filter is exact) and makes a minimum-jerk
+    # movement inside the window. The loop's answer, and the truth, must be found at both edges.
+    g = np.arange(200) * T
+    prof = (lambda u: 1.2 + 0.0 * u, lambda u: 25 * np.exp(-u / 0.1) + 5,
+            lambda u: 250 * np.exp(-u / 0.1) + 30)  # fmt: skip
+    fit = _profile_fit(g, *(p(g) for p in prof))
+    trials, onsets, truth = [], [], []
+    w, window, n = 4, (0.0, 0.15), 700
+    j_last = 150
+    cases = [
+        (1, 1 + w, 40), (n - 2 - j_last, n - 2 - j_last - w, 570),  # the edges, reached
+        (0, w, 40), (n - 1 - j_last, n - 1 - j_last - w, 570),  # a sample beyond: not reached
+        (300, 302, 320), (350, 347, 380), (400, 400, 430), (450, 448, 470), (480, 481, 500),
+    ]  # fmt: skip
+    for true_i0, given, move_i in cases:
+        t = np.arange(n) * T
+        x, v, a = min_jerk(t - t[move_i], 0.05 + 0.01 * move_i / n, 0.09)
+        u = np.maximum(t - t[true_i0], 0.0)
+        f = prof[0](u) * a + prof[1](u) * v + prof[2](u) * (x - x[true_i0])
+        trials.append(Trial(t, x, f))
+        onsets.append(t[given])
+        truth.append(t[true_i0])
+    onsets = np.array(onsets)
+    got = refine_onsets(trials, onsets, fit, cutoff_hz=35.0, max_shift_s=w * T,
+                        fit_window_s=window)  # fmt: skip
+    want = _refined_by_loops(trials, onsets, g, *(p(g) for p in prof), cutoff=35.0,
+                             window=window, max_shift=w * T)  # fmt: skip
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+    # The median shift is 0 here, so the refined onsets are the true ones, except where the
+    # truth lies a sample beyond what the record allows: there the nearest allowed.
+    truth[2], truth[3] = truth[2] + T, truth[3] - T
+    np.testing.assert_allclose(got, truth, rtol=0, atol=1e-12)
+
+
+def test_the_kinematic_onsets_of_segments_cut_from_a_longer_record() -> None:
+    # Two movements of one record, each trial a segment of it: the movements' sample indices
+    # count from the record's start, the trials' from their own. A third segment starts
+    # mid-movement: its fitted onset lies before its first sample and is clipped to its
+    # second (the first whose derivatives exist).
+    t = np.arange(4000) * T
+    x = 0.3 + min_jerk(t - 0.8, 0.15, 0.7)[0] + min_jerk(t - 2.6, -0.12, 0.9)[0]
+    segs = [(300, 1900, 0.8, 1.5), (2000, 4000, 2.6, 3.5), (1000, 1900, 0.8, 1.5)]
+    trials, moves = [], []
+    for a, b, on, end in segs:
+        trials.append(Trial(t[a:b], x[a:b], np.zeros(b - a)))
+        # Speed-threshold crossings, some samples after the onset and before the end.
+        moves.append(Movement(a, b, round((on + 0.06) / T), round((end - 0.06) / T), 1))
+    got = _kinematic_onsets(trials, moves)
+    np.testing.assert_allclose(got[:2], [0.8, 2.6], atol=2e-4)
+    assert got[2] == t[1001]

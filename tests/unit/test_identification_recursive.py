@@ -145,3 +145,28 @@ def test_registry_and_errors() -> None:
     with pytest.raises(IdentificationError, match="shape"):
         ForgettingFactor().run(np.zeros((4, 2)), np.zeros(4))
     assert issubclass(IdentificationError, ValueError)
+
+
+@pytest.mark.parametrize("kind", ["ff", "kf", "ng", "ug"])
+@pytest.mark.parametrize("n", [3, 5])
+def test_update_sample_by_sample_matches_the_reference(kind: str, n: int) -> None:
+    phi, y = random_data(n, seed=10 + n)
+    phi[40, 1] = np.nan  # one non-finite entry skips the sample too
+    phi[41, n - 1] = np.inf
+    y[42] = -np.inf
+    expected = reference(kind, TUNING[kind], phi[:400], y[:400], p0=1e4)
+    est = ESTIMATORS[kind](TUNING[kind], theta0=np.zeros(n), p0=1e4)
+    got = np.array([est.update(list(phi[i]), float(y[i])) for i in range(400)])
+    assert np.max(np.abs(got - expected)) <= 1e-9 * np.max(np.abs(expected))
+    for i in (40, 41, 42):
+        np.testing.assert_array_equal(got[i], got[39])
+    assert got.dtype == np.float64 and got.shape == (400, n)
+    # The estimate returned is a copy: changing it does not change the estimator.
+    out = est.update(phi[400], y[400])
+    out[:] = 99.0
+    assert not np.any(est.theta == 99.0)
+    if n != 3:  # (three parameters take the fast path of three floats)
+        with pytest.raises(
+            IdentificationError, match=rf"must have shape \({n},\), got \({n + 1},\)"
+        ):
+            est.update(np.ones(n + 1), 1.0)

@@ -286,9 +286,10 @@ def estimate_grip(
         raise IdentificationError("no valid samples in the grip fit window")
     taus = sorted(time_constants_s)
     found: dict[int, tuple[float, Grip]] = {}
+    rigid_rss: dict[int, float] = {}
     for skew in map(int, skews):
-        rss0, _ = cost(skew, None)
-        found[skew] = (rss0, RIGID)
+        rigid_rss[skew] = cost(skew, None)[0]
+        found[skew] = (rigid_rss[skew], RIGID)
         if grip is not None:
             if grip.compliance_m_per_n > 0.0:
                 tau_g = grip.time_constant_s
@@ -299,7 +300,7 @@ def estimate_grip(
             c, kappa = cost(skew, tau)
             if kappa > 0.0 and c < found[skew][0]:
                 found[skew] = (c, Grip(kappa, float(tau)))
-    rigid = found[0][0] if 0 in found else cost(int(skews[0]), None)[0]
+    rigid = rigid_rss.get(0, rigid_rss[int(skews[0])])
     for skew in sorted(found, key=lambda k: found[k][0])[:3]:
         c0, g0 = found[skew]
         if grip is not None or g0 is RIGID or len(taus) < 2:
