@@ -523,3 +523,88 @@ def test_the_proposed_model_s_default_hac_window_and_short_trials() -> None:
                                    atol=1e-12 * np.abs(cov_hac).max())  # fmt: skip
     fit = fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.002))  # 3 samples x 4 trials
     assert fit.n_samples == 12
+
+
+def _aligned_written_out(trials, onsets, *, cutoff, order, filter_force, horizon):  # type: ignore[no-untyped-def]
+    """align_trials by hand: scipy's Butterworth, differences by a loop, linear interpolation
+    between the two samples around each grid time, NaN outside the record."""
+    import scipy.signal
+
+    J = int(np.floor(horizon / T + 1e-9)) + 1
+    out = np.full((4, len(trials), J), np.nan)
+    for i, (tr, t0) in enumerate(zip(trials, onsets, strict=True)):
+        t, x, f = tr.time_s, tr.position_m - tr.position_m[0], tr.force_n
+        if cutoff is not None:
+            sos = scipy.signal.butter(order, cutoff, fs=1 / T, output="sos")
+            x = scipy.signal.sosfiltfilt(sos, x)
+            f = scipy.signal.sosfiltfilt(sos, f) if filter_force else f
+        v, a = np.full(t.size, np.nan), np.full(t.size, np.nan)
+        for k in range(1, t.size - 1):
+            v[k] = (x[k + 1] - x[k - 1]) / (2 * T)
+            a[k] = (x[k + 1] - 2 * x[k] + x[k - 1]) / T**2
+
+        def at(sig, tq, t=t):  # type: ignore[no-untyped-def]
+            k = int(np.floor((tq - t[0]) / T + 1e-9))
+            if tq < t[0] or tq > t[-1] or k >= t.size:
+                return np.nan
+            if k == t.size - 1:
+                return sig[k]
+            w = (tq - t[k]) / T
+            return (1 - w) * sig[k] + w * sig[k + 1]
+
+        x0 = at(x, t0)
+        for j in range(J):
+            tq = t0 + j * T
+            out[:, i, j] = [at(x, tq) - x0, at(v, tq), at(a, tq), at(f, tq)]
+    return out
+
+
+def test_the_alignment_is_filter_difference_and_interpolation_written_out() -> None:
+    rng = np.random.default_rng(17)
+    trials, onsets = [], []
+    for n in (500, 650, 420):
+        t = rng.uniform(0, 2) + np.arange(n) * T
+        x = 0.1 + 0.02 * np.sin(2 * np.pi * rng.uniform(1, 5) * t) + 1e-5 * rng.standard_normal(n)
+        trials.append(Trial(t, x, rng.normal(0, 1, n)))
+        onsets.append(t[int(rng.integers(20, 100))] + rng.uniform(0, T))  # between samples
+    onsets = np.array(onsets)
+    for cutoff, order, ff, horizon in (
+        (30.0, 4, True, 0.5),
+        (20.0, 2, False, 0.62),
+        (None, 4, True, 0.3),
+    ):
+        al = align_trials(trials, onsets_s=onsets, cutoff_hz=cutoff, filter_order=order,
+                          filter_force=ff, horizon_s=horizon)  # fmt: skip
+        want = _aligned_written_out(trials, onsets, cutoff=cutoff, order=order, filter_force=ff,
+                                    horizon=horizon)  # fmt: skip
+        got = np.stack([al.position_m, al.velocity_mps, al.acceleration_mps2, al.force_n])
+        np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+        np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-6)
+        np.testing.assert_allclose(al.time_since_onset_s, np.arange(got.shape[2]) * T)
+        np.testing.assert_array_equal(al.onsets_s, onsets)
+        assert al.sample_time_s == pytest.approx(T)
+    # The defaults: 30 Hz, order 4, the force filtered, the grid to the longest trial's end.
+    al = align_trials(trials, onsets_s=onsets)
+    horizon = max(tr.time_s[-1] - on for tr, on in zip(trials, onsets, strict=True))
+    want = _aligned_written_out(trials, onsets, cutoff=30.0, order=4, filter_force=True,
+                                horizon=horizon)  # fmt: skip
+    got = np.stack([al.position_m, al.velocity_mps, al.acceleration_mps2, al.force_n])
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(want))
+    np.testing.assert_allclose(got, want, rtol=1e-7, atol=1e-6)
+    # ensemble_least_squares is that alignment's per-time fit, with the same defaults.
+    from coopcarry.identification.ensemble import ensemble_from_aligned
+
+    four = [*trials, trials[0]]
+    ons4 = np.append(onsets, onsets[0] + 0.01)
+    al4 = align_trials(four, onsets_s=ons4, cutoff_hz=30.0, filter_order=4, filter_force=True,
+                       horizon_s=None)  # fmt: skip
+    ref = ensemble_from_aligned(al4, window=0)
+    got_e = ensemble_least_squares(four, onsets_s=ons4)
+    np.testing.assert_array_equal(got_e.stiffness_npm, ref.stiffness_npm)
+    got_e = ensemble_least_squares(four, onsets_s=ons4, cutoff_hz=20.0, filter_order=2,
+                                   filter_force=False, horizon_s=0.2, window=2)  # fmt: skip
+    al4 = align_trials(four, onsets_s=ons4, cutoff_hz=20.0, filter_order=2, filter_force=False,
+                       horizon_s=0.2)  # fmt: skip
+    ref = ensemble_from_aligned(al4, window=2)
+    np.testing.assert_array_equal(got_e.damping_nspm, ref.damping_nspm)
+    assert got_e.time_since_onset_s.size == 201

@@ -761,3 +761,72 @@ def test_the_kinematic_onsets_of_segments_cut_from_a_longer_record() -> None:
     got = _kinematic_onsets(trials, moves)
     np.testing.assert_allclose(got[:2], [0.8, 2.6], atol=2e-4)
     assert got[2] == t[1001]
+
+
+def test_the_per_sample_pipeline_runs_the_estimator_on_each_segment_s_rows() -> None:
+    from coopcarry.identification import ForgettingFactor, physical_regressor
+    from coopcarry.identification.recursive import running_condition
+
+    rec, _ = _record(4)
+    res = identify_samples(rec, method="ff")
+    assert res.segment.dtype == np.int64 and set(np.unique(res.segment)) == {0, 1}
+    # Each segment: the physical regressor at 30 Hz, a fresh estimator with lambda and p0 = 1e4,
+    # and the running condition with that forgetting.
+    for s in (0, 1):
+        sel = np.flatnonzero(res.segment == s)
+        sl = slice(sel[0], sel[-1] + 1)
+        data = physical_regressor(time_s=rec.time_s[sl], position_m=rec.position_m[sl],
+                                  force_n=rec.force_n[sl], cutoff_hz=30.0)  # fmt: skip
+        est = ForgettingFactor(DEFAULT_TUNING["ff"], p0=1e4)
+        np.testing.assert_array_equal(res.physical[sl], est.run(data.phi, data.y).theta)
+        raw, scaled = running_condition(data.phi, data.valid, forgetting=DEFAULT_TUNING["ff"])
+        np.testing.assert_array_equal(res.condition_number[sl], scaled)
+        np.testing.assert_array_equal(res.condition_number_raw[sl], raw)
+    # p0 and the cutoff are passed on.
+    assert not np.array_equal(identify_samples(rec, method="ff", p0=10.0).physical, res.physical)
+    assert not np.array_equal(
+        identify_samples(rec, method="ff", cutoff_hz=12.0).physical, res.physical
+    )
+    # Onsets are detected by default; without detection, the speed threshold's; a given onset
+    # makes the record one movement whether or not detection is asked for.
+    detected = identify_samples(rec, method="batch", detect_onsets=True).onsets_s
+    np.testing.assert_array_equal(identify_samples(rec, method="batch").onsets_s, detected)
+    kinematic = identify_samples(rec, method="batch", detect_onsets=False).onsets_s
+    assert not np.allclose(kinematic, detected, atol=1e-3)
+    one = identify_samples(rec, method="batch", onset_s=0.4, detect_onsets=False)
+    assert (one.segment == 0).all() and one.onsets_s.tolist() == [0.4]
+
+
+def test_the_channel_model_search_fits_origins_behind_the_grip_at_the_probe_cutoff() -> None:
+    from coopcarry.identification.pipeline import _search_channel_model
+
+    trials, onsets, _ = _set(13, n=5, skew=1)
+    given = Grip(1.0 / KG, TAU_G)
+    window = (0.0, 0.4)
+    for grip in (None, given):
+        got = _search_channel_model(trials, onsets, (0, 1, 2), grip, window)
+        # Origins fitted at 64 Hz on the arm's positions (behind the given grip), over the
+        # origin window, then the search at 64 Hz with them.
+        arm = trials if grip is None else [arm_trial(tr, grip) for tr in trials]
+        al = align_trials(arm, onsets_s=onsets, cutoff_hz=64.0, horizon_s=window[1])
+        origins = ensemble_with_origins(al, fit_window_s=window).origins_m
+        want = estimate_grip(trials, onsets, cutoff_hz=64.0, origins_m=origins, skews=(0, 1, 2),
+                             grip=grip)  # fmt: skip
+        np.testing.assert_array_equal(got.skew_residual_rms_n, want.skew_residual_rms_n)
+        assert got.grip == want.grip and got.skew_samples == want.skew_samples == 1
+    # Origins given: used as they are.
+    o = np.full(5, 1e-3)
+    got = _search_channel_model(trials, onsets, (1,), given, window, origins_m=o)
+    want = estimate_grip(trials, onsets, cutoff_hz=64.0, origins_m=o, skews=(1,), grip=given)
+    np.testing.assert_array_equal(got.skew_residual_rms_n, want.skew_residual_rms_n)
+    # At a sample rate whose highest candidate cutoff is below 64 Hz, that candidate is used.
+    from coopcarry.identification.bandwidth import candidate_cutoffs
+
+    slow = [Trial(tr.time_s[::4] * 1.0, tr.position_m[::4], tr.force_n[::4]) for tr in trials]
+    top = float(candidate_cutoffs(4 * T)[-1])
+    assert top < 64.0
+    got = _search_channel_model(slow, onsets, (0,), RIGID, window)
+    al = align_trials(slow, onsets_s=onsets, cutoff_hz=top, horizon_s=window[1])
+    origins = ensemble_with_origins(al, fit_window_s=window).origins_m
+    want = estimate_grip(slow, onsets, cutoff_hz=top, origins_m=origins, skews=(0,), grip=RIGID)
+    np.testing.assert_array_equal(got.skew_residual_rms_n, want.skew_residual_rms_n)

@@ -131,3 +131,83 @@ def test_bad_input_raises() -> None:
         batch_least_squares(np.ones((3, 3)), np.ones(3))
     with pytest.raises(IdentificationError, match="rank"):
         batch_least_squares(np.ones((10, 3)), np.ones(10))
+
+
+def _rows_written_out(t, x, f, *, origin, cutoff, order, filter_force, d):  # type: ignore[no-untyped-def]
+    """physical_regressor's rows by hand: scipy's Butterworth, decimation, differences."""
+    import scipy.signal
+
+    x = x - (x[0] if origin is None else origin)
+    if cutoff is not None:
+        sos = scipy.signal.butter(order, cutoff, fs=1 / T, output="sos")
+        x = scipy.signal.sosfiltfilt(sos, x)
+        f = scipy.signal.sosfiltfilt(sos, f) if filter_force else f
+    x, f, h = x[::d], f[::d], T * d
+    rows = np.full((x.size, 3), np.nan)
+    for i in range(1, x.size - 1):
+        rows[i] = [(x[i + 1] - 2 * x[i] + x[i - 1]) / h**2, (x[i + 1] - x[i - 1]) / (2 * h), x[i]]
+    return rows, f
+
+
+def test_the_regressors_rows_written_out() -> None:
+    rng = np.random.default_rng(7)
+    n = 600
+    t = 3.0 + np.arange(n) * T
+    x = 0.2 + smooth_position(n, seed=2) + 1e-5 * rng.standard_normal(n)
+    f = rng.normal(0.0, 2.0, n)
+    cases = [
+        dict(origin=None, cutoff=None, order=4, filter_force=True, d=1),
+        dict(origin=0.17, cutoff=25.0, order=2, filter_force=True, d=1),
+        dict(origin=None, cutoff=40.0, order=4, filter_force=False, d=3),
+        dict(origin=-0.1, cutoff=60.0, order=6, filter_force=True, d=2),
+    ]
+    for kw in cases:
+        reg = physical_regressor(time_s=t, position_m=x, force_n=f, origin_m=kw["origin"],
+                                 cutoff_hz=kw["cutoff"], filter_order=kw["order"],
+                                 filter_force=kw["filter_force"], decimation=kw["d"])  # fmt: skip
+        rows, y = _rows_written_out(t, x, f, **kw)
+        np.testing.assert_allclose(reg.phi, rows, rtol=1e-9, atol=1e-7)
+        np.testing.assert_allclose(reg.y, y, rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(reg.time_s, t[:: kw["d"]])
+        assert reg.form == "physical" and reg.sample_time_s == pytest.approx(T * kw["d"])
+        assert np.isnan(reg.phi[[0, -1]]).all() and reg.valid[1:-1].all()
+    # By default the force is filtered with the position (order 4).
+    reg = physical_regressor(time_s=t, position_m=x, force_n=f, cutoff_hz=30.0)
+    rows, y = _rows_written_out(t, x, f, origin=None, cutoff=30.0, order=4, filter_force=True,
+                                d=1)  # fmt: skip
+    np.testing.assert_allclose(reg.phi, rows, rtol=1e-9, atol=1e-7)
+    np.testing.assert_allclose(reg.y, y, rtol=1e-12, atol=1e-12)
+    # The paper's rows: [x(t), x(t-1), x(t-2)] of the decimated position minus the origin.
+    for origin, d in ((None, 1), (0.25, 2), (None, 3)):
+        reg = paper_regressor(time_s=t, position_m=x, force_n=f, origin_m=origin, decimation=d)
+        xs = (x - (x[0] if origin is None else origin))[::d]
+        want = np.full((xs.size, 3), np.nan)
+        for i in range(2, xs.size):
+            want[i] = [xs[i], xs[i - 1], xs[i - 2]]
+        np.testing.assert_array_equal(reg.phi, want)
+        np.testing.assert_array_equal(reg.y, f[::d])
+        np.testing.assert_array_equal(reg.time_s, t[::d])
+        assert reg.form == "paper" and reg.sample_time_s == pytest.approx(T * d)
+
+
+def test_the_regressors_need_three_rows_after_decimation_and_no_aliasing() -> None:
+    for d in (1, 2, 4):
+        for build in (paper_regressor, physical_regressor):
+            m = 3 * d
+            t = np.arange(m) * T
+            build(time_s=t, position_m=t, force_n=t, decimation=d)  # three rows: accepted
+            with pytest.raises(
+                IdentificationError, match=rf"need at least {m} samples, got {m - 1}"
+            ):
+                build(time_s=t[:-1], position_m=t[:-1], force_n=t[:-1], decimation=d)
+    t = np.arange(400) * T
+    z = np.zeros(400)
+    # At decimation 2 the Nyquist frequency is 250 Hz: 249 Hz is accepted, 250 Hz refused.
+    physical_regressor(time_s=t, position_m=z, force_n=z, cutoff_hz=249.0, decimation=2)
+    with pytest.raises(IdentificationError) as e:
+        physical_regressor(time_s=t, position_m=z, force_n=z, cutoff_hz=250.0, decimation=2)
+    assert str(e.value) == ("cutoff_hz=250.0 aliases after decimation by 2: must be below 250 Hz")
+    # Without decimation the filter's own rule applies (below the 500 Hz Nyquist frequency).
+    physical_regressor(time_s=t, position_m=z, force_n=z, cutoff_hz=300.0, decimation=1)
+    with pytest.raises(IdentificationError, match=r"must be in \(0, 500\) Hz \(Nyquist\)"):
+        physical_regressor(time_s=t, position_m=z, force_n=z, cutoff_hz=600.0, decimation=1)
