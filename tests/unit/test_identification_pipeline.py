@@ -830,3 +830,32 @@ def test_the_channel_model_search_fits_origins_behind_the_grip_at_the_probe_cuto
     origins = ensemble_with_origins(al, fit_window_s=window).origins_m
     want = estimate_grip(slow, onsets, cutoff_hz=top, origins_m=origins, skews=(0,), grip=RIGID)
     np.testing.assert_array_equal(got.skew_residual_rms_n, want.skew_residual_rms_n)
+
+
+def test_the_compliance_refinement_brackets_the_best_grid_point_by_its_neighbours() -> None:
+    kap = COMPLIANCES_M_PER_N
+
+    def bowl(target: float):  # type: ignore[no-untyped-def]
+        return lambda k: 2.0 + (np.log(k) - np.log(target)) ** 2 if k > 0 else 50.0
+
+    # The stiffest compliant grid point is the best: refined, not taken for rigid.
+    rss, kappa = _best_compliance(bowl(0.9 * kap[1]))
+    assert kappa == pytest.approx(kap[1], rel=0.02) and rss < 2.02
+    # The best is kap[2], the truth between kap[1] and kap[2]: the bracket reaches down to
+    # kap[1] (measured grid costs 0.069 at kap[1], 0.045 at kap[2]).
+    target = 1.3e-6
+    assert kap[1] < target < kap[2]
+    rss, kappa = _best_compliance(bowl(target))
+    assert kappa == pytest.approx(target, rel=0.02) and rss == pytest.approx(2.0, abs=1e-3)
+
+
+def test_the_lagged_force_starts_at_rest_at_the_first_sample() -> None:
+    from coopcarry.identification.grip import lagged_force
+
+    f = np.concatenate([[2.0], np.full(99, 5.0)])
+    y = lagged_force(f, sample_time_s=T, time_constant_s=0.004)
+    assert y[0] == pytest.approx(2.0, abs=1e-12)
+    # Then the first-order approach to 5 N (Tustin: within 2 % of exp(-t/tau) here).
+    t = np.arange(100) * T
+    np.testing.assert_allclose(y[5:], 5.0 - 3.0 * np.exp(-(t[5:] - 0.5 * T) / 0.004), atol=0.06)
+    assert lagged_force(f.astype(np.float32), sample_time_s=T, time_constant_s=0.0).dtype == float

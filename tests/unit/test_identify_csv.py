@@ -420,3 +420,21 @@ def test_proposed_fit_problems_name_each_rule():
     assert any("damping0_nspm is not identified" in p for p in proposed_fit_problems(wide))
     assert "negative" in proposed_fit_problems(fit(mass_kg=-0.75))[0]
     assert "stiffness_inf_npm" in proposed_fit_problems(fit(stiffness_inf_npm=-48.0))[0]
+
+
+def test_a_file_whose_delimiter_cannot_be_sniffed_is_read_comma_separated(tmp_path):
+    # One column: the sniffer finds no delimiter; the file is read as comma-separated and
+    # refused for its missing columns, in one line.
+    p = tmp_path / "one.csv"
+    p.write_text("time_s\n0\n0.001\n0.002\n")
+    with pytest.raises(ScenarioError) as e:
+        read_csv(p)
+    assert str(e.value) == (
+        f"{p}: position_m: missing column (the header has time_s; map other names with "
+        "--columns time=...,position=...,force=...)"
+    )
+    # A header with spaces between the names is not sniffed as space-separated either.
+    p = tmp_path / "spaces.csv"
+    p.write_text("time_s position_m force_n\n0 0 0\n")
+    with pytest.raises(ScenarioError, match=r"time_s: missing column \(the header has time_s "):
+        read_csv(p)
