@@ -193,3 +193,66 @@ def test_the_correlation_length_of_white_and_coloured_residuals() -> None:
             for k in (1, 2)
         )
     )
+
+
+def _exact_profile_written_out(trial, onsets, *, search, tau, cutoff=30.0, context=(0.5, 1.2)):  # type: ignore[no-untyped-def]
+    """The exact step-and-decay model's residual at each candidate onset, by hand: the window
+    around the search range, scipy's Butterworth, differences, the decaying columns filtered
+    after the product, unscaled lstsq with a constant; also the residual at each onset."""
+    import scipy.signal
+
+    t, T_ = trial.time_s, trial.sample_time_s
+    sos = scipy.signal.butter(4, cutoff, fs=1 / T_, output="sos")
+    w0, w1 = np.searchsorted(t, search[0] - context[0]), np.searchsorted(t, search[1] + context[1])
+    tw, xr, fw = t[w0:w1], trial.position_m[w0:w1] - trial.position_m[w0], trial.force_n[w0:w1]
+    xf = scipy.signal.sosfiltfilt(sos, xr)
+    ff = scipy.signal.sosfiltfilt(sos, fw)
+    k = np.arange(1, tw.size - 1)
+    v = (xf[k + 1] - xf[k - 1]) / (2 * T_)
+    a = (xf[k + 1] - 2 * xf[k] + xf[k - 1]) / T_**2
+    vr = (xr[k + 1] - xr[k - 1]) / (2 * T_)
+    tw, x, xr, f = tw[k], xf[k], xr[k], ff[k]
+    out, res = [], []
+    for s in onsets:
+        e = np.where(tw >= s, np.exp(-np.maximum(tw - s, 0.0) / tau), 0.0)
+        moving = scipy.signal.sosfiltfilt(sos, np.column_stack([e * vr, e * xr, e]), axis=0)
+        P = np.column_stack([a, v, moving[:, 0], x, moving[:, 1], np.ones_like(x), moving[:, 2]])
+        r = f - P @ np.linalg.lstsq(P, f, rcond=None)[0]
+        out.append(float(r @ r))
+        res.append(r)
+    return np.array(out), res
+
+
+def _correlation_length_written_out(r):  # type: ignore[no-untyped-def]
+    r = r - r.mean()
+    total = 1.0
+    for lag in range(1, min(200, r.size - 1)):
+        rho = np.sum(r[:-lag] * r[lag:]) / np.sum(r * r)
+        if rho <= 0:
+            break
+        total += 2 * rho
+    return total
+
+
+def test_the_exact_onset_and_its_interval_are_the_profile_s_minimum_and_threshold() -> None:
+    for seed, delay in ((11, 0.08), (12, 0.05), (13, 0.12)):
+        trial, truth = _late_follower(seed, delay_s=delay)
+        search = (0.1, 0.8)
+        est = impedance_onset(trial, search_s=search, tau_grid_s=(TAU,))
+        t = trial.time_s
+        i = int(np.searchsorted(t, est.onset_s - 1e-9))
+        near = t[i - 40 : i + 41]
+        prof, res = _exact_profile_written_out(trial, near, search=search, tau=TAU)
+        j = 40
+        assert t[i] == est.onset_s and int(np.argmin(prof)) == j  # the profile's minimum
+        sigma2 = prof[j] / (res[j].size - 7)
+        level = 3.84 * sigma2 * _correlation_length_written_out(res[j])
+        inside = prof - prof[j] <= level
+        lo, hi = j, j
+        while inside[lo - 1]:
+            lo -= 1
+        while inside[hi + 1]:
+            hi += 1
+        assert est.low_s == pytest.approx(min(near[lo], est.onset_s - T), abs=1e-12)
+        assert est.high_s == pytest.approx(max(near[hi], est.onset_s + T), abs=1e-12)
+        assert abs(est.onset_s - truth) < 0.01
