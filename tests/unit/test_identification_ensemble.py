@@ -608,3 +608,42 @@ def test_the_alignment_is_filter_difference_and_interpolation_written_out() -> N
     ref = ensemble_from_aligned(al4, window=2)
     np.testing.assert_array_equal(got_e.damping_nspm, ref.damping_nspm)
     assert got_e.time_since_onset_s.size == 201
+
+
+def test_the_stacked_solver_leaves_unsolvable_times_nan() -> None:
+    """Times with 3 valid rows (4 are needed for 3 parameters and a variance), a zero column
+    or collinear columns are NaN with an infinite condition number; times with 4 rows are
+    solved, and every solved time is lstsq of its rows."""
+    from coopcarry.identification import AlignedTrials, ensemble_from_aligned
+
+    rng = np.random.default_rng(8)
+    n, J = 6, 12
+    acc, vel, pos = rng.normal(size=(3, n, J))
+    force = 1.5 * acc + 20.0 * vel + 300.0 * pos + rng.normal(scale=0.3, size=(n, J))
+    vel[3:, 2] = np.nan  # 3 rows at j = 2
+    vel[4:, 3] = np.nan  # 4 rows at j = 3
+    pos[:, 5] = 0.0  # a zero column at j = 5
+    acc[:, 7] = 2.0 * vel[:, 7]  # collinear at j = 7
+    al = AlignedTrials(np.arange(J) * 1e-3, pos, vel, acc, force, np.zeros(n), 1e-3)
+    res = ensemble_from_aligned(al)
+    est = np.stack([res.mass_kg, res.damping_nspm, res.stiffness_npm], axis=1)
+    for j in range(J):
+        rows = np.isfinite(vel[:, j])
+        X = np.stack([acc[rows, j], vel[rows, j], pos[rows, j]], axis=1)
+        y = force[rows, j]
+        assert res.n_rows[j] == rows.sum()
+        if j in (2, 5, 7):
+            assert np.isnan(est[j]).all() and np.isnan(res.std_error[j]).all()
+            assert res.condition_number[j] == np.inf
+            continue
+        theta, *_ = np.linalg.lstsq(X, y, rcond=None)
+        np.testing.assert_allclose(est[j], theta, rtol=1e-9, atol=1e-9)
+        r = y - X @ theta
+        cov = (r @ r) / (rows.sum() - 3) * np.linalg.inv(X.T @ X)
+        np.testing.assert_allclose(res.std_error[j], np.sqrt(np.diag(cov)), rtol=1e-8)
+        Xs = X / np.linalg.norm(X, axis=0)
+        assert res.condition_number[j] == pytest.approx(np.linalg.cond(Xs), rel=1e-9)
+    assert res.n_rows.dtype == np.int64
+    with pytest.raises(IdentificationError) as e:
+        ensemble_from_aligned(al, window=-1)
+    assert str(e.value) == "window must be >= 0 samples, got -1"
