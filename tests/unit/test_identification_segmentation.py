@@ -256,3 +256,35 @@ def test_the_exact_onset_and_its_interval_are_the_profile_s_minimum_and_threshol
         assert est.low_s == pytest.approx(min(near[lo], est.onset_s - T), abs=1e-12)
         assert est.high_s == pytest.approx(max(near[hi], est.onset_s + T), abs=1e-12)
         assert abs(est.onset_s - truth) < 0.01
+
+
+def test_the_fast_scan_finds_the_least_cost_onset_of_every_sample_and_time_constant() -> None:
+    """detect_impedance_onset (a coarse grid, then every sample near its best) against every
+    candidate sample and time constant of the approximate model (the decay times the filtered
+    velocity and position), each fitted by lstsq."""
+    import scipy.signal
+
+    for seed, delay, search, taus, step in ((21, 0.08, (0.1, 0.8), (0.03, 0.06, 0.12, 0.25), 10),
+                                            (22, 0.04, (0.2, 0.6), (0.05, 0.1), 7)):  # fmt: skip
+        trial, truth = _late_follower(seed, delay_s=delay)
+        got = detect_impedance_onset(trial, search_s=search, tau_grid_s=taus, coarse_step=step)
+        t = trial.time_s
+        sos = scipy.signal.butter(4, 30.0, fs=1 / T, output="sos")
+        w0, w1 = np.searchsorted(t, search[0] - 0.5), np.searchsorted(t, search[1] + 1.2)
+        tw, xr, fw = t[w0:w1], trial.position_m[w0:w1] - trial.position_m[w0], trial.force_n[w0:w1]
+        xf, ff = scipy.signal.sosfiltfilt(sos, xr), scipy.signal.sosfiltfilt(sos, fw)
+        k = np.arange(1, tw.size - 1)
+        v = (xf[k + 1] - xf[k - 1]) / (2 * T)
+        a = (xf[k + 1] - 2 * xf[k] + xf[k - 1]) / T**2
+        tw, x, f = tw[k], xf[k], ff[k]
+        cands = tw[(tw >= search[0] - 1e-9) & (tw < search[1] - 1e-9)]
+        best = (np.inf, None)
+        for s in cands:
+            for tau in taus:
+                e = np.where(tw >= s, np.exp(-np.maximum(tw - s, 0.0) / tau), 0.0)
+                P = np.column_stack([a, v, e * v, x, e * x, np.ones_like(x), e])
+                r = f - P @ np.linalg.lstsq(P, f, rcond=None)[0]
+                if r @ r < best[0]:
+                    best = (float(r @ r), s)
+        assert got == best[1], (seed, got, best[1])
+        assert abs(got - truth) < 0.012
