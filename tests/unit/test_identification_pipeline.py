@@ -493,13 +493,24 @@ def test_an_unknown_method_lists_the_valid_ones() -> None:
     assert METHODS == ("ff", "kf", "ng", "ug", "batch", "ensemble")
 
 
-def test_the_onset_intervals_widen_the_detectors_by_the_alignment_s_uncertainty() -> None:
+@pytest.mark.parametrize("staggered", [False, True])
+def test_the_onset_intervals_widen_the_detectors_by_the_alignment_s_uncertainty(
+    staggered: bool,
+) -> None:
     """Each interval is the detector's own (moved with the re-alignment), widened on both sides
     by the standard error of the median offset (1.96 x 1.2533 sigma / sqrt(n), sigma from the
-    MAD of detections about the alignment) and half a sample (module docstring of _fit_pass)."""
+    MAD of detections about the alignment) and half a sample (module docstring of _fit_pass).
+    Staggered: every record's movement starts at another time (0.25-0.6 s), so the offsets'
+    spread is not the onsets' spread."""
     from coopcarry.identification.segmentation import movement_onset_estimates
 
-    trials, _, _ = _set(8, kg=np.inf, pre_excite=True)
+    if staggered:
+        rng = np.random.default_rng(18)
+        shapes = [(amp, dur) for dur in (0.6, 0.9) for amp in (0.12, 0.16, 0.2)]
+        trials = [_arm(rng, amp, dur, onset=0.25 + 0.07 * i, kg=np.inf, pre_excite=True)[0]
+                  for i, (amp, dur) in enumerate(shapes)]  # fmt: skip
+    else:
+        trials, _, _ = _set(8, kg=np.inf, pre_excite=True)
     est = identify_ensemble(trials, cutoff_hz=12.0, grip=RIGID, skew_samples=0)
     moves = segment_movements_of(trials)
     det = [
