@@ -35,10 +35,6 @@ def kind(name: str, reason: str):  # type: ignore[no-untyped-def]
     return deco
 
 
-def _same_but(old: str, new: str, pattern: str, repl: str) -> bool:
-    return re.sub(pattern, repl, old) == new
-
-
 @kind("einsum-case", "einsum subscripts in capitals: numpy reads them as the same contraction")
 def _einsum(old: str, new: str) -> bool:
     return "einsum" in old and old.lower() == new.lower() and old != new

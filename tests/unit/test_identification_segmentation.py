@@ -195,10 +195,10 @@ def test_the_correlation_length_of_white_and_coloured_residuals() -> None:
     )
 
 
-def _exact_profile_written_out(trial, onsets, *, search, tau, cutoff=30.0, context=(0.5, 1.2)):  # type: ignore[no-untyped-def]
-    """The exact step-and-decay model's residual at each candidate onset, by hand: the window
-    around the search range, scipy's Butterworth, differences, the decaying columns filtered
-    after the product, unscaled lstsq with a constant; also the residual at each onset."""
+def _window_written_out(trial, search, cutoff=30.0, context=(0.5, 1.2)):  # type: ignore[no-untyped-def]
+    """The fitted window by hand: the samples around the search range, scipy's Butterworth on
+    position and force, central differences; the first and last samples dropped. Returns
+    times, filtered acceleration, velocity and position, raw velocity and position, force."""
     import scipy.signal
 
     t, T_ = trial.time_s, trial.sample_time_s
@@ -211,7 +211,16 @@ def _exact_profile_written_out(trial, onsets, *, search, tau, cutoff=30.0, conte
     v = (xf[k + 1] - xf[k - 1]) / (2 * T_)
     a = (xf[k + 1] - 2 * xf[k] + xf[k - 1]) / T_**2
     vr = (xr[k + 1] - xr[k - 1]) / (2 * T_)
-    tw, x, xr, f = tw[k], xf[k], xr[k], ff[k]
+    return tw[k], a, v, xf[k], vr, xr[k], ff[k], sos
+
+
+def _exact_profile_written_out(trial, onsets, *, search, tau, cutoff=30.0, context=(0.5, 1.2)):  # type: ignore[no-untyped-def]
+    """The exact step-and-decay model's residual at each candidate onset, by hand: the window
+    around the search range, scipy's Butterworth, differences, the decaying columns filtered
+    after the product, unscaled lstsq with a constant; also the residual at each onset."""
+    import scipy.signal
+
+    tw, a, v, x, vr, xr, f, sos = _window_written_out(trial, search, cutoff, context)
     out, res = [], []
     for s in onsets:
         e = np.where(tw >= s, np.exp(-np.maximum(tw - s, 0.0) / tau), 0.0)
@@ -262,21 +271,12 @@ def test_the_fast_scan_finds_the_least_cost_onset_of_every_sample_and_time_const
     """detect_impedance_onset (a coarse grid, then every sample near its best) against every
     candidate sample and time constant of the approximate model (the decay times the filtered
     velocity and position), each fitted by lstsq."""
-    import scipy.signal
 
     for seed, delay, search, taus, step in ((21, 0.08, (0.1, 0.8), (0.03, 0.06, 0.12, 0.25), 10),
                                             (22, 0.04, (0.2, 0.6), (0.05, 0.1), 7)):  # fmt: skip
         trial, truth = _late_follower(seed, delay_s=delay)
         got = detect_impedance_onset(trial, search_s=search, tau_grid_s=taus, coarse_step=step)
-        t = trial.time_s
-        sos = scipy.signal.butter(4, 30.0, fs=1 / T, output="sos")
-        w0, w1 = np.searchsorted(t, search[0] - 0.5), np.searchsorted(t, search[1] + 1.2)
-        tw, xr, fw = t[w0:w1], trial.position_m[w0:w1] - trial.position_m[w0], trial.force_n[w0:w1]
-        xf, ff = scipy.signal.sosfiltfilt(sos, xr), scipy.signal.sosfiltfilt(sos, fw)
-        k = np.arange(1, tw.size - 1)
-        v = (xf[k + 1] - xf[k - 1]) / (2 * T)
-        a = (xf[k + 1] - 2 * xf[k] + xf[k - 1]) / T**2
-        tw, x, f = tw[k], xf[k], ff[k]
+        tw, a, v, x, _, _, f, _ = _window_written_out(trial, search)
         cands = tw[(tw >= search[0] - 1e-9) & (tw < search[1] - 1e-9)]
         best = (np.inf, None)
         for s in cands:
