@@ -84,6 +84,31 @@ def _default(old: str, new: str) -> bool:
     return False
 
 
+@kind("reshape-negative", "reshape(..., -2): numpy takes any negative size as the one to infer")
+def _reshape(old: str, new: str) -> bool:
+    return "reshape(" in old and new in (
+        old.replace("reshape(-1", "reshape(-2"),
+        old.replace(", -1)", ", -2)"),
+    )
+
+
+@kind(
+    "finite-sum",
+    "isfinite(a + b + ...) with a sign flipped: finite iff every term is (short of overflow)",
+)
+def _finite_sum(old: str, new: str) -> bool:
+    a, b = re.search(r"isfinite\(([^()]*)\)", old), re.search(r"isfinite\(([^()]*)\)", new)
+    if not (a and b) or old[: a.start()] != new[: b.start()] or old[a.end() :] != new[b.end() :]:
+        return False
+    x, y = a.group(1), b.group(1)
+    return any(x[:i] + "-" + x[i + 1 :] == y for i, ch in enumerate(x) if ch == "+")
+
+
+@kind("nan-like", "np.full_like(float array, None): NaN, as np.nan")
+def _nan_like(old: str, new: str) -> bool:
+    return "full_like(" in old and old.replace("np.nan)", "None)") == new
+
+
 def functions(path: Path) -> dict[str, str]:
     """Every function of a mutated module by its mutmut name (the def and its indented body)."""
     lines = path.read_text().splitlines()

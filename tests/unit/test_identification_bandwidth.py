@@ -155,3 +155,31 @@ def test_the_search_scores_every_other_candidate_then_the_best_ones_neighbours(m
     curve.update({c: -c for c in CANDIDATES_HZ})
     assert choose_cutoff(trials, onsets, candidates_hz=[4.0, 6.0, 8.0, 12.0]).cutoff_hz == 12.0
     assert [s[0] for s in seen] == [4.0, 8.0, 6.0, 12.0]
+
+
+def test_the_held_out_error_leaves_out_samples_missing_in_training_or_test_trials() -> None:
+    """The plain cross-validation again, with rows missing: trials that end inside the window
+    (in training folds, and as the only trial of a test fold); the refusal's whole message."""
+    trials, onsets = _trials(2, n=8)
+    for i, end in ((1, 520), (5, 610), (3, 640)):
+        tr = trials[i]
+        trials[i] = Trial(tr.time_s[:end], tr.position_m[:end], tr.force_n[:end])
+    for folds in (6, 4):
+        got = cross_validated_error(trials, onsets, 12.0, folds=folds)
+        assert got == pytest.approx(_reference(trials, onsets, 12.0, folds=folds), rel=1e-6)
+    trials4, onsets4 = _trials(1, n=4)
+    with pytest.raises(IdentificationError) as e:
+        cross_validated_error(trials4, onsets4, 8.0, raw_force_n=np.full((4, 501), np.nan))
+    assert str(e.value) == "no valid samples to cross-validate the cutoff"
+
+
+def test_the_search_cross_validates_in_six_folds_by_default() -> None:
+    trials, onsets = _trials(0)  # 7 trials: six folds and seven differ
+    got = choose_cutoff(trials, onsets, candidates_hz=[8.0, 16.0])
+    six = [cross_validated_error(trials, onsets, c) for c in (8.0, 16.0)]
+    np.testing.assert_allclose(got.cv_rms_n, six, rtol=1e-12)
+    seven = cross_validated_error(trials, onsets, 8.0, folds=7)
+    assert abs(seven - six[0]) > 1e-6 * six[0]
+    assert choose_cutoff(trials, onsets, candidates_hz=[8.0], folds=7).cv_rms_n[0] == (
+        pytest.approx(seven, rel=1e-12)
+    )

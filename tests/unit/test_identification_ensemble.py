@@ -157,19 +157,22 @@ def test_alignment_errors() -> None:
         detect_onset(Trial(np.arange(100) * T, np.zeros(100), np.zeros(100)))
 
 
-@pytest.mark.parametrize("window", [0, 3])
-def test_the_stacked_solver_is_least_squares_at_every_time(window: int) -> None:
-    """The ensemble solves all times at once; each must be batch_least_squares of its rows."""
+@pytest.mark.parametrize(("window", "n", "J"), [(0, 9, 60), (3, 9, 60), (2, 12, 7)])
+def test_the_stacked_solver_is_least_squares_at_every_time(window: int, n: int, J: int) -> None:
+    """The ensemble solves all times at once; each must be batch_least_squares of its rows,
+    with rows missing at the grid's first and last times too, and more trials than times."""
     from coopcarry.identification import AlignedTrials, batch_least_squares, ensemble_from_aligned
 
     rng = np.random.default_rng(5)
-    n, J = 9, 60
     acc, vel, pos = rng.normal(size=(3, n, J))
     force = 1.5 * acc + 20.0 * vel + 300.0 * pos + rng.normal(scale=0.3, size=(n, J))
-    vel[2, 10:25] = np.nan  # a trial that ends early or has a gap: rows left out
-    force[5, 40:] = np.nan
-    al = AlignedTrials(np.arange(J) * 1e-3, pos, vel, acc, force, np.zeros(n), 1e-3)
+    vel[2, 1 : J // 3] = np.nan  # a trial that starts late, ends early or has a gap: rows left out
+    force[5, 2 * J // 3 :] = np.nan
+    force[0, 0] = acc[1, 0] = np.nan  # missing at the first time only
+    vel[3, -1] = pos[4, -1] = np.nan  # ... at the last time only
+    al = AlignedTrials(np.arange(J) * 1e-3, pos, vel, acc, force, np.arange(n) * 0.1, 1e-3)
     res = ensemble_from_aligned(al, window=window)
+    np.testing.assert_array_equal(res.onsets_s, np.arange(n) * 0.1)
     phi = np.stack([acc, vel, pos], axis=-1)
     for j in range(J):
         lo, hi = max(0, j - window), min(J, j + window + 1)
@@ -259,6 +262,17 @@ def test_the_batched_onset_costs_are_the_least_squares_of_each_candidate() -> No
     # and the true onset is the best candidate
     costs = _onset_costs(t, cols, f, cands, 0.1)
     assert abs(cands[np.argmin(costs)] - 0.8) <= 7 * T
+    # A force a thousand times smaller: costs a million times smaller (below 1 N^2), the same
+    # least squares.
+    small = _onset_costs(t, cols, 1e-3 * f, cands, 0.1)
+    assert small.max() < 1.0
+    np.testing.assert_allclose(small, 1e-6 * costs, rtol=1e-7)
+    # The reference's parameters are the unscaled least squares of the model's columns.
+    u = t - 0.8
+    ee = np.where(u >= 0.0, np.exp(-np.maximum(u, 0.0) / 0.1), 0.0)
+    P = np.column_stack([a, v, ee * v, x, ee * x, np.ones(n), ee])
+    want = np.linalg.lstsq(P, f, rcond=None)[0]
+    np.testing.assert_allclose(_onset_cost(u, cols, f, 0.1)[1], want, rtol=1e-6)
 
 
 # --- the proposed model's intervals against the textbook formulas ----------------------------
@@ -301,7 +315,13 @@ def test_the_proposed_model_s_intervals_are_the_textbook_ones(synthetic) -> None
     trials, onsets = synthetic
     al = align_trials(trials[:6], onsets_s=onsets[:6], cutoff_hz=30.0, horizon_s=0.3)
     fit = fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.3), hac_lag_samples=7)
-    parts = _model_parts(al, (0.0, 0.3))
+    # The fitted samples by hand: valid, inside the window, each with its trial's index.
+    grid = np.broadcast_to(al.time_since_onset_s, al.force_n.shape)
+    sel = al.valid & (grid >= 0.0) & (grid <= 0.3)
+    parts = (np.nonzero(sel)[0], grid[sel], al.acceleration_mps2[sel], al.velocity_mps[sel],
+             al.position_m[sel], al.force_n[sel])  # fmt: skip
+    for mine, theirs in zip(parts, _model_parts(al, (0.0, 0.3)), strict=True):
+        np.testing.assert_array_equal(mine, theirs)
     cov, cov_hac, r = _reference_covariances(fit.values, *parts, lag=7)
     np.testing.assert_allclose(fit.covariance, cov, rtol=1e-4, atol=1e-12 * np.abs(cov).max())
     np.testing.assert_allclose(fit.covariance_hac, cov_hac, rtol=1e-4,
@@ -374,8 +394,12 @@ def test_the_proposed_model_s_small_rules() -> None:
     assert (law.c0_nspm, law.k_inf_npm) == (0.0, 0.0)  # clipped at 0
     assert (law.c_inf_nspm, law.k0_npm) == (fit.damping_inf_nspm, fit.stiffness0_npm)
     assert law.shape == "exponential" and law.tau_s == fit.tau_s
-    law = proposed_law(ProposedModelFit(**{**fit.__dict__, "damping0_nspm": 0.5}))
-    assert law.c0_nspm == 0.5  # a small positive value kept
+    small = {"damping0_nspm": 0.5, "damping_inf_nspm": 0.25, "stiffness0_npm": 0.75,
+             "stiffness_inf_npm": 0.125}  # fmt: skip
+    law = ProposedModelFit(**{**fit.__dict__, **small}).law()
+    # small positive values kept, each in its place
+    assert (law.c0_nspm, law.c_inf_nspm, law.k0_npm, law.k_inf_npm) == (0.5, 0.25, 0.75, 0.125)
+    assert fit.law() == proposed_law(fit)
 
 
 def test_the_kinematic_onset_is_the_last_sample_of_the_last_rest_run() -> None:
@@ -647,3 +671,134 @@ def test_the_stacked_solver_leaves_unsolvable_times_nan() -> None:
     with pytest.raises(IdentificationError) as e:
         ensemble_from_aligned(al, window=-1)
     assert str(e.value) == "window must be >= 0 samples, got -1"
+
+
+def _per_time_lstsq(a, v, x, f):  # type: ignore[no-untyped-def]
+    """(m, c, k) and residual of one time's rows by numpy's lstsq."""
+    phi = np.column_stack([a, v, x])
+    theta, *_ = np.linalg.lstsq(phi, f, rcond=None)
+    return theta, f - phi @ theta
+
+
+def test_the_origins_are_the_optimum_over_the_window_given_and_the_ensemble_is_fitted_at_them() -> (
+    None
+):
+    """Written out: the origins minimise the per-time least-squares residual summed over the
+    times of the window, both ends included (scipy's LM on numpy's lstsq, numerical Jacobian);
+    the ensemble is then each time's least squares with every position less its origin, pooled
+    over the window of samples given (none by default)."""
+    import scipy.optimize
+
+    from coopcarry.identification.origin import ensemble_with_origins
+
+    al, _ = _aligned_with_origins(3, n=6, J=300, from_onset=True)
+    al.force_n[1, 150:] = np.nan  # a trial that ends early
+    al.velocity_mps[4, 60:75] = np.nan  # ... and a gap in another: those rows are left out
+    g = al.time_since_onset_s
+    lo, hi = 0.05, 0.2
+    assert g[50] == lo and g[200] == hi  # the window's ends are grid times
+    sel = np.flatnonzero((g >= lo) & (g <= hi))
+
+    def residual(o):  # type: ignore[no-untyped-def]
+        out = []
+        for j in sel:
+            ok = al.valid[:, j]
+            out.append(
+                _per_time_lstsq(
+                    al.acceleration_mps2[ok, j],
+                    al.velocity_mps[ok, j],
+                    al.position_m[ok, j] - o[ok],
+                    al.force_n[ok, j],
+                )[1]
+            )
+        return np.concatenate(out)
+
+    ref = scipy.optimize.least_squares(residual, np.zeros(6), method="lm", x_scale=0.01,
+                                       xtol=1e-15, ftol=1e-15, gtol=1e-15)  # fmt: skip
+    fit = ensemble_with_origins(al, fit_window_s=(lo, hi))
+    np.testing.assert_allclose(fit.origins_m, ref.x, rtol=0, atol=2e-9)
+    assert fit.residual_rms_n == pytest.approx(np.sqrt(np.mean(ref.fun**2)), rel=1e-7)
+    # one sample fewer at either end is a different optimum, told apart at this tolerance
+    for cut in (sel[1:], sel[:-1]):
+        other = ensemble_with_origins(al, fit_window_s=(g[cut[0]], g[cut[-1]]))
+        assert np.max(np.abs(other.origins_m - ref.x)) > 20 * 2e-9
+    x = al.position_m - fit.origins_m[:, None]
+    for window in (0, 2):
+        got = fit if window == 0 else ensemble_with_origins(al, fit_window_s=(lo, hi), window=2)
+        for j in (0, 1, 65, 120, 170, 299):
+            rows = slice(max(j - window, 0), j + window + 1)
+            ok = al.valid[:, rows].ravel()
+            theta, _ = _per_time_lstsq(al.acceleration_mps2[:, rows].ravel()[ok],
+                                       al.velocity_mps[:, rows].ravel()[ok], x[:, rows].ravel()[ok],
+                                       al.force_n[:, rows].ravel()[ok])  # fmt: skip
+            e = got.ensemble
+            np.testing.assert_allclose([e.mass_kg[j], e.damping_nspm[j], e.stiffness_npm[j]],
+                                       theta, rtol=1e-9, atol=1e-9)  # fmt: skip
+
+
+def test_the_origin_fit_needs_four_trials_and_ten_samples_word_for_word() -> None:
+    from dataclasses import replace
+
+    from coopcarry.identification.errors import IdentificationError
+    from coopcarry.identification.origin import ensemble_with_origins
+
+    al, _ = _aligned_with_origins(4, n=4, J=60, from_onset=True)
+    g = al.time_since_onset_s
+    assert np.isfinite(ensemble_with_origins(al, fit_window_s=(g[1], g[10])).origins_m).all()
+    for window, n, count in (((g[1], g[9]), 4, 9), ((g[0], g[9]), 4, 9), ((g[1], g[30]), 3, 30)):
+        a = al if n == 4 else replace(al, **{f: getattr(al, f)[:3] for f in (
+            "position_m", "velocity_mps", "acceleration_mps2", "force_n", "onsets_s")})  # fmt: skip
+        with pytest.raises(IdentificationError) as e:
+            ensemble_with_origins(a, fit_window_s=window)
+        assert str(e.value) == (
+            f"need >= 4 trials and >= 10 samples in the origin fit window, got {n} and {count}"
+        )
+
+
+def test_the_one_call_fits_pass_their_settings_to_the_alignment_and_the_fit(synthetic) -> None:
+    """``fit_proposed_model``, ``ensemble_least_squares`` and ``pipeline.fit_proposed`` are
+    an alignment and a fit: each must equal the two steps called with the settings given (and
+    each setting here changes the answer, so a dropped one shows)."""
+    from dataclasses import replace
+
+    from coopcarry.identification.origin import ensemble_with_origins
+    from coopcarry.identification.parametric import fit_proposed_model_aligned, hac_lag_samples
+    from coopcarry.identification.pipeline import EnsembleEstimates, fit_proposed
+
+    trials, onsets = synthetic
+    trials, onsets = trials[:6], onsets[:6]
+    kw = {"cutoff_hz": 12.0, "filter_order": 2, "filter_force": False, "threshold_mps": 0.2}
+    got = fit_proposed_model(trials, fit_window_s=(0.0, 0.3), **kw)  # type: ignore[arg-type]
+    al = align_trials(trials, **kw)  # type: ignore[arg-type]
+    want = fit_proposed_model_aligned(al, fit_window_s=(0.0, 0.3),
+                                      hac_lag_samples=hac_lag_samples(12.0, T))  # fmt: skip
+    np.testing.assert_array_equal(got.values, want.values)
+    np.testing.assert_array_equal(got.covariance_hac, want.covariance_hac)
+    for name in kw:
+        other = fit_proposed_model(trials, fit_window_s=(0.0, 0.3),
+                                   **{k: v for k, v in kw.items() if k != name})  # type: ignore[arg-type]  # fmt: skip
+        assert not np.array_equal(other.covariance_hac, got.covariance_hac), name
+    ens = ensemble_least_squares(trials, threshold_mps=0.2)
+    np.testing.assert_array_equal(ens.onsets_s, align_trials(trials, threshold_mps=0.2).onsets_s)
+    assert not np.array_equal(ens.onsets_s, ensemble_least_squares(trials).onsets_s)
+    # the pipeline's fit: positions less each trial's origin, the HAC window of its cutoff,
+    # 40 ms to 1 s by default
+    al = align_trials(trials, onsets_s=onsets, cutoff_hz=9.0, horizon_s=0.6)
+    ofit = ensemble_with_origins(al, fit_window_s=(0.0, 0.5))
+    assert np.abs(ofit.origins_m).max() > 1e-4
+    est = EnsembleEstimates(ofit, onsets, np.arange(6), al, 9.0)
+    shifted = replace(al, position_m=al.position_m - ofit.origins_m[:, None])
+    for window in ((0.04, 1.0), (0.0, 0.4)):
+        got = fit_proposed(est) if window == (0.04, 1.0) else fit_proposed(est, fit_window_s=window)
+        want = fit_proposed_model_aligned(shifted, fit_window_s=window,
+                                          hac_lag_samples=hac_lag_samples(9.0, T))  # fmt: skip
+        np.testing.assert_array_equal(got.values, want.values)
+        np.testing.assert_array_equal(got.covariance_hac, want.covariance_hac)
+
+
+def test_a_variance_rounded_below_zero_gives_no_interval_and_no_warning() -> None:
+    from coopcarry.identification.parametric import _root_variances
+
+    cov = np.array([[4.0, 1.0, 0.0], [1.0, -1e-20, 0.0], [0.0, 0.0, 0.0]])
+    got = _root_variances(cov)
+    assert got[0] == 2.0 and np.isnan(got[1]) and got[2] == 0.0

@@ -500,6 +500,14 @@ def test_the_identification_refusals_word_for_word(tmp_path: Path) -> None:
     assert message(lambda: paper_regressor(time_s=t[:10], position_m=t[:9], force_n=t[:10])) == (
         "time_s, position_m and force_n must be 1-D of equal length, got shapes (10,), (9,), (10,)"
     )
+    from coopcarry.identification.regressor import central_derivatives
+
+    assert message(lambda: central_derivatives(np.zeros(2), sample_time_s=DT)) == (
+        "need at least 3 samples to differentiate, got 2"
+    )
+    assert message(lambda: central_derivatives(np.zeros((2, 5)), sample_time_s=DT)) == (
+        "need at least 3 samples to differentiate, got 2"
+    )
     assert message(lambda: paper_regressor(time_s=t, position_m=t, force_n=t, decimation=0)) == (
         "decimation must be an integer >= 1, got 0"
     )
@@ -540,3 +548,161 @@ def test_the_identification_refusals_word_for_word(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError) as e:
         read_input(tmp_path / "nothing_here")
     assert str(e.value) == f"{tmp_path / 'nothing_here'}: INPUT: no such file or run folder"
+
+
+def _refusal(call) -> str:  # type: ignore[no-untyped-def]
+    from coopcarry.identification.errors import IdentificationError
+
+    with pytest.raises(IdentificationError) as e:
+        call()
+    return str(e.value)
+
+
+# A sample time whose tolerance is exact in binary: with T = 1e6 * 2**-30 s, the middle sample
+# of (0, X_AT_TOLERANCE, 2T) sits exactly UNIFORM_SAMPLING_RTOL * T from its uniform place (as
+# the rule computes it); one ulp further it does not.
+T_EXACT = 1e6 * 2**-30
+X_AT_TOLERANCE = 0.0009313235059380531
+
+
+def test_the_sampling_rules_at_their_bounds_word_for_word() -> None:
+    from coopcarry.identification.regressor import UNIFORM_SAMPLING_RTOL, sample_time
+
+    t3 = np.array([0.0, X_AT_TOLERANCE, 2 * T_EXACT])
+    assert abs(np.diff(t3)[0] - T_EXACT) == UNIFORM_SAMPLING_RTOL * T_EXACT  # the premise
+    assert sample_time(t3) == T_EXACT  # at the tolerance: accepted
+    t3[1] = np.nextafter(X_AT_TOLERANCE, 1.0)
+    assert _refusal(lambda: sample_time(t3)).startswith("time_s must be uniformly sampled")
+    assert sample_time([0.0, 0.25]) == 0.25  # two samples are enough
+    assert _refusal(lambda: sample_time([0.0])) == (
+        "time_s must be 1-D with >= 2 samples, got shape (1,)"
+    )
+    assert _refusal(lambda: sample_time(np.zeros((3, 2)))) == (
+        "time_s must be 1-D with >= 2 samples, got shape (3, 2)"
+    )
+    assert _refusal(lambda: sample_time([1.0, 1.0, 1.0])) == "time_s must be strictly increasing"
+    assert _refusal(lambda: sample_time([3.0, 2.0])) == "time_s must be strictly increasing"
+    assert _refusal(lambda: sample_time([0.0, 1.0, 3.0])) == (
+        "time_s must be uniformly sampled (spacing 1..2 s, mean 1.5 s)"
+    )
+
+
+def test_the_filter_rules_at_their_bounds_word_for_word() -> None:
+    import scipy.signal
+
+    from coopcarry.identification.regressor import lowpass
+
+    x = np.sin(np.arange(16) * 0.3)
+    # Nyquist 500 Hz at 1 ms; any cutoff strictly inside (0, 500) Hz and any order >= 1.
+    for cutoff, order in ((0.5, 4), (499.0, 4), (30.0, 1)):
+        sos = scipy.signal.butter(order, cutoff, fs=1000.0, output="sos")
+        want = scipy.signal.sosfiltfilt(sos, x)
+        np.testing.assert_allclose(
+            lowpass(x, sample_time_s=DT, cutoff_hz=cutoff, order=order), want, rtol=1e-9, atol=1e-12
+        )
+    for cutoff in (0.0, -1.0, 500.0):
+        assert _refusal(lambda c=cutoff: lowpass(x, sample_time_s=DT, cutoff_hz=c)) == (
+            f"cutoff_hz must be in (0, 500) Hz (Nyquist), got {cutoff}"
+        )
+    assert _refusal(lambda: lowpass(x, sample_time_s=DT, cutoff_hz=30.0, order=0)) == (
+        "filter order must be >= 1, got 0"
+    )
+    # scipy's default edge padding for order 4 (two sections): 3 * (2 * 2 + 1) = 15 samples,
+    # which sosfiltfilt needs the signal to exceed: 16 samples filter, 15 do not.
+    assert _refusal(lambda: lowpass(x[:15], sample_time_s=DT, cutoff_hz=30.0)) == (
+        "signal too short for the filter: 15 samples, need > 15"
+    )
+    with pytest.raises(ValueError):  # the rule is scipy's own
+        scipy.signal.sosfiltfilt(scipy.signal.butter(4, 30.0, fs=1000.0, output="sos"), x[:15])
+    # order 1 is one section: 3 * (2 + 1) = 9
+    assert lowpass(x[:10], sample_time_s=DT, cutoff_hz=30.0, order=1).shape == (10,)
+    assert _refusal(lambda: lowpass(x[:9], sample_time_s=DT, cutoff_hz=30.0, order=1)) == (
+        "signal too short for the filter: 9 samples, need > 9"
+    )
+
+
+def test_a_trial_stores_float_arrays_and_refuses_mismatched_ones_word_for_word() -> None:
+    from coopcarry.identification.trials import Trial
+
+    tr = Trial([0, 1, 2], [1, 2, 4], [0, 0, 5])  # integer lists
+    for a, want in ((tr.time_s, [0.0, 1.0, 2.0]), (tr.position_m, [1.0, 2.0, 4.0]),
+                    (tr.force_n, [0.0, 0.0, 5.0])):  # fmt: skip
+        assert isinstance(a, np.ndarray) and a.dtype == np.float64 and a.tolist() == want
+    for args, shapes in (
+        (([0.0, 1.0, 2.0], [1.0, 2.0], [0.0, 0.0, 0.0]), "(3,), (2,), (3,)"),
+        (([0.0, 1.0, 2.0], [1.0, 2.0, 3.0], [0.0, 0.0]), "(3,), (3,), (2,)"),
+        ((np.zeros((2, 2)), np.zeros((2, 2)), np.zeros((2, 2))), "(2, 2), (2, 2), (2, 2)"),
+    ):
+        assert _refusal(lambda a=args: Trial(*a)) == (
+            f"Trial arrays must be 1-D of equal length, got shapes {shapes}"
+        )
+
+
+def test_the_alignment_rules_at_their_bounds_word_for_word() -> None:
+    from coopcarry.identification.regressor import lowpass
+    from coopcarry.identification.trials import Trial, align_trials, detect_onset
+
+    assert _refusal(lambda: align_trials([])) == "need at least one trial"
+    # Two sample times exactly the uniform tolerance apart are one sample time; an ulp more
+    # apart they are two (16 intervals: the mean spacing is exact in binary).
+    k = np.arange(17.0)
+    slow = Trial(k * X_AT_TOLERANCE, np.zeros(17), np.zeros(17))
+    base = Trial(k * T_EXACT, np.zeros(17), np.zeros(17))
+    assert align_trials([base, slow], onsets_s=[0.0, 0.0], cutoff_hz=None).sample_time_s == T_EXACT
+    slower = Trial(k * np.nextafter(X_AT_TOLERANCE, 1.0), np.zeros(17), np.zeros(17))
+    assert _refusal(lambda: align_trials([base, slower], onsets_s=[0.0, 0.0], cutoff_hz=None)) == (
+        f"trials must share one sample time, got {np.unique([T_EXACT, slower.sample_time_s])}"
+    )
+    other = Trial(np.arange(17.0) * 0.002, np.zeros(17), np.zeros(17))
+    assert _refusal(lambda: align_trials([base, other], onsets_s=[0.0, 0.0])) == (
+        f"trials must share one sample time, got {np.unique([T_EXACT, 0.002])}"
+    )
+
+    t = np.arange(400) * DT
+    # a twitch of about 0.035 m/s peak speed (30 to 130 ms), rest, then a ramp from 0.2 s
+    twitch = np.where((t > 0.03) & (t < 0.13), 1.1e-3 * np.sin(np.pi * (t - 0.03) / 0.1) ** 2, 0.0)
+    moving = Trial(t, twitch + np.clip(t - 0.2, 0.0, None) ** 2, np.sin(7 * t))
+    trials = [moving, Trial(t + 1.0, moving.position_m, moving.force_n)]
+    # An onset may be the first sample or any time before the last, and comes out flat.
+    al = align_trials(trials, onsets_s=np.array([[t[0]], [1.0 + t[-2] + 0.5 * DT]]))
+    assert al.onsets_s.shape == (2,) and al.onsets_s.tolist() == [t[0], 1.0 + t[-2] + 0.5 * DT]
+    assert al.time_since_onset_s.size == 400  # the longest trial after its onset
+    assert np.isnan(al.force_n[1, 2:]).all() and np.isfinite(al.force_n[0]).all()
+    for bad, i in (([t[-1], 1.0], 0), ([0.0, 1.0 - DT], 1), ([0.0, 1.0 + t[-1]], 1)):
+        tr = trials[i]
+        assert _refusal(lambda b=bad: align_trials(trials, onsets_s=b)) == (
+            f"onset {bad[i]} s of trial {i} is outside its record "
+            f"[{tr.time_s[0]}, {tr.time_s[-1]}] s"
+        )
+    assert _refusal(lambda: align_trials(trials, onsets_s=[0.1])) == "got 1 onsets for 2 trials"
+    # Without onsets each trial's is detected, at the threshold given (default 0.02 m/s).
+    for kw, thr in (({}, 0.02), ({"threshold_mps": 0.05}, 0.05)):
+        got = align_trials(trials, **kw).onsets_s  # type: ignore[arg-type]
+        assert got.tolist() == [detect_onset(tr, threshold_mps=thr) for tr in trials]
+    assert (
+        align_trials(trials).onsets_s[0]
+        < 0.03
+        < 0.19
+        < align_trials(trials, threshold_mps=0.05).onsets_s[0]
+    )
+    # The force is filtered with the position's filter, of the order given.
+    al2 = align_trials(trials[:1], onsets_s=[0.0], cutoff_hz=40.0, filter_order=2)
+    f2 = lowpass(moving.force_n, sample_time_s=DT, cutoff_hz=40.0, order=2)
+    np.testing.assert_allclose(al2.force_n[0], f2, rtol=0, atol=1e-12)
+    assert not np.allclose(f2, lowpass(moving.force_n, sample_time_s=DT, cutoff_hz=40.0))
+
+
+def test_a_given_onset_makes_the_record_one_movement_inside_its_bounds_word_for_word() -> None:
+    from coopcarry.identification.pipeline import _segments
+    from coopcarry.identification.segmentation import Movement
+    from coopcarry.identification.trials import Trial
+
+    t = np.arange(50) * DT + 1.0
+    rec = Trial(t, np.zeros(50), np.zeros(50))
+    for onset in (t[0], t[-2], t[-1] - 0.25 * DT):
+        moves, ons = _segments(rec, float(onset))
+        assert moves == [Movement(0, 50, 0, 50, 1)] and ons.tolist() == [onset]
+    for onset in (t[-1], t[0] - DT):
+        assert _refusal(lambda o=onset: _segments(rec, float(o))) == (
+            f"onset {float(onset)} s is outside the record [{t[0]}, {t[-1]}] s"
+        )

@@ -121,6 +121,8 @@ def test_a_grip_describes_itself_for_the_cli() -> None:
     assert RIGID.stiffness_npm == float("inf") and RIGID.damping_nspm == 0.0
     g = Grip(1.0 / 4000.0, 0.003)
     assert g.describe() == "4 kN/m, time constant 3 ms (damping 12 N s/m)"
+    g = Grip(1.0 / 4567.0, 0.00999)  # three significant digits of each
+    assert g.describe() == "4.57 kN/m, time constant 9.99 ms (damping 45.6 N s/m)"
 
 
 def test_the_best_compliance_is_refined_between_grid_neighbours() -> None:
@@ -625,6 +627,96 @@ def test_the_grip_search_residuals_are_the_direct_fits_of_what_it_returns() -> N
     )
 
 
+def _direct_rms_shared_rows(trials, onsets, grip, skew, skews, *, cutoff=64.0, window=(0.0, 0.45),
+                            stride=3):  # type: ignore[no-untyped-def]  # fmt: skip
+    """The direct fit on the rows every skew of ``skews`` can score. Each record filtered whole
+    (its end is inside the window, so trimming it first would move the filter's edge): the
+    handle's derivatives at sample p, the force and the derivatives of its lag through the grip
+    at p + skew; a fitted time is kept where, at every skew, these exist (one sample inside the
+    record at each end)."""
+    from coopcarry.identification.grip import lagged_force
+    from coopcarry.identification.regressor import central_derivatives, lowpass
+
+    kappa, tau = grip.compliance_m_per_n, grip.time_constant_s
+    js = [j for j in range(int(window[1] / T + 1e-9) + 1) if j * T >= window[0] and j % stride == 0]
+    rows: dict[int, list[list[float]]] = {j: [] for j in js}
+    for tr, t0 in zip(trials, onsets, strict=True):
+        n = tr.time_s.size
+        p0 = round((t0 - tr.time_s[0]) / T)
+        xh, vh, ah = central_derivatives(tr.position_m - tr.position_m[0], sample_time_s=T,
+                                         cutoff_hz=cutoff)  # fmt: skip
+        y = lagged_force(tr.force_n, sample_time_s=T, time_constant_s=tau)
+        xy, vy, ay = central_derivatives(y, sample_time_s=T, cutoff_hz=cutoff)
+        f = lowpass(tr.force_n, sample_time_s=T, cutoff_hz=cutoff)
+        for j in js:
+            p, q = p0 + j, p0 + j + skew
+            if all(1 <= p + s <= n - 2 for s in (0, *skews)):
+                x = (xh[p] - xh[p0]) - kappa * (xy[q] - xy[p0 + skew])
+                rows[j].append([ah[p] - kappa * ay[q], vh[p] - kappa * vy[q], x, f[q]])
+    rss, count = 0.0, 0
+    for j in js:
+        r = np.array(rows[j])
+        if r.shape[0] == 0:
+            continue
+        theta = np.linalg.lstsq(r[:, :3], r[:, 3], rcond=None)[0]
+        rss += float(np.sum((r[:, 3] - r[:, :3] @ theta) ** 2))
+        count += r.shape[0]
+    return np.sqrt(rss / count)
+
+
+def test_every_skew_is_scored_on_the_rows_all_skews_share() -> None:
+    """Records that end inside the fitted window: a late skew reads the force past their end
+    and could only score fewer rows. Every skew and the rigid fit are scored on the rows all
+    skews can use (a skew that dropped rows would shed their residual and win for it)."""
+    full, onsets, _ = _set(14, n=6, skew=1)
+    trials = []
+    for i, (tr, t0) in enumerate(zip(full, onsets, strict=True)):
+        end = round((t0 - tr.time_s[0]) / T) + 330 + 29 * i  # 330-475 ms after the onset
+        trials.append(Trial(tr.time_s[:end], tr.position_m[:end], tr.force_n[:end]))
+    skews = (-1, 0, 1, 2, 3)
+    kw = dict(cutoff_hz=64.0, origins_m=np.zeros(6), window_s=(0.0, 0.45), stride_s=0.003)
+    est = estimate_grip(trials, onsets, skews=skews, **kw)  # type: ignore[arg-type]
+    assert est.residual_rms_n == pytest.approx(
+        _direct_rms_shared_rows(trials, onsets, est.grip, est.skew_samples, skews), rel=1e-6
+    )
+    assert est.rigid_residual_rms_n == pytest.approx(
+        _direct_rms_shared_rows(trials, onsets, RIGID, 0, skews), rel=1e-6
+    )
+    given = Grip(1.0 / KG, TAU_G)
+    est = estimate_grip(trials, onsets, skews=skews, grip=given, **kw)  # type: ignore[arg-type]
+    for k, skew in enumerate(skews):
+        assert est.skew_residual_rms_n[k] == pytest.approx(
+            _direct_rms_shared_rows(trials, onsets, given, skew, skews), rel=1e-6
+        )
+
+
+def test_every_sample_of_the_window_and_small_residuals_are_scored_as_they_are() -> None:
+    """At a stride of one sample every time of the window, both ends included, is fitted; on a
+    rigid, nearly noise-free set each skew's residual (below 1 N^2 in sum) is its own."""
+    trials, onsets, _ = _set(15, n=5, kg=np.inf, noise_n=0.002)
+    window = (0.01, 0.3)
+    est = estimate_grip(trials, onsets, cutoff_hz=64.0, origins_m=np.zeros(5), skews=(0, 1, 2),
+                        window_s=window, stride_s=T, grip=RIGID)  # fmt: skip
+    for k, skew in enumerate((0, 1, 2)):
+        want = _direct_rms(trials, onsets, RIGID, skew, window=window, stride=1)
+        # (the search's sums of squares are differences of sums ~1e5 N^2: ~1e-8 N^2 absolute)
+        assert est.skew_residual_rms_n[k] == pytest.approx(want, rel=1e-3)
+    assert est.skew_residual_rms_n[0] ** 2 * 5 * 291 < 1.0  # the premise: a sum below 1 N^2
+    assert est.skew_samples == 0 and est.grip is RIGID
+
+
+def test_two_time_constants_are_enough_to_refine_between_them() -> None:
+    trials, onsets, _ = _set(16, n=6)  # grip 4 kN/m, 4 ms
+    kw = dict(cutoff_hz=64.0, origins_m=np.zeros(6), skews=(0,))
+    est = estimate_grip(trials, onsets, time_constants_s=(0.002, 0.007), **kw)  # type: ignore[arg-type]
+    assert 0.002 < est.grip.time_constant_s < 0.007
+    assert est.grip.time_constant_s == pytest.approx(TAU_G, abs=1e-3)
+    for tau in (0.002, 0.007):  # each grid point alone, at its best compliance
+        alone = estimate_grip(trials, onsets, time_constants_s=(tau,), **kw)  # type: ignore[arg-type]
+        assert alone.grip.time_constant_s == tau
+        assert est.residual_rms_n < alone.residual_rms_n
+
+
 def test_with_the_grip_given_each_skew_reports_the_direct_fit_of_that_grip() -> None:
     trials, onsets, _ = _set(12, n=5, skew=2)
     given = Grip(1.0 / KG, TAU_G)
@@ -683,11 +775,11 @@ def _refined_by_loops(trials, onsets, g, m, c, k, *, cutoff, window, max_shift):
     return np.asarray(onsets) + (s - np.round(np.median(s))) * T
 
 
-def test_refined_onsets_are_the_least_cost_shifts_of_a_loop_over_shifts() -> None:
-    rng = np.random.default_rng(21)
+def _loop_trials(seed: int):  # type: ignore[no-untyped-def]
+    """Random multisine records: onsets near the start and near the end of their records (some
+    shifts fall off), a record too short for any shift (its onset stays), and ordinary ones."""
+    rng = np.random.default_rng(seed)
     trials, onsets = [], []
-    # Onsets near the start and near the end of their records (some shifts fall off), a
-    # record too short for any shift (its onset stays), and ordinary ones.
     for n, i0 in ((900, 2), (900, 450), (700, 520), (800, 300), (260, 200), (1000, 600)):
         t = np.arange(n) * T + rng.uniform(0, 5)
         w = 2 * np.pi * rng.uniform(1, 6, 3)
@@ -695,7 +787,11 @@ def test_refined_onsets_are_the_least_cost_shifts_of_a_loop_over_shifts() -> Non
         f = 4.0 * np.cos(np.outer(t, w) + rng.uniform(0, 6, 3)).sum(1) + rng.normal(0, 0.3, n)
         trials.append(Trial(t, x, f))
         onsets.append(t[i0])
-    onsets = np.array(onsets)
+    return trials, np.array(onsets)
+
+
+def test_refined_onsets_are_the_least_cost_shifts_of_a_loop_over_shifts() -> None:
+    trials, onsets = _loop_trials(21)
     g = np.arange(300) * T
     m = 1.0 + 0.5 * np.sin(20 * g)
     c = 30.0 * np.exp(-g / 0.1) + 5.0
@@ -716,6 +812,35 @@ def test_refined_onsets_are_the_least_cost_shifts_of_a_loop_over_shifts() -> Non
     want = _refined_by_loops(trials, onsets, g, m, c, np.zeros_like(k), cutoff=20.0,
                              window=(0.0, 0.2), max_shift=0.006)  # fmt: skip
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+
+
+def test_refined_onsets_with_gaps_in_the_profile_a_soft_arm_and_the_defaults() -> None:
+    """The loop over shifts again: on a profile missing a third of its times (those times
+    leave the origin fit as well as the cost), on an arm so soft that its stiffness terms sum
+    to less than 1 (the closed-form origin holds at any scale), at the default 30 ms shift."""
+    trials, onsets = _loop_trials(22)
+    g = np.arange(300) * T
+    m = 1.0 + 0.5 * np.sin(20 * g)
+    c = 30.0 * np.exp(-g / 0.1) + 5.0
+    for k in (300.0 * np.exp(-g / 0.1) + 20.0, 0.01 * np.exp(-g / 0.1) + 0.02):
+        gap = k.copy()
+        gap[::3] = np.nan
+        for kk in (gap, k):
+            fit = _profile_fit(g, m, c, kk)
+            got = refine_onsets(trials, onsets, fit, cutoff_hz=20.0, fit_window_s=(0.0, 0.2))
+            want = _refined_by_loops(trials, onsets, g, m, c, kk, cutoff=20.0, window=(0.0, 0.2),
+                                     max_shift=0.03)  # fmt: skip
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12)
+            assert np.max(np.abs(got - onsets)) > 0.004  # shifts beyond a few ms are taken
+    assert float(np.sum((0.01 * np.exp(-g[:201] / 0.1) + 0.02) ** 2)) < 1.0  # soft: sum k^2 < 1
+    # The filtered signals given are used as they are (computed once by the caller)
+    fit = _profile_fit(g, m, c, 300.0 * np.exp(-g / 0.1) + 20.0)
+    kept = [filtered_signals(tr, 3.0) for tr in trials]
+    at_3 = refine_onsets(trials, onsets, fit, cutoff_hz=3.0)
+    assert not np.array_equal(at_3, refine_onsets(trials, onsets, fit, cutoff_hz=35.0))
+    np.testing.assert_array_equal(
+        refine_onsets(trials, onsets, fit, cutoff_hz=35.0, filtered=kept), at_3
+    )
 
 
 def test_the_re_alignment_reaches_the_first_and_last_shifts_a_record_allows() -> None:
@@ -781,6 +906,8 @@ def test_the_per_sample_pipeline_runs_the_estimator_on_each_segment_s_rows() -> 
     rec, _ = _record(4)
     res = identify_samples(rec, method="ff")
     assert res.segment.dtype == np.int64 and set(np.unique(res.segment)) == {0, 1}
+    for a in (res.coefficients, res.physical, res.condition_number, res.condition_number_raw):
+        assert a.dtype == np.float64
     # Each segment: the physical regressor at 30 Hz, a fresh estimator with lambda and p0 = 1e4,
     # and the running condition with that forgetting.
     for s in (0, 1):
@@ -870,3 +997,291 @@ def test_the_lagged_force_starts_at_rest_at_the_first_sample() -> None:
     t = np.arange(100) * T
     np.testing.assert_allclose(y[5:], 5.0 - 3.0 * np.exp(-(t[5:] - 0.5 * T) / 0.004), atol=0.06)
     assert lagged_force(f.astype(np.float32), sample_time_s=T, time_constant_s=0.0).dtype == float
+
+
+# --- the ensemble's wiring -------------------------------------------------------------------
+# identify_ensemble composes steps tested above on their own. Here each step is replaced by a
+# recorder that returns values chosen by hand, so what the pipeline passes to each step and
+# keeps of its answer is checked directly (the steps themselves take seconds on real data).
+
+
+class _Steps:
+    """Recorders for the steps of :func:`identify_ensemble`."""
+
+    def __init__(self, monkeypatch, residuals=(0.5, 0.2, 0.1), models=None):  # type: ignore[no-untyped-def]
+        import coopcarry.identification.pipeline as pl
+
+        self.searches: list[dict] = []
+        self.fits: list[dict] = []
+        self.kinematic: list[tuple] = []
+        self.residuals = list(residuals)
+        # (grip, skew) each search returns, in call order
+        self.models = models or [(Grip(1e-4, 0.002), 1), (Grip(2e-4, 0.003), -2),
+                                 (Grip(3e-4, 0.004), 2)]  # fmt: skip
+
+        def segments(rec, onset_s):  # type: ignore[no-untyped-def]
+            if onset_s is not None:
+                return self.real_segments(rec, onset_s)
+            n = rec.time_s.size
+            moves = [Movement(10, 60, 20, 50, 1), Movement(60, n - 5, 70, 90, -1)]
+            return moves, rec.time_s[[25, 75]]
+
+        def kinematic(trials, moves):  # type: ignore[no-untyped-def]
+            self.kinematic.append((list(trials), list(moves)))
+            return np.array([tr.time_s[3] for tr in trials])
+
+        def search(trials, onsets_s, skews, grip, origin_window_s, origins_m=None):  # type: ignore[no-untyped-def]
+            i = len(self.searches)
+            self.searches.append({"trials": list(trials), "onsets": np.array(onsets_s),
+                                  "skews": skews, "grip": grip, "window": origin_window_s,
+                                  "origins": origins_m})  # fmt: skip
+            g, s = self.models[i]
+            rms = self.residuals[i]
+            return pl.GripEstimate(g, s, rms, 9.0, np.asarray(skews), np.zeros(1))
+
+        def fit_pass(raw, moves, onsets_s, **kw):  # type: ignore[no-untyped-def]
+            self.fits.append(
+                dict(raw=list(raw), moves=list(moves), onsets=np.array(onsets_s), **kw)
+            )
+            k = len(self.fits)
+            fit = type("Fit", (), {"origins_m": np.full(len(raw), 0.01 * k)})()
+            return pl._Pass(fit, np.asarray(onsets_s) + 1e-3 * k, None, 7.0 * k, None, None, None)  # type: ignore[arg-type]
+
+        self.real_segments = pl._segments
+        monkeypatch.setattr(pl, "_segments", segments)
+        monkeypatch.setattr(pl, "_kinematic_onsets", kinematic)
+        monkeypatch.setattr(pl, "_search_channel_model", search)
+        monkeypatch.setattr(pl, "_fit_pass", fit_pass)
+
+
+def _records(n: int = 2, size: int = 200, clock_s: float = 10.0) -> list[Trial]:
+    """Records told apart by their force (and, by default, their clocks)."""
+    return [Trial(np.arange(size) * T + clock_s * r, np.zeros(size), np.arange(size) + 1000.0 * r)
+            for r in range(n)]  # fmt: skip
+
+
+def test_the_ensemble_cuts_each_movement_from_its_record_and_passes_the_defaults(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from coopcarry.identification.pipeline import MAX_SKEW_SAMPLES
+
+    steps = _Steps(monkeypatch)
+    recs = _records()
+    est = identify_ensemble(recs)
+    # every movement is its record's samples [start, stop), in record order
+    first = steps.searches[0]["trials"]
+    want = [(r, sl) for r in range(2) for sl in (slice(10, 60), slice(60, 195))]
+    assert len(first) == 4
+    for tr, (r, sl) in zip(first, want, strict=True):
+        assert np.array_equal(tr.time_s, recs[r].time_s[sl])
+        assert np.array_equal(tr.force_n, recs[r].force_n[sl])
+    assert est.record_index.tolist() == [0, 0, 1, 1] and est.record_index.dtype == np.int64
+    # the grip and skew are searched over every skew, without a grip, at both alignments
+    ons = np.array([recs[r].time_s[i] for r in range(2) for i in (25, 75)])
+    skews = tuple(range(-MAX_SKEW_SAMPLES, MAX_SKEW_SAMPLES + 1))
+    assert len(steps.kinematic) == 1 and steps.kinematic[0][1][1] == Movement(60, 195, 70, 90, -1)
+    kin = np.array([tr.time_s[3] for tr in first])
+    for s, o in zip(steps.searches[:2], (ons, kin), strict=True):
+        assert s["skews"] == skews and s["grip"] is None and s["window"] == (0.0, 0.5)
+        assert s["origins"] is None and np.array_equal(s["onsets"], o)
+    # the kinematic alignment explained the force better (0.2 N against 0.5 N): its model is
+    # fitted, at the detected onsets
+    fit0 = steps.fits[0]
+    assert fit0["grip"] == Grip(2e-4, 0.003) and fit0["skew_samples"] == -2
+    assert np.array_equal(fit0["onsets"], ons) and fit0["moves"][3] == Movement(60, 195, 70, 90, -1)
+    longest = max(float(tr.time_s[-1]) - o for tr, o in zip(first, ons, strict=True))
+    assert longest < 1.0 and fit0["horizon_s"] == longest  # the default 1 s, cut to the data
+    assert fit0["cutoff_hz"] is None and fit0["detect"] is True and fit0["window"] == 0
+    assert fit0["origin_window_s"] == (0.0, 0.5) and fit0["refine_iterations"] == 15
+    assert fit0["refine_max_shift_s"] == 0.03
+    # then searched again at that fit's onsets and origins; the model changed, so fitted again
+    again = steps.searches[2]
+    assert np.array_equal(again["onsets"], ons + 1e-3) and again["grip"] is None
+    assert np.array_equal(again["origins"], np.full(4, 0.01)) and again["window"] == (0.0, 0.5)
+    assert len(steps.fits) == 2 and np.array_equal(steps.fits[1]["onsets"], ons + 1e-3)
+    assert steps.fits[1]["grip"] == Grip(3e-4, 0.004) and steps.fits[1]["skew_samples"] == 2
+    assert est.grip == Grip(3e-4, 0.004) and est.skew_samples == 2 and est.cutoff_hz == 14.0
+    assert est.grip_estimate is not None and est.grip_estimate.residual_rms_n == 0.1
+
+
+def test_the_ensemble_keeps_the_alignment_whose_model_explains_the_force_better(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    same = (Grip(1e-4, 0.002), 1)
+    steps = _Steps(
+        monkeypatch, residuals=(0.2, 0.5, 0.1), models=[same, (Grip(2e-4, 0.003), -2), same]
+    )
+    est = identify_ensemble(_records())
+    assert steps.fits[0]["grip"] == Grip(1e-4, 0.002) and steps.fits[0]["skew_samples"] == 1
+    assert len(steps.fits) == 1  # the second search found the same model: no second fit
+    assert est.grip == Grip(1e-4, 0.002) and est.cutoff_hz == 7.0
+
+
+def test_the_ensemble_passes_what_it_is_given(monkeypatch: pytest.MonkeyPatch) -> None:
+    steps = _Steps(monkeypatch)
+    recs = _records(4, clock_s=0.0)
+    given = Grip(5e-4, 0.001)
+    est = identify_ensemble(recs, onset_s=0.05, cutoff_hz=9.0, horizon_s=0.1, window=3,
+                            origin_window_s=(0.01, 0.3), refine_iterations=2,
+                            refine_max_shift_s=0.004, grip=given)  # fmt: skip
+    # each record one movement at the onset given: one alignment, no kinematic onsets
+    assert steps.kinematic == [] and len(steps.searches) == 2
+    s = steps.searches[0]
+    assert s["grip"] is given and s["window"] == (0.01, 0.3) and len(s["trials"]) == 4
+    assert np.array_equal(s["trials"][3].force_n, recs[3].force_n)
+    assert np.array_equal(s["onsets"], np.full(4, 0.05))
+    fit0 = steps.fits[0]
+    assert fit0["grip"] is given and fit0["skew_samples"] == 1  # the given grip, the found skew
+    assert fit0["cutoff_hz"] == 9.0 and fit0["detect"] is False and fit0["horizon_s"] == 0.1
+    assert fit0["window"] == 3 and fit0["origin_window_s"] == (0.01, 0.3)
+    assert fit0["refine_iterations"] == 2 and fit0["refine_max_shift_s"] == 0.004
+    assert steps.searches[1]["grip"] is given
+    assert steps.fits[1]["grip"] is given and steps.fits[1]["skew_samples"] == -2
+    assert est.grip is given and est.skew_samples == -2
+    # with the skew given as well nothing is searched
+    steps2 = _Steps(monkeypatch)
+    est = identify_ensemble(recs, onset_s=0.05, grip=given, skew_samples=-1)
+    assert steps2.searches == [] and len(steps2.fits) == 1 and est.grip_estimate is None
+    assert steps2.fits[0]["grip"] is given and steps2.fits[0]["skew_samples"] == -1
+    # with the skew alone given, only that skew is searched
+    steps3 = _Steps(monkeypatch)
+    identify_ensemble(recs, onset_s=0.05, skew_samples=2)
+    assert steps3.searches[0]["skews"] == (2,) and steps3.searches[0]["grip"] is None
+
+
+def test_the_ensemble_needs_four_movements_word_for_word(monkeypatch: pytest.MonkeyPatch) -> None:
+    steps = _Steps(monkeypatch)
+    with pytest.raises(IdentificationError) as e:
+        identify_ensemble(_records(3, clock_s=0.0), onset_s=0.05)
+    assert str(e.value) == (
+        "the ensemble needs at least 4 movements in all, got 3: give more records, or identify "
+        "this one with --method batch or a recursive method (ff, kf)"
+    )
+    identify_ensemble(_records(4, clock_s=0.0), onset_s=0.05)  # four are enough
+    assert len(steps.fits) >= 1
+
+
+class _PassSteps:
+    """Recorders for the steps of one fitting pass (``pipeline._fit_pass``)."""
+
+    def __init__(self, monkeypatch, shifts_s=(0.002, 0.001)):  # type: ignore[no-untyped-def]
+        import coopcarry.identification.pipeline as pl
+        from coopcarry.identification.bandwidth import CutoffChoice
+        from coopcarry.identification.segmentation import OnsetEstimate
+
+        self.log: list[tuple] = []
+        self.shifts = list(shifts_s)  # each refinement round moves every onset by this
+
+        def choose(trials, ons):  # type: ignore[no-untyped-def]
+            self.log.append(("choose", list(trials), np.array(ons)))
+            return CutoffChoice(45.0, np.array([45.0]), np.zeros(1))
+
+        def estimates(tr, moves, *, cutoff_hz):  # type: ignore[no-untyped-def]
+            self.log.append(("detect", tr, moves, cutoff_hz))
+            on = float(tr.time_s[40 + len([e for e in self.log if e[0] == "detect"])])
+            return [OnsetEstimate(on, on - 0.004, on + 0.006)]
+
+        def align(trials, *, onsets_s, cutoff_hz, horizon_s):  # type: ignore[no-untyped-def]
+            self.log.append(("align", list(trials), np.array(onsets_s), cutoff_hz, horizon_s))
+            return ("aligned", len(self.log))
+
+        def origins(aligned, *, fit_window_s, window):  # type: ignore[no-untyped-def]
+            self.log.append(("fit", aligned, fit_window_s, window))
+            return ("fit", aligned)
+
+        def filtered(tr, cutoff_hz):  # type: ignore[no-untyped-def]
+            return ("filtered", tr, cutoff_hz)
+
+        def refine(trials, ons, fit, *, cutoff_hz, max_shift_s, fit_window_s, filtered):  # type: ignore[no-untyped-def]
+            self.log.append(("refine", np.array(ons), fit, cutoff_hz, max_shift_s, fit_window_s,
+                             filtered))  # fmt: skip
+            return np.asarray(ons) + (self.shifts.pop(0) if self.shifts else 0.0)
+
+        for name, f in (("choose_cutoff", choose), ("movement_onset_estimates", estimates),
+                        ("align_trials", align), ("ensemble_with_origins", origins),
+                        ("filtered_signals", filtered), ("refine_onsets", refine)):  # fmt: skip
+            monkeypatch.setattr(pl, name, f)
+
+    def steps(self, kind: str) -> list[tuple]:
+        return [e for e in self.log if e[0] == kind]
+
+
+def _pass_inputs():  # type: ignore[no-untyped-def]
+    t = np.arange(300) * T
+    raw = [Trial(t + r, 0.01 * np.sin(t + r), np.cos(3 * t + r)) for r in range(3)]
+    moves = [Movement(5 * r, 300 + 5 * r, 20 + 5 * r, 250, 1 - 2 * (r % 2)) for r in range(3)]
+    return raw, moves, np.array([0.05, 1.05, 2.05])
+
+
+def test_a_fitting_pass_corrects_detects_fits_and_re_aligns_with_what_it_is_given(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from coopcarry.identification.pipeline import _fit_pass
+    from coopcarry.identification.skew import deskewed
+
+    steps = _PassSteps(monkeypatch)
+    raw, moves, ons = _pass_inputs()
+    grip = Grip(1e-4, 0.003)
+    p = _fit_pass(raw, moves, ons, grip=grip, skew_samples=2, cutoff_hz=None, detect=True,
+                  horizon_s=0.2, window=3, origin_window_s=(0.01, 0.4), refine_iterations=5,
+                  refine_max_shift_s=0.007)  # fmt: skip
+    # the pass works on the arm behind the grip, with the force channel re-timed
+    ((_, trials, at),) = steps.steps("choose")
+    assert np.array_equal(at, ons) and len(trials) == 3
+    for tr, r in zip(trials, raw, strict=True):
+        want = arm_trial(deskewed(r, 2), grip)
+        assert np.array_equal(tr.position_m, want.position_m)
+        assert np.array_equal(tr.force_n, want.force_n)
+    assert p.cutoff_hz == 45.0 and p.cutoff_choice is not None
+    # detection on each whole trial (2 samples shorter: re-timed) as one movement, its indices
+    # relative to the segment
+    det = steps.steps("detect")
+    assert [d[1] for d in det] == trials
+    assert [d[2] for d in det] == [[Movement(0, 298, 20, 250 - 5 * r, 1 - 2 * (r % 2))]
+                                   for r in range(3)]  # fmt: skip
+    assert {d[3] for d in det} == {45.0}  # the chosen cutoff, above the detector's 30 Hz
+    detected = np.array([trials[i].time_s[41 + i] for i in range(3)])
+    assert np.array_equal(p.detected_onsets_s, detected)
+    # aligned and fitted at the detections, then refined until no onset moves (two rounds
+    # moved them by 2 ms and 1 ms; the third left them), re-aligned and re-fitted each time
+    al = steps.steps("align")
+    assert len(al) == 3 and all(a[1] == trials and a[3] == 45.0 and a[4] == 0.2 for a in al)
+    np.testing.assert_array_equal(al[0][2], detected)
+    np.testing.assert_allclose(al[2][2], detected + 0.003, rtol=0, atol=1e-15)
+    fits = steps.steps("fit")
+    assert len(fits) == 3 and all(f[2] == (0.01, 0.4) and f[3] == 3 for f in fits)
+    ref = steps.steps("refine")
+    assert len(ref) == 3
+    for r, f in zip(ref, fits, strict=True):
+        assert r[2] == ("fit", f[1]) and r[3] == 45.0 and r[4] == 0.007 and r[5] == (0.01, 0.4)
+        assert r[6] == [("filtered", tr, 45.0) for tr in trials]  # filtered once, reused
+    assert p.fit == ("fit", fits[2][1]) and p.aligned == fits[2][1] == ("aligned", 11)  # the last
+    np.testing.assert_allclose(p.onsets_s, detected + 0.003, rtol=0, atol=1e-15)
+    # every detection moved by the same 3 ms: no spread about the alignment, so each interval
+    # is the detector's own (-4, +6 ms) about the re-aligned onset, widened by half a sample
+    want = p.onsets_s[:, None] + np.array([-0.004 - 0.5 * T, 0.006 + 0.5 * T])
+    np.testing.assert_allclose(p.onset_interval_s, want, rtol=0, atol=1e-12)
+
+
+def test_a_fitting_pass_with_a_cutoff_and_no_detection_fits_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from coopcarry.identification.pipeline import _fit_pass
+
+    raw, moves, ons = _pass_inputs()
+    for cutoff, det_cut in ((12.0, 30.0), (45.5, 45.5)):
+        steps = _PassSteps(monkeypatch)
+        p = _fit_pass(raw, moves, ons, grip=RIGID, skew_samples=0, cutoff_hz=cutoff, detect=True,
+                      horizon_s=0.2, window=0, origin_window_s=(0.0, 0.5), refine_iterations=0,
+                      refine_max_shift_s=0.03)  # fmt: skip
+        assert steps.steps("choose") == [] and p.cutoff_choice is None and p.cutoff_hz == cutoff
+        assert {d[3] for d in steps.steps("detect")} == {det_cut}  # the detector's 30 Hz at least
+        assert steps.steps("refine") == [] and len(steps.steps("fit")) == 1
+    steps = _PassSteps(monkeypatch)
+    p = _fit_pass(raw, moves, ons, grip=RIGID, skew_samples=0, cutoff_hz=12.0, detect=False,
+                  horizon_s=0.2, window=0, origin_window_s=(0.0, 0.5), refine_iterations=4,
+                  refine_max_shift_s=0.03)  # fmt: skip
+    assert steps.steps("detect") == [] and steps.steps("refine") == []
+    np.testing.assert_array_equal(steps.steps("align")[0][2], ons)
+    assert p.detected_onsets_s is None and p.onset_interval_s is None
+    assert steps.steps("align")[0][1][0].force_n is raw[0].force_n  # rigid, unskewed: as given

@@ -170,3 +170,78 @@ def test_update_sample_by_sample_matches_the_reference(kind: str, n: int) -> Non
             IdentificationError, match=rf"must have shape \({n},\), got \({n + 1},\)"
         ):
             est.update(np.ones(n + 1), 1.0)
+
+
+def test_the_defaults_bounds_and_initial_covariance_of_each_estimator() -> None:
+    """Defaults are the documented tunings (pipeline.DEFAULT_TUNING); each bound admits its
+    edge; an initial covariance given as a full symmetric matrix is the one the filter starts
+    from, element by element."""
+    from coopcarry.identification.pipeline import DEFAULT_TUNING
+
+    assert ForgettingFactor().lam == DEFAULT_TUNING["ff"] == 0.98
+    assert KalmanFilter().drift == DEFAULT_TUNING["kf"] == 1e-2
+    assert NormalisedGradient().gain == DEFAULT_TUNING["ng"] == 0.5
+    assert UnnormalisedGradient().gain == DEFAULT_TUNING["ug"] == 1e-2
+    assert ForgettingFactor(1.0).lam == 1.0 and KalmanFilter(0.0).drift == 0.0
+    above = 1.0 + 1e-12
+    for make, bad, msg in ((ForgettingFactor, 0.0, "lam must be in (0, 1], got 0.0"),
+                           (ForgettingFactor, above, f"lam must be in (0, 1], got {above}"),
+                           (UnnormalisedGradient, 0.0, "gain must be > 0, got 0.0"),
+                           (NormalisedGradient, -0.0, "gain must be > 0, got -0.0")):  # fmt: skip
+        with pytest.raises(IdentificationError) as e:
+            make(bad)
+        assert str(e.value) == msg
+    p0 = np.array([[4.0, 0.5, -0.3], [0.5, 2.0, 0.7], [-0.3, 0.7, 3.0]])
+    for est in (ForgettingFactor(p0=p0), KalmanFilter(p0=p0)):
+        assert est.P is not None
+        np.testing.assert_array_equal(est.P, p0)
+        est.update([1.0, 2.0, 3.0], 1.0)
+        est.reset()
+        np.testing.assert_array_equal(est.P, p0)
+    kf = KalmanFilter(p0=7.0)
+    assert kf.P is not None
+    np.testing.assert_array_equal(kf.P, 7.0 * np.eye(3))
+    # the first step of the Kalman filter from that prior: K = P phi / (1 + phi' P phi)
+    f = np.array([1.0, -2.0, 0.5])
+    theta = kf.update(f, 3.0)
+    np.testing.assert_allclose(theta, 7.0 * f / (1.0 + 7.0 * f @ f) * 3.0, rtol=1e-12)
+
+
+@pytest.mark.parametrize("n", [3, 5])
+def test_a_run_reports_its_estimator_trace_and_no_conditioning_when_not_asked(n: int) -> None:
+    phi, y = random_data(n)
+    for kind, cls in (("ff", ForgettingFactor), ("kf", KalmanFilter)):
+        res = cls(theta0=np.zeros(n)).run(phi[:40], y[:40], conditioning=False)
+        assert res.estimator == kind
+        assert res.cond_info.shape == res.cond_info_scaled.shape == (40,)
+        assert np.isnan(res.cond_info).all() and np.isnan(res.cond_info_scaled).all()
+        again = cls(theta0=np.zeros(n))
+        traces = []
+        for f, yk in zip(phi[:40], y[:40], strict=True):
+            again.update(f, yk)
+            assert again.P is not None
+            traces.append(np.trace(again.P))
+        np.testing.assert_allclose(res.trace_p, traces, rtol=1e-12)
+        assert res.theta.shape == (40, n)
+
+
+def test_the_running_condition_without_valid_rows_or_with_a_zero_column() -> None:
+    from coopcarry.identification.recursive import running_condition
+
+    phi = np.random.default_rng(3).normal(size=(30, 3))
+    cond, cond_s = running_condition(phi, np.zeros(30, dtype=bool))
+    assert np.isinf(cond).all() and np.isinf(cond_s).all()
+    one = np.zeros(30, dtype=bool)
+    one[4] = True  # one row: R is rank one, singular
+    cond, cond_s = running_condition(phi, one)
+    assert np.isinf(cond).all() and np.isinf(cond_s).all()
+    phi[:, 1] = 0.0  # a column never excited: singular, and its scaling undefined
+    cond, cond_s = running_condition(phi, np.ones(30, dtype=bool))
+    assert np.isinf(cond).all() and np.isinf(cond_s).all() and cond.dtype == np.float64
+    # without a forgetting factor R is the plain sum of the rows' outer products
+    phi = np.random.default_rng(4).normal(size=(30, 3))
+    cond, cond_s = running_condition(phi, np.ones(30, dtype=bool))
+    R = phi[:20].T @ phi[:20]
+    assert cond[19] == pytest.approx(np.linalg.cond(R), rel=1e-10)
+    d = np.sqrt(np.diag(R))
+    assert cond_s[19] == pytest.approx(np.linalg.cond(R / np.outer(d, d)), rel=1e-10)

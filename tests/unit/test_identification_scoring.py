@@ -164,3 +164,66 @@ def test_both_ends_of_the_profile_window_are_inside_it(edge: float) -> None:
     est[2] += 1.0
     err = profile_errors(grid, est, truth)
     np.testing.assert_allclose(err.rms, [1.0, 1.0, 1.0])
+
+
+def test_the_sample_window_includes_both_ends_and_joins_segments_in_any_order() -> None:
+    # The onset at time 0 (sample 10) and samples exactly 0.02 s and 0.4 s after it: the
+    # window's ends, both inside it (and the peak's).
+    n, on = 120, 10
+    t = (np.arange(n) - on) * T
+    t[on + 2], t[on + 40] = TRUTH_WINDOW_S
+    truth = _truth(n, on)
+    truth["damping_nspm"][on + 40] = 70.0
+    est = np.column_stack([truth[k] for k in NAMES]).copy()
+    est[[on + 2, on + 40], 0] += 1.0
+    err = sample_errors(t, est, np.zeros(n, dtype=np.int64), truth)
+    assert err is not None
+    np.testing.assert_allclose(err.rms[0], np.sqrt(2.0 / 39.0), rtol=1e-12)  # samples +2..+40
+    assert err.reference[1] == 70.0
+    # Two segments: the peak is the larger of both, the first's here.
+    n = 200
+    t = np.arange(n) * 2.0**-7
+    segment = np.repeat([0, 1], [100, 100]).astype(np.int64)
+    truth = _truth(n, None)
+    truth["damping_nspm"][20:100] = 30.0
+    truth["damping_nspm"][25] = 90.0
+    truth["damping_nspm"][150:] = 50.0
+    err = sample_errors(t, np.column_stack([truth[k] for k in NAMES]), segment, truth)
+    assert err is not None and err.reference[1] == 90.0
+    # A segment without an onset before one with it: the later window still counts.
+    truth = _truth(n, None)
+    truth["damping_nspm"][150:] = 50.0
+    est = np.column_stack([truth[k] for k in NAMES]).copy()
+    est[160, 2] += 7.0
+    err = sample_errors(t, est, segment, truth)
+    assert err is not None and err.rms[2] == pytest.approx(7.0 / np.sqrt(47.0))  # +3..+49
+
+
+def test_a_damping_change_of_exactly_1e_9_is_not_an_onset() -> None:
+    assert true_onsets({"damping_nspm": np.array([0.0, 0.0, 1e-9, 2e-9])}, [0]) == [3]
+
+
+def test_the_truth_profile_counts_a_time_one_record_reaches_and_later_segments() -> None:
+    n = 60
+    t = np.arange(n) * T
+    a = _truth(n, 10, c1=30.0)
+    b = _truth(n, 25, c1=50.0)
+    # c: no onset in its first segment, one at 40 in its second (start value 10)
+    c = _truth(n, None)
+    c["damping_nspm"][40:] = 70.0
+    grid = np.array([0.0, 0.1, 0.4])
+    prof = truth_profile([(t, a, [0]), (t, b, [0]), (t, c, [0, 30])], grid)
+    assert prof is not None
+    # 0.0 and 0.1 s after the onsets: all three; 0.4 s: only a reaches it (b's 65, c's 80
+    # are past the end)
+    np.testing.assert_allclose(prof[:2, 1], [50.0, 50.0])
+    assert prof[2, 1] == 30.0
+
+
+def test_the_profile_peak_includes_the_window_s_last_time() -> None:
+    grid = np.array([0.0, 0.1, 0.4, 0.5])
+    truth = np.ones((4, 3))
+    truth[2, 1] = 9.0  # at 0.4 s: the window's end
+    truth[3, 1] = 99.0  # after it
+    err = profile_errors(grid, truth.copy(), truth)
+    assert err.reference[1] == 9.0

@@ -8,11 +8,14 @@ estimator of the project makes the truth.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
 from coopcarry.identification import IdentificationError, Trial
 from coopcarry.identification.segmentation import (
+    Movement,
     OnsetEstimate,
     _correlation_length,
     detect_impedance_onset,
@@ -288,3 +291,106 @@ def test_the_fast_scan_finds_the_least_cost_onset_of_every_sample_and_time_const
                     best = (float(r @ r), s)
         assert got == best[1], (seed, got, best[1])
         assert abs(got - truth) < 0.012
+
+
+def test_a_flat_profile_gives_the_first_onset_and_the_whole_range_searched() -> None:
+    """With no force at all every candidate onset fits exactly (residual 0): the first of
+    equal costs wins, in the fast scan and in the exact search, and the interval is every
+    onset searched, as far as ``interval_halfwidth_s`` (30 ms) or the search range allows."""
+    trial, _ = _late_follower(31)
+    flat = Trial(trial.time_s, trial.position_m, np.zeros(trial.time_s.size))
+    t = trial.time_s
+    assert t[200] == 0.2 and t[220] == 0.22
+    assert detect_impedance_onset(flat, search_s=(0.2, 0.5)) == 0.2
+    est = impedance_onset(flat, search_s=(0.2, 0.5))
+    assert (est.onset_s, est.low_s, est.high_s) == (0.2, t[199], t[230])
+    est = impedance_onset(flat, search_s=(0.2, 0.5), interval_halfwidth_s=0.05)
+    assert (est.onset_s, est.low_s, est.high_s) == (0.2, t[199], t[250])
+    # a range of 20 samples, narrower than the widest interval: all of it
+    est = impedance_onset(flat, search_s=(0.2, 0.22))
+    assert (est.onset_s, est.low_s, est.high_s) == (0.2, t[199], t[219])
+    est = impedance_onset(flat, search_s=(0.2, 0.221))
+    assert (est.onset_s, est.low_s, est.high_s) == (0.2, t[199], t[220])
+
+
+def test_each_movement_s_onset_is_searched_from_its_crossing_less_the_lead_to_plus_the_lag() -> (
+    None
+):
+    """On a record without force the onset found is the first candidate of the search range
+    (every candidate fits exactly), which makes the range visible: from the speed crossing
+    less ``lead_s`` (default 0.5 s), but not before the segment's first sample plus 50 ms, to
+    the crossing plus ``lag_s`` (default 0.5 s), but not after its last sample less 50 ms."""
+    trial, _ = _late_follower(32)
+    t = trial.time_s
+    flat = Trial(t, trial.position_m, np.zeros(t.size))
+
+    def first_from(lo):  # type: ignore[no-untyped-def]
+        return t[np.flatnonzero(t >= lo)[0]]
+
+    mv = Movement(100, 1700, 900, 1200, 1)  # the segment 0.1-1.699 s, crossing at 0.9 s
+    for kw, lo in (
+        ({}, t[900] - 0.5),
+        ({"lead_s": 1.5}, t[100] + 0.05),
+        ({"lead_s": 0.3}, t[900] - 0.3),
+    ):
+        est = movement_onset_estimates(flat, [mv], **kw)[0]  # type: ignore[arg-type]
+        on = first_from(lo)
+        assert (est.onset_s, est.low_s) == (on, on - T) and est.high_s == pytest.approx(on + 0.03)
+        assert movement_onsets(flat, [mv], **kw).tolist() == [on]  # type: ignore[arg-type]
+        assert movement_onsets(flat, [mv], **kw).dtype == np.float64  # type: ignore[arg-type]
+    # a range shorter than 30 ms ends where the lag ends, or 50 ms before the segment does
+    est = movement_onset_estimates(flat, [mv], lead_s=0.005, lag_s=0.01)[0]
+    lo, hi = first_from(t[900] - 0.005), t[np.flatnonzero(t < t[900] + 0.01)[-1]]
+    assert (est.onset_s, est.low_s, est.high_s) == (lo, lo - T, hi)
+    short = Movement(100, 950, 900, 940, 1)  # the segment ends at 0.949 s
+    est = movement_onset_estimates(flat, [short], lead_s=0.02)[0]
+    lo, hi = first_from(t[900] - 0.02), t[np.flatnonzero(t < t[949] - 0.05)[-1]]
+    assert (est.onset_s, est.low_s, est.high_s) == (lo, lo - T, hi)
+    assert movement_onsets(flat, [short], lead_s=0.02, lag_s=0.5).tolist() == [lo]
+
+
+def test_the_fast_scan_and_the_movement_onsets_use_the_settings_given() -> None:
+    """``detect_impedance_onset`` is ``impedance_onset`` without the exact search, and each
+    movement's onset uses the cutoff given; a premise: each setting changes the answer here."""
+    trial, _ = _late_follower(33, delay_s=0.1)
+    search = (0.15, 0.7)
+    kw = {"cutoff_hz": 18.0, "coarse_step": 37, "context_s": (0.25, 0.3)}
+    got = detect_impedance_onset(trial, search_s=search, tau_grid_s=(0.12,), **kw)  # type: ignore[arg-type]
+    assert (
+        got
+        == impedance_onset(trial, search_s=search, tau_grid_s=(0.12,), exact=False, **kw).onset_s
+    )  # type: ignore[arg-type]
+    for name in ("cutoff_hz", "context_s"):  # (the coarse step seldom changes the answer)
+        others = {k: v for k, v in kw.items() if k != name}
+        alone = detect_impedance_onset(trial, search_s=search, tau_grid_s=(0.12,), **others)  # type: ignore[arg-type]
+        assert alone != got, name
+    t = trial.time_s
+    mv = Movement(0, t.size, 300, 1100, 1)
+    lo, hi = max(t[0] + 0.05, t[300] - 0.5), min(t[-1] - 0.05, t[300] + 0.5)
+    for cutoff in (12.0, 30.0):
+        ref = impedance_onset(trial, search_s=(lo, hi), cutoff_hz=cutoff)
+        assert movement_onset_estimates(trial, [mv], cutoff_hz=cutoff)[0] == ref
+        fast = impedance_onset(trial, search_s=(lo, hi), cutoff_hz=cutoff, exact=False).onset_s
+        assert movement_onsets(trial, [mv], cutoff_hz=cutoff).tolist() == [fast]
+    assert movement_onset_estimates(trial, [mv], cutoff_hz=12.0) != movement_onset_estimates(
+        trial, [mv]
+    )
+
+
+def test_merged_strokes_end_with_the_last_and_three_movements_tile_the_record() -> None:
+    t = np.arange(round(5.0 / T) + 1) * T
+    # Two forward strokes 0.2 s apart (one movement): it ends with the second stroke.
+    x = min_jerk(t - 0.5, 0.1, 0.6)[0] + min_jerk(t - 1.3, 0.1, 0.6)[0]
+    (m,) = segment_movements(t, x)
+    assert m.direction == 1 and 1.3 + 0.4 < t[m.moving_stop] < 1.9 and t[m.moving_start] < 0.7
+    # Forward, back, forward: each boundary half-way between one movement's end and the
+    # next one's start.
+    x = (min_jerk(t - 0.5, 0.1, 0.6)[0] + min_jerk(t - 1.8, -0.15, 0.8)[0]
+         + min_jerk(t - 3.4, 0.12, 0.7)[0])  # fmt: skip
+    mv = segment_movements(t, x)
+    assert [m.direction for m in mv] == [1, -1, 1]
+    assert mv[0].start == 0 and mv[-1].stop == t.size
+    for a, b in itertools.pairwise(mv):
+        assert a.stop == b.start == (a.moving_stop + b.moving_start) // 2
+    for m, start in zip(mv, (0.5, 1.8, 3.4), strict=True):
+        assert start < t[m.moving_start] < start + 0.2

@@ -281,7 +281,15 @@ def estimate_grip(
         pencil = _Pencil((a_h, v_h, x_h), stack(lagged(tau), skew * T), F)
         return _best_compliance(pencil.rss)
 
-    n = int((np.isfinite(a_h) & np.isfinite(forces[int(skews[0])])).sum())
+    # Every skew and grip is scored on the same rows: those where the handle's derivatives,
+    # and at every skew the force and the derivatives of its lagged force (which end a sample
+    # before the record does), exist. A skew reading past a trial's end would otherwise drop
+    # rows, and with them residual, and win for it.
+    common = np.isfinite(a_h)
+    for sk, F in forces.items():
+        common &= np.isfinite(F) & np.isfinite(stack(pos, sk * T)[0])
+    forces = {sk: np.where(common, F, np.nan) for sk, F in forces.items()}
+    n = int(common.sum())
     if n == 0:
         raise IdentificationError("no valid samples in the grip fit window")
     taus = sorted(time_constants_s)

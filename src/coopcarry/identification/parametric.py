@@ -80,6 +80,8 @@ class ProposedModelFit:
             with a filtered force (the default), where ``covariance`` is several times too
             small.
         ci95_halfwidth_hac: Half-widths of the 95 % intervals from ``covariance_hac``.
+            An interval is NaN where rounding left its variance negative (a parameter the
+            data do not determine, e.g. a time constant far beyond the fit window).
         residual_rms_n: RMS force residual [N].
         n_samples: Number of samples fitted.
     """
@@ -187,6 +189,13 @@ def proposed_law(fit: Any) -> ScheduleLaw:
     )
 
 
+def _root_variances(cov: FloatArray) -> FloatArray:
+    """Standard deviations from a covariance's diagonal; NaN where rounding made a variance
+    negative (the sandwich of an ill-conditioned fit), without numpy's invalid-value warning."""
+    d = np.diag(cov)
+    return np.sqrt(np.where(d >= 0.0, d, np.nan))
+
+
 def fit_proposed_model_aligned(
     aligned: AlignedTrials,
     *,
@@ -255,7 +264,7 @@ def fit_proposed_model_aligned(
     _, sv, vt = np.linalg.svd(J, full_matrices=False)
     cov = sigma2 * (vt.T / sv**2) @ vt
     tq = float(scipy.stats.t.ppf(0.975, dof))
-    half = tq * np.sqrt(np.diag(cov))
+    half = tq * _root_variances(cov)
     # Newey-West: bread (J^T J)^-1, meat sum over lags |l| <= L of Bartlett-weighted score
     # cross products within each trial (samples of different trials are independent).
     bread = (vt.T / sv**2) @ vt
@@ -268,7 +277,7 @@ def fit_proposed_model_aligned(
         g = score[lag:][same].T @ score[:-lag][same]
         meat += (1.0 - lag / (hac_lag_samples + 1)) * (g + g.T)
     cov_hac = bread @ meat @ bread * (f.size / dof)
-    half_hac = tq * np.sqrt(np.diag(cov_hac))
+    half_hac = tq * _root_variances(cov_hac)
     m, c0, ci, k0, ki, tau = (float(v) for v in sol.x)
     return ProposedModelFit(
         mass_kg=m,
