@@ -104,9 +104,19 @@ def _finite_sum(old: str, new: str) -> bool:
     return any(x[:i] + "-" + x[i + 1 :] == y for i, ch in enumerate(x) if ch == "+")
 
 
-@kind("nan-like", "np.full_like(float array, None): NaN, as np.nan")
+@kind("nan-like", "None written into a float array (np.full_like, item assignment): NaN")
 def _nan_like(old: str, new: str) -> bool:
-    return "full_like(" in old and old.replace("np.nan)", "None)") == new
+    return ("full_like(" in old and old.replace("np.nan)", "None)") == new) or (
+        old.endswith("] = np.nan") and old.replace("= np.nan", "= None") == new
+    )
+
+
+@kind(
+    "same-sample-time",
+    "the sample time read from the second trial: the trials share one (the callers check it)",
+)
+def _same_period(old: str, new: str) -> bool:
+    return "trials[0].sample_time_s" in old and old.replace("trials[0]", "trials[1]") == new
 
 
 def functions(path: Path) -> dict[str, str]:

@@ -183,3 +183,12 @@ def test_the_search_cross_validates_in_six_folds_by_default() -> None:
     assert choose_cutoff(trials, onsets, candidates_hz=[8.0], folds=7).cv_rms_n[0] == (
         pytest.approx(seven, rel=1e-12)
     )
+
+
+def test_a_candidate_at_exactly_the_rate_limit_is_kept() -> None:
+    from coopcarry.identification.bandwidth import MAX_FRACTION_OF_RATE
+
+    # 15 % of the sample rate is exactly 64 Hz here (0.15 / (0.15 / 64) == 64.0 in binary)
+    T64 = MAX_FRACTION_OF_RATE / 64.0
+    assert MAX_FRACTION_OF_RATE == 0.15 and MAX_FRACTION_OF_RATE / T64 == 64.0
+    assert candidate_cutoffs(T64)[-1] == 64.0

@@ -706,3 +706,51 @@ def test_a_given_onset_makes_the_record_one_movement_inside_its_bounds_word_for_
         assert _refusal(lambda o=onset: _segments(rec, float(o))) == (
             f"onset {float(onset)} s is outside the record [{t[0]}, {t[-1]}] s"
         )
+
+
+def test_a_run_sampled_exactly_at_the_uniform_tolerance_is_accepted(run_dir) -> None:
+    """129 samples of T_EXACT (exact in binary, so the mean step is T_EXACT) with the second
+    at X_AT_TOLERANCE: a step exactly UNIFORM_SAMPLING_RTOL * T off is within the rule; an
+    ulp further is not."""
+    folder, box = run_dir
+    for x, ok in ((X_AT_TOLERANCE, True), (np.nextafter(X_AT_TOLERANCE, 1.0), False)):
+        t = np.arange(129) * T_EXACT
+        t[1] = x
+        sig = _signals(129)
+        box["signals"] = {k: (t.copy(), v) for k, (_, v) in sig.items()}
+        if ok:
+            assert read_run(folder).trial.time_s[1] == x
+        else:
+            assert _exact(read_run, folder)[2].startswith("must be uniformly sampled (step ")
+
+
+def test_the_csv_sampling_range_includes_both_ends(tmp_path: Path) -> None:
+    """20 Hz and 1 MHz exactly: a median step of 0.05 s or 1e-6 s is accepted (its middle step
+    is exact in binary: 0.1 - 0.05 and 2e-6 - 1e-6), one ulp beyond is not; a median of 50 s
+    read as seconds is 0.05 s in milliseconds, and says so."""
+    from coopcarry.identification.io import _uniform
+
+    def times(p: float, middle_p: float) -> np.ndarray:
+        # 60 steps 2 % short, the exact middle step, 60 steps 2 % long: the median is exact
+        before = middle_p - 0.98 * p * np.arange(60, 0, -1)
+        after = 2 * middle_p + 1.02 * p * np.arange(1, 61)
+        return np.concatenate([before, [middle_p, 2 * middle_p], after])
+
+    for p in (0.05, 1e-6):
+        t = times(p, p)
+        assert np.median(np.diff(t)) == p
+        grid, _, notes = _uniform("f.csv", "time_s", t, [t.copy()], list(range(t.size + 2)))
+        assert grid[1] - grid[0] == pytest.approx(p) and len(notes) == 1  # resampled
+    refusals = ((np.nextafter(0.05, 1.0), "looks like milliseconds"),
+                (np.nextafter(1e-6, 0.0), "median step 1e-06 s is not a sampling"))  # fmt: skip
+    for p, rule in refusals:
+        t = times(p, p)  # (2x - x is x exactly for any x)
+        assert np.median(np.diff(t)) == p
+        with pytest.raises(ScenarioError) as e:
+            _uniform("f.csv", "time_s", t, [t.copy()], list(range(t.size + 2)))
+        assert e.value.rule.startswith(rule)
+    t = np.array([50.0 * k for k in range(130)])
+    assert 50.0 * 1e-3 == 0.05
+    with pytest.raises(ScenarioError) as e:
+        _uniform("f.csv", "time_s", t, [t.copy()], list(range(t.size + 2)))
+    assert e.value.rule == "looks like milliseconds: median step 50; pass --time-unit ms"

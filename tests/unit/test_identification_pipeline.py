@@ -952,6 +952,16 @@ def test_the_channel_model_search_fits_origins_behind_the_grip_at_the_probe_cuto
                              grip=grip)  # fmt: skip
         np.testing.assert_array_equal(got.skew_residual_rms_n, want.skew_residual_rms_n)
         assert got.grip == want.grip and got.skew_samples == want.skew_samples == 1
+    # A window that starts after the onset: the origins are fitted on it, not on (0, 0.5) s.
+    late = (0.05, 0.3)
+    got = _search_channel_model(trials, onsets, (1,), given, late)
+    al = align_trials([arm_trial(tr, given) for tr in trials], onsets_s=onsets, cutoff_hz=64.0,
+                      horizon_s=late[1])  # fmt: skip
+    origins = ensemble_with_origins(al, fit_window_s=late).origins_m
+    assert not np.allclose(origins, ensemble_with_origins(al).origins_m, rtol=0, atol=1e-7)
+    want = estimate_grip(trials, onsets, cutoff_hz=64.0, origins_m=origins, skews=(1,),
+                         grip=given)  # fmt: skip
+    np.testing.assert_array_equal(got.skew_residual_rms_n, want.skew_residual_rms_n)
     # Origins given: used as they are.
     o = np.full(5, 1e-3)
     got = _search_channel_model(trials, onsets, (1,), given, window, origins_m=o)

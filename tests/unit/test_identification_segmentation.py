@@ -394,3 +394,20 @@ def test_merged_strokes_end_with_the_last_and_three_movements_tile_the_record() 
         assert a.stop == b.start == (a.moving_stop + b.moving_start) // 2
     for m, start in zip(mv, (0.5, 1.8, 3.4), strict=True):
         assert start < t[m.moving_start] < start + 0.2
+
+
+def test_the_onset_fit_needs_a_window_of_64_samples_word_for_word() -> None:
+    trial, _ = _late_follower(34)
+    t = trial.time_s
+    search = (0.4, 0.41)
+
+    def size(c1):  # type: ignore[no-untyped-def]  # the window's rule written out
+        return int(np.searchsorted(t, search[1] + c1) - np.searchsorted(t, search[0] - 0.02))
+
+    c64 = next(c for c in np.arange(0.02, 0.06, 1e-4) if size(c) == 64)
+    c63 = next(c for c in np.arange(0.02, 0.06, 1e-4) if size(c) == 63)
+    est = impedance_onset(trial, search_s=search, context_s=(0.02, c64))
+    assert search[0] <= est.onset_s < search[1]
+    with pytest.raises(IdentificationError) as e:
+        impedance_onset(trial, search_s=search, context_s=(0.02, c63))
+    assert str(e.value) == "movement too short to locate its onset (63 samples)"
