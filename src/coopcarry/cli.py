@@ -214,9 +214,17 @@ class _VersionAction(argparse.Action):
         parser.exit(EXIT_OK)
 
 
+#: What ``coopcarry --help`` says first (plain words: the module docstring is reStructuredText).
+DESCRIPTION = (
+    "A MuJoCo testbed for a one-degree-of-freedom human-robot cooperative carry: simulate "
+    "scenarios, inspect and gate their runs, sweep and reproduce studies, identify arm "
+    "impedance. Exit codes: 0 success, 1 a run that failed, 2 bad input."
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``coopcarry`` argument parser."""
-    p = _Parser(prog="coopcarry", description=__doc__.splitlines()[0] if __doc__ else None)
+    p = _Parser(prog="coopcarry", description=DESCRIPTION)
     p.add_argument("--version", action=_VersionAction, help="print coopcarry's version and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
     r = sub.add_parser("run", help="simulate a scenario and write run.rrd, metrics.json")

@@ -52,7 +52,8 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "identify",
         help="identify arm impedance m, c, k from CSV files or testbed runs",
-        description=__doc__.splitlines()[0] if __doc__ else None,
+        description="Impedance identification (mass, damping, stiffness of the arm) from CSV "
+        "files or testbed runs.",
         epilog=OUTPUT_COLUMNS,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -49,3 +49,17 @@ def test_a_run_with_no_movement_to_fit_prints_n_a_instead_of_a_traceback(tmp_pat
     assert "velocity_error_fitted_mean=n/a " in res.stdout
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["summary"]["velocity_error_fitted_mean"] is None
+
+
+def test_every_help_text_is_plain_words():
+    """No reStructuredText markup (``literal``, :func:, :mod:) in any command's --help."""
+    import re
+
+    commands = ["run", "show", "validate", "list", "inspect", "check", "sweep", "reproduce",
+                "identify"]  # fmt: skip
+    for args in ([], *([c] for c in commands)):
+        res = run_cli(*args, "--help")
+        assert res.returncode == 0, (args, res.stderr)
+        found = re.findall(r"``|:(?:func|mod|data|class|meth|attr):`", res.stdout)
+        assert not found, (args, found)
+        assert len(res.stdout.splitlines()) > 3
