@@ -802,3 +802,41 @@ def test_a_variance_rounded_below_zero_gives_no_interval_and_no_warning() -> Non
     cov = np.array([[4.0, 1.0, 0.0], [1.0, -1e-20, 0.0], [0.0, 0.0, 0.0]])
     got = _root_variances(cov)
     assert got[0] == 2.0 and np.isnan(got[1]) and got[2] == 0.0
+
+
+@pytest.mark.parametrize(("seed", "from_onset"), [(2, False), (3, True)])
+def test_the_origin_fit_converges_in_a_few_steps_as_gauss_newton_does(
+    seed: int, from_onset: bool
+) -> None:
+    """With the Kaufman normal equations (J^T J = sum k_j^2 M_j: the exact Gauss-Newton matrix
+    of the variable projection) the fit converges like Gauss-Newton, quadratically near the
+    optimum: four steps from o = 0 reach scipy's optimum to 1e-10 m (measured here: 4e-5 to
+    7e-5, 4e-8 to 1e-7, 5e-11 m after one, two, three). A wrong matrix or a damping that grows
+    converges linearly at best, and is still far off after four."""
+    import scipy.optimize
+
+    from coopcarry.identification.origin import _fit_origins
+
+    al, _ = _aligned_with_origins(seed, n=8, J=150, from_onset=from_onset)
+    g = al.time_since_onset_s
+    sel = (g <= 0.5) & (np.abs(al.position_m).max(axis=0) > 1e-12)
+    A, V, X, F = (a[:, sel] for a in (al.acceleration_mps2, al.velocity_mps, al.position_m,
+                                      al.force_n))  # fmt: skip
+    ok = al.valid[:, sel]
+    n = A.shape[0]
+
+    def rows(o):  # type: ignore[no-untyped-def]
+        return np.stack([A, V, X - o[:, None]], axis=-1)
+
+    def residual(o):  # type: ignore[no-untyped-def]
+        return np.concatenate([
+            _per_time_lstsq(A[:, j], V[:, j], X[:, j] - o, F[:, j])[1] for j in range(A.shape[1])
+        ])  # fmt: skip
+
+    ref = scipy.optimize.least_squares(residual, np.zeros(n), method="lm", x_scale=0.01,
+                                       xtol=1e-15, ftol=1e-15, gtol=1e-15)  # fmt: skip
+    o4, r4 = _fit_origins(rows, F, ok, n, max_iterations=4)
+    np.testing.assert_allclose(o4, ref.x, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.sqrt(np.mean(r4**2)), np.sqrt(np.mean(ref.fun**2)), rtol=1e-9)
+    o1, _ = _fit_origins(rows, F, ok, n, max_iterations=1)
+    assert np.max(np.abs(o1 - ref.x)) > 1e-6  # (the premise: one step is not enough)
