@@ -5,6 +5,7 @@
 #   scripts/mutation.sh gate admittance # some groups
 #   JOBS=2 scripts/mutation.sh gate     # parallel mutants (default 1: leaves a core free)
 #   RETEST=1 scripts/mutation.sh gate   # after adding tests: re-test only the mutants not killed
+#   RETEST=1 MUTANTS="x_lowpass x_sample_time" scripts/mutation.sh identification  # only those
 #
 # Each group mutates some modules and runs only the tests written for them (unit tests, the
 # property tests, and integration tests that exercise the module directly). The golden-baseline
@@ -96,6 +97,12 @@ PY
     echo "$stamp" > "$work/tests.sha"
     # Every mutant not killed, by name (mutmut re-runs named mutants whatever their result).
     mapfile -t retest < <(cd "$work" && mutmut results 2>/dev/null | sed -n 's/^ *\([^ :]*__mutmut_[0-9]*\): .*/\1/p')
+    # MUTANTS="a b ..." narrows the re-test to those of them whose name contains a word given
+    # (a function's mutmut name, or one mutant's): the quick way to check new tests against
+    # the survivors they were written for.
+    if [ -n "${MUTANTS:-}" ]; then
+      mapfile -t retest < <(printf '%s\n' "${retest[@]}" | grep -F -e "${MUTANTS// /$'\n'}" || true)
+    fi
     echo "== $name: re-testing ${#retest[@]} mutants not killed" >&2
     [ ${#retest[@]} -eq 0 ] && continue
   elif [ "$(cat "$work/tests.sha" 2>/dev/null)" != "$stamp" ] || [ ! -e "$work/mutants/.generated" ]; then
