@@ -673,7 +673,7 @@ def test_every_skew_is_scored_on_the_rows_all_skews_share() -> None:
     for i, (tr, t0) in enumerate(zip(full, onsets, strict=True)):
         end = round((t0 - tr.time_s[0]) / T) + 330 + 29 * i  # 330-475 ms after the onset
         trials.append(Trial(tr.time_s[:end], tr.position_m[:end], tr.force_n[:end]))
-    skews = (-1, 0, 1, 2, 3)
+    skews = (3, 2, 1, 0, -1)  # the last not the one that reads furthest
     kw = dict(cutoff_hz=64.0, origins_m=np.zeros(6), window_s=(0.0, 0.45), stride_s=0.003)
     est = estimate_grip(trials, onsets, skews=skews, **kw)  # type: ignore[arg-type]
     assert est.residual_rms_n == pytest.approx(
@@ -703,6 +703,19 @@ def test_every_sample_of_the_window_and_small_residuals_are_scored_as_they_are()
         assert est.skew_residual_rms_n[k] == pytest.approx(want, rel=1e-3)
     assert est.skew_residual_rms_n[0] ** 2 * 5 * 291 < 1.0  # the premise: a sum below 1 N^2
     assert est.skew_samples == 0 and est.grip is RIGID
+    # Force spikes one sample after the window's end and on an odd sample inside it: the
+    # window ends where it says, and a stride of one sample takes every sample.
+    spiked = []
+    for tr, t0 in zip(trials, onsets, strict=True):
+        f = tr.force_n.copy()
+        i0 = round((t0 - tr.time_s[0]) / T)
+        f[i0 + 301] += 20.0
+        f[i0 + 151] += 5.0
+        spiked.append(Trial(tr.time_s, tr.position_m, f))
+    est = estimate_grip(spiked, onsets, cutoff_hz=64.0, origins_m=np.zeros(5), skews=(0,),
+                        window_s=window, stride_s=T, grip=RIGID)  # fmt: skip
+    want = _direct_rms(spiked, onsets, RIGID, 0, window=window, stride=1)
+    assert est.skew_residual_rms_n[0] == pytest.approx(want, rel=1e-3)
 
 
 def test_two_time_constants_are_enough_to_refine_between_them() -> None:
