@@ -468,7 +468,6 @@ def test_the_identification_refusals_word_for_word(tmp_path: Path) -> None:
     of a message passes whatever surrounds it)."""
     from coopcarry.identification import (
         ForgettingFactor,
-        IdentificationError,
         KalmanFilter,
         NormalisedGradient,
         Trial,
@@ -480,69 +479,64 @@ def test_the_identification_refusals_word_for_word(tmp_path: Path) -> None:
     from coopcarry.identification.grip import estimate_grip, lagged_force
     from coopcarry.identification.parametric import ProposedModelFit
 
-    def message(call) -> str:  # type: ignore[no-untyped-def]
-        with pytest.raises(IdentificationError) as e:
-            call()
-        return str(e.value)
-
     t = np.arange(600) * DT
     tr = Trial(t, 0.01 * np.sin(t), np.cos(t))
-    no_skew = message(lambda: estimate_grip([tr] * 4, np.full(4, 0.1), cutoff_hz=30.0,
+    no_skew = _refusal(lambda: estimate_grip([tr] * 4, np.full(4, 0.1), cutoff_hz=30.0,
                                             origins_m=np.zeros(4), skews=()))  # fmt: skip
     assert no_skew == "no skew to search"
-    assert message(lambda: estimate_grip([tr] * 4, np.full(4, 9.0), cutoff_hz=30.0,
+    assert _refusal(lambda: estimate_grip([tr] * 4, np.full(4, 9.0), cutoff_hz=30.0,
                                          origins_m=np.zeros(4))) == (
         "no valid samples in the grip fit window"
     )  # fmt: skip
-    assert message(lambda: lagged_force(np.ones(5), sample_time_s=DT, time_constant_s=-0.001)) == (
+    assert _refusal(lambda: lagged_force(np.ones(5), sample_time_s=DT, time_constant_s=-0.001)) == (
         "grip time constant must be >= 0 s, got -0.001"
     )
-    assert message(lambda: paper_regressor(time_s=t[:10], position_m=t[:9], force_n=t[:10])) == (
+    assert _refusal(lambda: paper_regressor(time_s=t[:10], position_m=t[:9], force_n=t[:10])) == (
         "time_s, position_m and force_n must be 1-D of equal length, got shapes (10,), (9,), (10,)"
     )
     from coopcarry.identification.regressor import central_derivatives
 
-    assert message(lambda: central_derivatives(np.zeros(2), sample_time_s=DT)) == (
+    assert _refusal(lambda: central_derivatives(np.zeros(2), sample_time_s=DT)) == (
         "need at least 3 samples to differentiate, got 2"
     )
-    assert message(lambda: central_derivatives(np.zeros((2, 5)), sample_time_s=DT)) == (
+    assert _refusal(lambda: central_derivatives(np.zeros((2, 5)), sample_time_s=DT)) == (
         "need at least 3 samples to differentiate, got 2"
     )
-    assert message(lambda: paper_regressor(time_s=t, position_m=t, force_n=t, decimation=0)) == (
+    assert _refusal(lambda: paper_regressor(time_s=t, position_m=t, force_n=t, decimation=0)) == (
         "decimation must be an integer >= 1, got 0"
     )
-    assert message(lambda: arx_to_physical(np.ones(2), sample_time_s=DT)) == (
+    assert _refusal(lambda: arx_to_physical(np.ones(2), sample_time_s=DT)) == (
         "theta_arx must have shape (..., 3), got (2,)"
     )
-    assert message(lambda: physical_to_arx(np.ones((2, 4)), sample_time_s=DT)) == (
+    assert _refusal(lambda: physical_to_arx(np.ones((2, 4)), sample_time_s=DT)) == (
         "theta_mck must have shape (..., 3), got (2, 4)"
     )
-    assert message(lambda: ForgettingFactor(theta0=[[1.0]])) == (
+    assert _refusal(lambda: ForgettingFactor(theta0=[[1.0]])) == (
         "theta0 must be a finite 1-D array, got [[1.0]]"
     )
     assert (
-        message(lambda: ForgettingFactor(theta0=[])) == "theta0 must be a finite 1-D array, got []"
+        _refusal(lambda: ForgettingFactor(theta0=[])) == "theta0 must be a finite 1-D array, got []"
     )
-    assert message(lambda: ForgettingFactor(theta0=[1.0, np.nan])) == (
+    assert _refusal(lambda: ForgettingFactor(theta0=[1.0, np.nan])) == (
         "theta0 must be a finite 1-D array, got [1.0, nan]"
     )
     assert ForgettingFactor(theta0=[2.0]).theta.tolist() == [2.0]  # one parameter is allowed
-    assert message(lambda: ForgettingFactor(p0=np.ones((2, 2)))) == (
+    assert _refusal(lambda: ForgettingFactor(p0=np.ones((2, 2)))) == (
         "p0 must be a scalar or a finite (3, 3) matrix"
     )
-    assert message(lambda: ForgettingFactor(p0=np.full((3, 3), np.inf))) == (
+    assert _refusal(lambda: ForgettingFactor(p0=np.full((3, 3), np.inf))) == (
         "p0 must be a scalar or a finite (3, 3) matrix"
     )
     asym = np.eye(3)
     asym[0, 1], asym[1, 0] = 1.0, 1.0 + 1e-9  # 1e-9 relative: within numpy's default
     # tolerances (1e-5 relative, 1e-8 absolute), not within the 1e-12 relative required
-    assert message(lambda: ForgettingFactor(p0=asym)) == "p0 must be symmetric"
-    assert message(lambda: KalmanFilter(-1.0)) == "drift must be >= 0, got -1.0"
-    assert message(lambda: NormalisedGradient(0.0)) == "gain must be > 0, got 0.0"
-    assert message(lambda: UnnormalisedGradient(-2.0)) == "gain must be > 0, got -2.0"
+    assert _refusal(lambda: ForgettingFactor(p0=asym)) == "p0 must be symmetric"
+    assert _refusal(lambda: KalmanFilter(-1.0)) == "drift must be >= 0, got -1.0"
+    assert _refusal(lambda: NormalisedGradient(0.0)) == "gain must be > 0, got 0.0"
+    assert _refusal(lambda: UnnormalisedGradient(-2.0)) == "gain must be > 0, got -2.0"
     fit = ProposedModelFit(1.0, 20.0, 5.0, 300.0, 30.0, 0.1, np.eye(6), np.ones(6), np.eye(6),
                            np.ones(6), 0.1, 100)  # fmt: skip
-    assert message(lambda: fit.schedule(duration_s=0.0)) == (
+    assert _refusal(lambda: fit.schedule(duration_s=0.0)) == (
         "duration_s and sample_time_s must be > 0"
     )
     with pytest.raises(ScenarioError) as e:

@@ -580,13 +580,20 @@ def _direct_rms(trials, onsets, grip, skew, *, cutoff=64.0, window=(0.0, 0.5), s
         i0 = round((t0 - arm.time_s[0]) / T)
         for j in js:
             rows[j].append([a[i0 + j], v[i0 + j], x[i0 + j] - x[i0] - o, f[i0 + j]])
+    return _per_time_rms(rows)
+
+
+def _per_time_rms(rows: dict[int, list[list[float]]]) -> float:
+    """RMS residual of a lstsq fit of (a, v, x) to f at each time, over every row."""
     rss, n = 0.0, 0
-    for j in js:
-        r = np.array(rows[j])
+    for per_time in rows.values():
+        r = np.array(per_time)
+        if r.shape[0] == 0:
+            continue
         theta = np.linalg.lstsq(r[:, :3], r[:, 3], rcond=None)[0]
         rss += float(np.sum((r[:, 3] - r[:, :3] @ theta) ** 2))
         n += r.shape[0]
-    return np.sqrt(rss / n)
+    return float(np.sqrt(rss / n))
 
 
 def test_the_grip_search_residuals_are_the_direct_fits_of_what_it_returns() -> None:
@@ -653,15 +660,7 @@ def _direct_rms_shared_rows(trials, onsets, grip, skew, skews, *, cutoff=64.0, w
             if all(1 <= p + s <= n - 2 for s in (0, *skews)):
                 x = (xh[p] - xh[p0]) - kappa * (xy[q] - xy[p0 + skew])
                 rows[j].append([ah[p] - kappa * ay[q], vh[p] - kappa * vy[q], x, f[q]])
-    rss, count = 0.0, 0
-    for j in js:
-        r = np.array(rows[j])
-        if r.shape[0] == 0:
-            continue
-        theta = np.linalg.lstsq(r[:, :3], r[:, 3], rcond=None)[0]
-        rss += float(np.sum((r[:, 3] - r[:, :3] @ theta) ** 2))
-        count += r.shape[0]
-    return np.sqrt(rss / count)
+    return _per_time_rms(rows)
 
 
 def test_every_skew_is_scored_on_the_rows_all_skews_share() -> None:
