@@ -26,7 +26,6 @@ after a MuJoCo warning; the record up to the fault reaches the sinks.
 from __future__ import annotations
 
 import gc
-import itertools
 import signal
 import threading
 from collections.abc import Callable, Sequence
@@ -180,48 +179,102 @@ class Simulation:
         return result
 
     def _run(self, sinks: Sequence[BlockSink], *, keep_record: bool, stop: list[str]) -> RunResult:
-        p = self.parts
-        sce, role, sensor = p.scene, p.role, p.sensor
-        m, d = sce.model, sce.data
-        n, dt = p.nstep, p.info.control_period_s
-        chunk = p.info.chunk_steps
+        self.start(keep_record=keep_record, stop=stop)
+        while not self.done:
+            self.advance(self.parts.nstep, sinks)
+        return self.finish()
 
+    # ---- stepping: start, advance, finish (run() is these three; play and the Gymnasium ------
+    # ---- environment advance a few ticks at a time) ---------------------------------------------
+
+    def start(self, *, keep_record: bool = False, stop: list[str] | None = None) -> None:
+        """Reset the model to the run's initial state, ready for :meth:`advance` from tick 0.
+
+        Args:
+            keep_record: Keep every block for :attr:`RunResult.record`.
+            stop: A list a signal handler appends to: the loop stops on the next tick when it
+                holds something (``run()`` passes its own).
+        """
+        p = self.parts
+        sce, sensor = p.scene, p.sensor
+        m, d = sce.model, sce.data
+        chunk = p.info.chunk_steps
         mujoco.mj_resetData(m, d)
         place_at_start(p)
         self._servo_line = [(p.plan.start_m, 0.0)] * p.servo_latency_ticks
         self._servo_pos = 0
         mujoco.mj_forward(m, d)
-        warn0 = warning_count(d)
+        self._warn0 = warning_count(d)
         f_meas = initial_reading(p)
         # reading, low-passed reading, commanded acceleration, delay line and its position
-        carry: _Carry = (f_meas, f_meas, 0.0, [f_meas] * sensor.delay_ticks, 0)
-        compiled = self.kernel
-        if compiled is not None:
-            compiled.start(f_meas)
+        self._carry: _Carry = (f_meas, f_meas, 0.0, [f_meas] * sensor.delay_ticks, 0)
+        if self.kernel is not None:
+            self.kernel.start(f_meas)
         if p.fault_monitor:
-            self.injector = FaultInjector(p.faults, dt)
-            self.monitor = FaultMonitor(dt_s=dt, stuck_check=sensor.noise_n > 0.0)
+            self.injector = FaultInjector(p.faults, p.info.control_period_s)
+            self.monitor = FaultMonitor(
+                dt_s=p.info.control_period_s, stuck_check=sensor.noise_n > 0.0
+            )
             g0 = initial_torque_reading(p)
             self._packet = (g0, 0)  # counter 0: the first tick's packet is new
             self._packet_line = [(g0, 0)] * sensor.delay_ticks
-        fault: RunFault | None = None
-        kept: list[np.ndarray] = []
-        limits = _LimitEpisodes(sce.rail_range_m, sce.motor_force_limit_n)
-        nrows = 0
-        changes = dict(p.object_mass_schedule)
-        bounds = sorted({*range(0, n, chunk), *(i for i in changes if 0 < i < n), n})
-        for i0, i1 in itertools.pairwise(bounds):
-            if i0 in changes:
-                set_object_mass(sce, changes[i0])
+        self._fault: RunFault | None = None
+        self._kept: list[np.ndarray] = []
+        self._keep = keep_record
+        self._stop = stop if stop is not None else []
+        self._limits = _LimitEpisodes(sce.rail_range_m, sce.motor_force_limit_n)
+        self._nrows = 0
+        self._tick = 0
+        self._changes = dict(p.object_mass_schedule)
+        n = p.nstep
+        self._bounds = sorted({*range(0, n, chunk), *(i for i in self._changes if 0 < i < n), n})
+
+    @property
+    def done(self) -> bool:
+        """Whether the run has reached its last tick or a fault (after :meth:`start`)."""
+        return self._fault is not None or self._tick >= self.parts.nstep
+
+    @property
+    def tick(self) -> int:
+        """The next tick :meth:`advance` steps (ticks before it are recorded)."""
+        return self._tick
+
+    @property
+    def fault(self) -> RunFault | None:
+        """The fault that stopped the run, if any."""
+        return self._fault
+
+    def advance(self, until_tick: int, sinks: Sequence[BlockSink] = ()) -> np.ndarray:
+        """Step the ticks from :attr:`tick` up to ``until_tick`` (at most the run's last).
+
+        The ticks go in blocks cut at the run's block boundaries (``log.chunk_steps``, changed
+        loads) and at ``until_tick``; each block's record goes to ``sinks``.
+
+        Returns:
+            The record of the ticks stepped, shape ``(n, channels.NCHAN)`` (fewer rows than
+            asked when a fault stopped the run: see :attr:`fault`).
+        """
+        p = self.parts
+        sce, sensor = p.scene, p.sensor
+        d, dt = sce.data, p.info.control_period_s
+        stop, warn0 = self._stop, self._warn0
+        end = min(int(until_tick), p.nstep)
+        out: list[np.ndarray] = []
+        while self._fault is None and self._tick < end:
+            i0 = self._tick
+            i1 = min(end, next(b for b in self._bounds if b > i0))
+            if i0 in self._changes:
+                set_object_mass(sce, self._changes[i0])
             noise6 = sensor.draw_noise(p.sensor_rng, i1 - i0)
             t_block = np.arange(i0, i1) * dt
-            if compiled is not None:
+            fault: RunFault | None
+            if self.kernel is not None:
                 loop, rc, fault = self._compiled_block(
-                    compiled, i0, i1, t_block, noise6, stop, warn0
+                    self.kernel, i0, i1, t_block, noise6, stop, warn0
                 )
             else:
-                loop, rc, fault, carry = self._python_block(
-                    i0, i1, t_block, noise6, stop, warn0, carry
+                loop, rc, fault, self._carry = self._python_block(
+                    i0, i1, t_block, noise6, stop, warn0, self._carry
                 )
             block = compose_block(p, loop, rc, i0, t_block, noise6)
             if fault is None:
@@ -231,27 +284,33 @@ class Simulation:
             if block.shape[0]:
                 for sink in sinks:
                     sink(block)
-                limits.add(block)
-                if keep_record:
-                    kept.append(block)
-                nrows += block.shape[0]
+                self._limits.add(block)
+                if self._keep:
+                    self._kept.append(block)
+                self._nrows += block.shape[0]
+                out.append(block)
             if fault is None and stop:  # the signal came while the block was handed out
                 fault = RunFault(f"interrupted ({stop[0]})", float(t_block[-1]) + dt)
-            if fault is not None:
-                break
+            self._fault = fault
+            self._tick = i1 if fault is None else i0 + block.shape[0]
+        return np.concatenate(out) if out else np.zeros((0, ch.NCHAN))
 
-        role_events = sorted([*role.events(), *p.protocol_events], key=lambda e: e[0])
+    def finish(self) -> RunResult:
+        """The run's result: events of the roles, the limits, the monitor and the fault."""
+        p = self.parts
+        fault = self._fault
+        role_events = sorted([*p.role.events(), *p.protocol_events], key=lambda e: e[0])
         events = [(t_e, "INFO", f"{kind} at x = {x_e:+.4f} m") for t_e, kind, x_e in role_events]
-        events += limits.events
+        events += self._limits.events
         if self.monitor is not None:
             events += self.monitor.events
             events.sort(key=lambda e: e[0])
         if fault is not None:
             events.append((fault.sim_time_s, "ERROR", str(fault)))
-        record = np.concatenate(kept) if keep_record and kept else None
-        if keep_record and record is None:
+        record = np.concatenate(self._kept) if self._keep and self._kept else None
+        if self._keep and record is None:
             record = np.zeros((0, ch.NCHAN))
-        return RunResult(nrows, events, fault, record, p.subject, dt)
+        return RunResult(self._nrows, events, fault, record, p.subject, p.info.control_period_s)
 
     def _python_block(
         self,

@@ -213,3 +213,25 @@ def test_an_interrupted_run_keeps_every_tick_up_to_the_stop(tmp_path, sig, kerne
     assert np.array_equal(t, np.arange(t.size) * 1e-3) or np.allclose(np.diff(t), 1e-3)
     assert t.size == round(t[-1] * 1000) + 1  # every tick from 0 to the stop, none missing
     assert any("interrupted" in e[2] and e[1] == "ERROR" for e in log.events)
+
+
+@pytest.mark.parametrize("name", ["exp2_proposed", "exp1_follower_perturbed", "exp2_ofc"])
+def test_stepping_a_few_ticks_at_a_time_gives_the_whole_run(name):
+    """``start`` / ``advance`` / ``finish`` (play and the Gymnasium environment step 10 ticks at
+    a time) give the record ``run()`` gives, to the bit: no tick is skipped, repeated or
+    differently seeded at a cut, wherever the cuts fall (7 ticks: they cross every block end)."""
+    from coopcarry.assembly import assemble
+    from coopcarry.simulation import Simulation
+
+    loaded = load(SCENARIOS / f"{name}.toml")
+    whole = Simulation(assemble(loaded), kernel="python").run(keep_record=True)
+    sim = Simulation(assemble(loaded), kernel="python")
+    sim.start()
+    parts = []
+    while not sim.done:
+        parts.append(sim.advance(sim.tick + 7))
+    stepped = sim.finish()
+    assert stepped.fault is None and sim.tick == whole.nrows == stepped.nrows
+    assert {p.shape[0] for p in parts[:-1]} == {7}
+    assert np.array_equal(np.concatenate(parts), whole.record, equal_nan=True)
+    assert stepped.events == whole.events
