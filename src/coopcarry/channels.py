@@ -73,6 +73,61 @@ SIGNALS: dict[str, tuple[int, int]] = {
     "signals/safety/tank_energy": (TANK_E, 1),
 }
 
+#: Unit of each entity's scalars, as the suffix of its export column names (``_n`` newton,
+#: ``_nm`` newton metre, ``_mps`` m/s, ``_mps2`` m/s^2, ``_nspm`` N s/m, ``_npm`` N/m, ``_j``
+#: joule; ``""`` a dimensionless code).  The F/T sensor's six axes are three forces and three
+#: torques: :func:`export_columns` gives each its own unit.
+UNITS: dict[str, str] = {
+    "signals/object/position": "m",
+    "signals/object/velocity": "m/s",
+    "signals/object/acceleration": "m/s^2",
+    "signals/reference/position": "m",
+    "signals/reference/velocity": "m/s",
+    "signals/robot/command_position": "m",
+    "signals/robot/command_velocity": "m/s",
+    "signals/robot/motor_force": "N",
+    "signals/robot/encoder_position": "m",
+    "signals/force/sensor": "N, N m",
+    "signals/force/human": "N",
+    "signals/force/human_true": "N",
+    "signals/impedance/mass": "kg",
+    "signals/impedance/damping": "N s/m",
+    "signals/impedance/stiffness": "N/m",
+    "signals/controller/state": "",
+    "signals/human/position": "m",
+    "signals/human/velocity": "m/s",
+    "signals/human/muscle_force": "N",
+    "signals/human/equilibrium_position": "m",
+    "signals/human/truth/mass": "kg",
+    "signals/human/truth/damping": "N s/m",
+    "signals/human/truth/stiffness": "N/m",
+    "signals/human/truth/origin": "m",
+    "signals/human/truth/schedule_time": "s",
+    "signals/safety/tank_energy": "J",
+}
+
+#: A unit as the suffix of a column name.
+_SUFFIX = {"m": "m", "m/s": "mps", "m/s^2": "mps2", "N": "n", "N m": "nm", "kg": "kg",
+           "N s/m": "nspm", "N/m": "npm", "s": "s", "J": "j", "": ""}  # fmt: skip
+#: The F/T sensor's axes (site frame) and their units.
+FT_AXES = (("fx", "N"), ("fy", "N"), ("fz", "N"), ("tx", "N m"), ("ty", "N m"), ("tz", "N m"))
+
+
+def export_columns(entity: str) -> list[tuple[str, str]]:
+    """``(column name, unit)`` of an entity's scalars in exports (CSV, Parquet, MAT).
+
+    The name is the entity path without ``signals/``, ``/`` as ``_``, then the axis and the
+    unit: ``signals/force/sensor`` gives ``force_sensor_fx_n`` ... ``force_sensor_tz_nm``,
+    ``signals/object/velocity`` gives ``object_velocity_mps``, the controller state's code
+    ``controller_state``.  Names are valid identifiers (MATLAB struct fields, pandas columns).
+    """
+    stem = entity.removeprefix("signals/").replace("/", "_")
+    if SIGNALS[entity][1] == 6:
+        return [(f"{stem}_{axis}_{_SUFFIX[unit]}", unit) for axis, unit in FT_AXES]
+    unit = UNITS[entity]
+    return [(f"{stem}_{_SUFFIX[unit]}" if unit else stem, unit)]
+
+
 #: Entity paths every run.rrd holds (public contract, docs/design.md, section 7).
 CONTRACT_SIGNALS = (
     "signals/object/position",

@@ -129,6 +129,7 @@ def _load_metrics(target: Path) -> dict[str, Any]:
 
 
 def _cmd_inspect(args: argparse.Namespace) -> int:
+    from .exports import events_path
     from .inspection import inspect_log, report
 
     target = Path(args.rrd)
@@ -136,13 +137,18 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
         if not (target / "run.rrd").is_file():
             raise InputFileError(str(target), "not a run folder (no run.rrd)")
         target = target / "run.rrd"
-    log, metrics = inspect_log(target, csv_path=Path(args.csv) if args.csv else None)
-    if args.csv:
-        print(f"wrote {log.rows} rows to {args.csv}", file=sys.stderr)
+    paths = {k: Path(v) for k in ("csv", "parquet", "mat") if (v := getattr(args, k))}
+    log, metrics = inspect_log(
+        target, csv_path=paths.get("csv"), parquet=paths.get("parquet"), mat=paths.get("mat")
+    )
+    for kind, path in paths.items():
+        extra = f" (events in {events_path(path)})" if kind == "csv" else ""
+        print(f"wrote {log.rows} rows to {path}{extra}", file=sys.stderr)
     if args.json:
         print(json.dumps(metrics, indent=2))
-    else:
-        print(report(log, metrics))
+    elif not args.quiet:
+        # With an export the report goes to stderr: stdout stays for what a script reads.
+        print(report(log, metrics), file=sys.stderr if paths else sys.stdout)
     if "fault" in metrics:
         print(f"coopcarry: the run faulted: {metrics['fault']}", file=sys.stderr)
         return EXIT_FAILED
@@ -268,7 +274,23 @@ def build_parser() -> argparse.ArgumentParser:
     i = sub.add_parser("inspect", help="scenario, versions and metrics of a run.rrd, from the log")
     i.add_argument("rrd", help="a run.rrd, or a run folder (its run.rrd)")
     i.add_argument("--json", action="store_true", help="print the metrics.json structure")
-    i.add_argument("--csv", metavar="FILE", help="export every signal to a CSV file")
+    i.add_argument(
+        "--csv", metavar="FILE",
+        help="export every signal to a CSV file (columns named with their units, "
+        "force_sensor_fx_n; the events go to FILE's NAME.events.csv)",
+    )  # fmt: skip
+    i.add_argument(
+        "--parquet", metavar="FILE", help="export every signal to Parquet (units, events and "
+        "the scenario as metadata)",
+    )  # fmt: skip
+    i.add_argument(
+        "--mat", metavar="FILE",
+        help="export every signal to a MATLAB .mat file (units, events and the scenario)",
+    )  # fmt: skip
+    i.add_argument(
+        "--quiet", action="store_true",
+        help="no report (with an export, the report goes to stderr)",
+    )  # fmt: skip
     i.set_defaults(func=_cmd_inspect)
     c = sub.add_parser("check", help="regression gate of a run against a baseline")
     c.add_argument("run", help="a run folder or a run.rrd")

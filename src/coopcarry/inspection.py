@@ -9,7 +9,6 @@ reads.
 
 from __future__ import annotations
 
-import csv
 from pathlib import Path
 from typing import Any
 
@@ -68,41 +67,38 @@ def _document(log: RunLog | ScannedRun, run: Any, body: dict[str, Any]) -> dict[
     return doc
 
 
-_AXES = ("fx", "fy", "fz", "tx", "ty", "tz")
+def inspect_log(
+    rrd: Path,
+    *,
+    csv_path: Path | None = None,
+    parquet: Path | None = None,
+    mat: Path | None = None,
+) -> tuple[ScannedRun, dict[str, Any]]:
+    """Stream a run log once: recompute its metrics and, optionally, export every signal.
 
-
-def inspect_log(rrd: Path, *, csv_path: Path | None = None) -> tuple[ScannedRun, dict[str, Any]]:
-    """Stream a run log once: recompute its metrics and, optionally, export every signal to CSV.
-
-    The CSV has ``time_s`` first, then one column per scalar (entity paths without
-    ``signals/``; 6-axis series with an axis suffix, ``force/sensor/fx``), SI units.  It is
-    written to a temporary file renamed at the end, so no half-written export is left.
+    The exports (:mod:`coopcarry.exports`: CSV with its events beside it, Parquet, MAT) have
+    ``time_s`` first, then one column per scalar named with its unit (``object_velocity_mps``,
+    ``force_sensor_fx_n``), SI units.  Each is written under a temporary name renamed at the
+    end, so no half-written export is left.
 
     Returns:
         What the scan found and the ``metrics.json`` document.
     """
     from .assembly import logged_run
+    from .exports import columns_of, open_exports
     from .metrics import MetricsAccumulator
 
     state: dict[str, Any] = {}
-    tmp = csv_path.with_name(csv_path.name + ".tmp") if csv_path is not None else None
-    fh = open(tmp, "w", newline="") if tmp is not None else None
+    exports = open_exports(csv_path=csv_path, parquet=parquet, mat=mat)
 
     def on_rows(t: np.ndarray, sig: dict[str, np.ndarray], props: dict[str, Any]) -> None:
         if "run" not in state:
             toml = str(props.get("scenario", {}).get("toml", ""))
             run = state["run"] = logged_run(toml, source=str(rrd))
             state["acc"] = MetricsAccumulator(run.plan)
-            if fh is not None:
-                header = ["time_s"]
-                for entity in (e for e in ch.SIGNALS if e in sig):
-                    name = entity.removeprefix("signals/")
-                    v = sig[entity]
-                    header += [name] if v.ndim == 1 else [
-                        f"{name}/{_AXES[j] if v.shape[1] == 6 else j}" for j in range(v.shape[1])
-                    ]  # fmt: skip
-                state["writer"] = csv.writer(fh)
-                state["writer"].writerow(header)
+            state["entities"] = [e for e in ch.SIGNALS if e in sig]
+            for ex in exports:
+                ex.begin(columns_of(state["entities"]))
         state["acc"].add(
             time_s=t,
             object_x_m=sig["signals/object/position"],
@@ -112,26 +108,31 @@ def inspect_log(rrd: Path, *, csv_path: Path | None = None) -> tuple[ScannedRun,
             human_force_n=sig["signals/force/human"],
             robot_force_n=sig["signals/robot/motor_force"],
         )
-        if fh is not None:
-            cols = [t] + [sig[e] for e in ch.SIGNALS if e in sig]  # column_stack takes 1-D and 2-D
-            table = np.column_stack(cols)
-            state["writer"].writerows(table.tolist())
+        if exports:
+            # column_stack takes 1-D and 2-D (the F/T sensor's six axes)
+            table = np.column_stack([t] + [sig[e] for e in state["entities"]])
+            for ex in exports:
+                ex.rows(table)
 
     try:
         scanned = scan_run(rrd, on_rows)
         if "run" not in state:
             raise InputFileError(str(rrd), "the log holds no signal rows")
+        doc = _document(scanned, state["run"], state["acc"].result())
+        props = scanned.properties
+        meta = {
+            "scenario_toml": scanned.scenario_toml,
+            "versions": props.get("versions", {}),
+            "subject": props.get("subject", {}),
+            "metrics": doc,
+        }
+        for ex in exports:
+            ex.end(list(scanned.events), meta)
     except BaseException:
-        if fh is not None:
-            fh.close()
-            assert tmp is not None
-            tmp.unlink(missing_ok=True)
+        for ex in exports:
+            ex.abort()
         raise
-    if fh is not None:
-        fh.close()
-        assert tmp is not None and csv_path is not None
-        tmp.replace(csv_path)
-    return scanned, _document(scanned, state["run"], state["acc"].result())
+    return scanned, doc
 
 
 def fault_message(log: RunLog | ScannedRun) -> str | None:

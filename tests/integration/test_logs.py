@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from coopcarry import channels as ch
 from coopcarry.recording import Recorder, viewer_listening
 from coopcarry.rrd import read_run
 
@@ -42,33 +41,121 @@ def test_inspect_of_a_lone_rrd_equals_metrics_json(run_dir, tmp_path):
     assert "mujoco 4." in text.stdout
 
 
-def test_csv_export_holds_every_signal(run_dir, tmp_path):
+#: Export column names and units of a human-leads run, written out by hand from the contract's
+#: entity paths (not from the code that makes them): a renamed unit or axis fails here.
+EXPECTED_COLUMNS = {
+    "time_s": ("s", None, None),
+    "object_position_m": ("m", "signals/object/position", None),
+    "object_velocity_mps": ("m/s", "signals/object/velocity", None),
+    "object_acceleration_mps2": ("m/s^2", "signals/object/acceleration", None),
+    "reference_position_m": ("m", "signals/reference/position", None),
+    "reference_velocity_mps": ("m/s", "signals/reference/velocity", None),
+    "robot_command_position_m": ("m", "signals/robot/command_position", None),
+    "robot_command_velocity_mps": ("m/s", "signals/robot/command_velocity", None),
+    "robot_motor_force_n": ("N", "signals/robot/motor_force", None),
+    "robot_encoder_position_m": ("m", "signals/robot/encoder_position", None),
+    "force_sensor_fx_n": ("N", "signals/force/sensor", 0),
+    "force_sensor_fy_n": ("N", "signals/force/sensor", 1),
+    "force_sensor_fz_n": ("N", "signals/force/sensor", 2),
+    "force_sensor_tx_nm": ("N m", "signals/force/sensor", 3),
+    "force_sensor_ty_nm": ("N m", "signals/force/sensor", 4),
+    "force_sensor_tz_nm": ("N m", "signals/force/sensor", 5),
+    "force_human_n": ("N", "signals/force/human", None),
+    "force_human_true_n": ("N", "signals/force/human_true", None),
+    "impedance_mass_kg": ("kg", "signals/impedance/mass", None),
+    "impedance_damping_nspm": ("N s/m", "signals/impedance/damping", None),
+    "impedance_stiffness_npm": ("N/m", "signals/impedance/stiffness", None),
+    "controller_state": ("", "signals/controller/state", None),
+    "human_position_m": ("m", "signals/human/position", None),
+    "human_velocity_mps": ("m/s", "signals/human/velocity", None),
+    "human_muscle_force_n": ("N", "signals/human/muscle_force", None),
+    "human_equilibrium_position_m": ("m", "signals/human/equilibrium_position", None),
+    "safety_tank_energy_j": ("J", "signals/safety/tank_energy", None),
+}
+
+
+def _logged(log, name):
+    """The logged values the export column ``name`` must hold (from the .rrd reader)."""
+    _, entity, axis = EXPECTED_COLUMNS[name]
+    if entity is None:
+        return log.signals["signals/object/velocity"][0]
+    v = log.signals[entity][1]
+    return v if axis is None else v[:, axis]
+
+
+def test_csv_export_holds_every_signal_with_units_and_the_events(run_dir, tmp_path):
     out = tmp_path / "sig.csv"
     res = run_cli("inspect", str(run_dir / "run.rrd"), "--csv", str(out))
     assert res.returncode == 0, res.stderr
+    # The report goes to stderr with an export: stdout stays empty for scripts.
+    assert res.stdout == "" and "velocity_error_fitted_mean" in res.stderr
     header = out.read_text().splitlines()[0].split(",")
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     log = read_run(run_dir / "run.rrd")
-    t, _ = log.signals["signals/object/velocity"]
-    assert data.shape == (t.size, len(header)) and header[0] == "time_s"
-    assert np.array_equal(data[:, 0], t)
+    assert header == list(EXPECTED_COLUMNS)  # in the contract's order
+    assert data.shape == (log.signals["signals/object/velocity"][0].size, len(header))
     # Every logged signal, every axis, exactly (repr of a float64 reads back to the same bits).
-    expected = ["time_s"]
-    for entity in (e for e in ch.SIGNALS if e in log.signals):
-        name = entity.removeprefix("signals/")
-        _, v = log.signals[entity]
-        if v.ndim == 1:
-            expected.append(name)
-            assert np.array_equal(data[:, header.index(name)], v, equal_nan=True), name
-        else:
-            for j, axis in enumerate(("fx", "fy", "fz", "tx", "ty", "tz")):
-                expected.append(f"{name}/{axis}")
-                col = data[:, header.index(f"{name}/{axis}")]
-                assert np.array_equal(col, v[:, j], equal_nan=True), (name, axis)
-    assert header == expected
-    assert "force/sensor/fx" in header and "human/equilibrium_position" in header
-    assert "human/truth/damping" not in header  # the robot follows here: no arm ground truth
-    assert not out.with_name(out.name + ".tmp").exists()
+    for j, name in enumerate(header):
+        assert np.array_equal(data[:, j], _logged(log, name), equal_nan=True), name
+    assert "human_truth_damping_nspm" not in header  # the robot follows: no arm ground truth
+    events = (tmp_path / "sig.events.csv").read_text().splitlines()
+    assert events[0] == "time_s,level,text" and len(events) == len(log.events) + 1
+    assert sum(",INFO,onset at x = " in e for e in events) == 4
+    assert not list(tmp_path.glob("*.tmp"))
+    quiet = run_cli("inspect", str(run_dir), "--csv", str(out), "--quiet")
+    assert quiet.returncode == 0 and quiet.stdout == "" and "velocity_error" not in quiet.stderr
+
+
+def test_parquet_and_mat_exports_round_trip_every_signal(run_dir, tmp_path):
+    import pyarrow.parquet as pq
+    from scipy.io import loadmat
+
+    pq_path, mat_path = tmp_path / "run.parquet", tmp_path / "run.mat"
+    res = run_cli("inspect", str(run_dir), "--parquet", str(pq_path), "--mat", str(mat_path))
+    assert res.returncode == 0, res.stderr
+    log = read_run(run_dir / "run.rrd")
+    recorded = json.loads((run_dir / "metrics.json").read_text())
+    # Parquet: every column bit-equal, with its unit and entity in the field metadata.
+    table = pq.read_table(pq_path)
+    assert table.column_names == list(EXPECTED_COLUMNS)
+    for field in table.schema:
+        unit, entity, _ = EXPECTED_COLUMNS[field.name]
+        assert field.metadata[b"unit"].decode() == unit
+        assert field.metadata[b"entity"].decode() == (entity or "sim_time")
+        got = table.column(field.name).to_numpy()
+        assert np.array_equal(got, _logged(log, field.name), equal_nan=True), field.name
+    meta = json.loads(table.schema.metadata[b"coopcarry"])
+    assert meta["units"]["force_sensor_tx_nm"] == "N m"
+    assert meta["scenario_toml"] == log.scenario_toml
+    assert [tuple(e) for e in meta["events"]] == log.events
+    assert meta["metrics"]["summary"] == recorded["summary"]
+    # MAT: the same columns in a struct, units, events and the scenario.
+    m = loadmat(mat_path, simplify_cells=True)
+    assert set(m["signals"]) == set(EXPECTED_COLUMNS)
+    for name, col in m["signals"].items():
+        assert np.array_equal(col, _logged(log, name), equal_nan=True), name
+    assert m["units"]["impedance_damping_nspm"] == "N s/m"
+    assert m["scenario_toml"] == log.scenario_toml
+    ev = m["events"]
+    assert list(ev["time_s"]) == [e[0] for e in log.events]
+    assert list(ev["text"]) == [e[2] for e in log.events]
+    assert list(ev["level"]) == [e[1] for e in log.events]
+    assert json.loads(m["metrics_json"])["summary"] == recorded["summary"]
+
+
+def test_a_failed_export_leaves_no_file_that_looks_complete(run_dir, tmp_path, monkeypatch):
+    from coopcarry import exports
+    from coopcarry.inspection import inspect_log
+
+    def broken(self, table):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(exports.MatExport, "rows", broken)
+    paths = {"csv_path": tmp_path / "a.csv", "parquet": tmp_path / "a.parquet",
+             "mat": tmp_path / "a.mat"}  # fmt: skip
+    with pytest.raises(OSError, match="disk full"):
+        inspect_log(run_dir / "run.rrd", **paths)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_blueprint_3d_scene_properties_and_events_are_in_the_file(run_dir):
