@@ -1,4 +1,5 @@
-"""Command line: ``coopcarry run | show | validate | list | inspect | check | identify``.
+"""Command line: ``coopcarry run | show | validate | list | inspect | plot | compare | check``,
+``sweep``, ``reproduce``, ``identify``.
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, the key and the rule; no
 traceback); 1 a run that failed (a clear message; the run folder keeps a verifiable ``run.rrd``
@@ -155,6 +156,25 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .plotting import log_path, plot_run
+
+    out = Path(args.out) if args.out else log_path(args.run).with_name("plot.png")
+    path = plot_run(args.run, out)
+    print(f"wrote {path}")
+    return EXIT_OK
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .plotting import compare_runs
+
+    table, path = compare_runs(args.runs, None if args.no_figure else args.out)
+    print(table)
+    if path is not None:
+        print(f"wrote {path}", file=sys.stderr)
+    return EXIT_OK
+
+
 def _cmd_check(args: argparse.Namespace) -> int:
     from . import gate
 
@@ -292,6 +312,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="no report (with an export, the report goes to stderr)",
     )  # fmt: skip
     i.set_defaults(func=_cmd_inspect)
+    pl = sub.add_parser(
+        "plot",
+        help="plot a run: position and velocity against the fitted minimum jerk, forces, "
+        "impedance and controller state, with its events",
+    )
+    pl.add_argument("run", help="a run folder or a run.rrd")
+    pl.add_argument(
+        "--out", metavar="FILE",
+        help="figure to write, .png, .svg or .pdf (default: plot.png beside run.rrd)",
+    )  # fmt: skip
+    pl.set_defaults(func=_cmd_plot)
+    cp = sub.add_parser(
+        "compare",
+        help="compare runs: their metrics side by side with the differences from the first, "
+        "per movement and summary, and an overlay figure",
+    )
+    cp.add_argument("runs", nargs="+", metavar="RUN", help="run folders or run.rrd files")
+    cp.add_argument("--out", metavar="FILE", default="compare.png",
+                    help="overlay figure, .png, .svg or .pdf (default: compare.png)")  # fmt: skip
+    cp.add_argument("--no-figure", action="store_true", help="print the table only")
+    cp.set_defaults(func=_cmd_compare)
     c = sub.add_parser("check", help="regression gate of a run against a baseline")
     c.add_argument("run", help="a run folder or a run.rrd")
     c.add_argument("--baseline", metavar="FILE", help="baseline JSON (default: the bundled one)")
