@@ -148,6 +148,7 @@ def run(
     out: str | Path | None = None,
     *,
     connect: str | None = None,
+    progress: Any = None,
 ) -> RunResult:
     """Simulate a scenario.
 
@@ -159,6 +160,8 @@ def run(
             ``metrics.json``, ``scenario.toml``); ``None`` keeps the log in a temporary folder
             that lives as long as the result.
         connect: Also stream live to the Rerun viewer at this URL when one listens there.
+        progress: A text stream (``sys.stderr``) for a progress bar with ETA, shown when the
+            stream is a terminal and the run takes longer than a few seconds of wall time.
 
     Returns:
         A :class:`RunResult`; a run that faulted has ``fault`` set and ``metrics = None`` (its
@@ -178,7 +181,7 @@ def run(
     else:
         out_dir = Path(out)
     try:
-        outcome = execute(loaded, out_dir, connect_url=connect)
+        outcome = execute(loaded, out_dir, connect_url=connect, progress=progress)
     except BaseException:
         if tmp is not None:  # nothing of a run that could not start stays behind
             tmp.cleanup()

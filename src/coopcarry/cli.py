@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,10 @@ from .channels import DEFAULT_VIEWER_URL
 from .errors import CoopCarryError, IncompleteRun, InputFileError, RunFault, ScenarioError
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+#: When the command started (this module is the console script's first import) [s]: the wall
+#: time ``run`` prints covers start-up, imports, the simulation, the log and the metrics.
+_T0 = time.perf_counter()
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,7 +39,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .api import run
 
     # SIGINT and SIGTERM during the simulation stop it on the next tick (coopcarry.simulation).
-    r = run(args.scenario, overrides=args.set, seed=args.seed, out=args.out, connect=args.connect)
+    r = run(args.scenario, overrides=args.set, seed=args.seed, out=args.out,
+            connect=args.connect, progress=sys.stderr)  # fmt: skip
     rrd = r.rrd_path
     if args.connect is not None and not r.streamed:
         print(
@@ -57,7 +63,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         f"{info.name} (seed {info.seed}, law {info.law}, {info.leader} leads): "
         f"velocity_error_fitted_mean={_number(s['velocity_error_fitted_mean'], 4)} "
         f"velocity_rmse_vs_plan_mps={_number(s['velocity_rmse_vs_plan_mps'], 5)} "
-        f"in {r.wall_time_s:.2f} s wall "
+        f"in {time.perf_counter() - _T0:.2f} s wall "
         f"({r.sim_wall_time_s:.2f} s simulating)"
     )
     for f in r.metrics.get("faults", []):

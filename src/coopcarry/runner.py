@@ -75,6 +75,7 @@ def execute(
     *,
     connect_url: str | None = None,
     log: bool = True,
+    progress: Any = None,
 ) -> RunOutcome:
     """Simulate ``loaded`` and write the run folder ``out_dir`` (created if missing).
 
@@ -84,6 +85,9 @@ def execute(
         connect_url: Also stream to the Rerun viewer at this gRPC URL, if one listens there.
         log: ``False``: write no ``run.rrd`` (sweeps with ``--logs none``): only
             ``metrics.json`` and ``scenario.toml``.
+        progress: A text stream for a progress bar with ETA in simulated seconds (shown when
+            the run takes longer than :data:`PROGRESS_DELAY_S` of wall time, and only when the
+            stream is a terminal); ``None``: none.
 
     Raises:
         ScenarioError, SceneError: The scenario cannot be built (nothing is written then).
@@ -93,16 +97,57 @@ def execute(
     t0 = time.perf_counter()
     parts = assemble(loaded)  # may raise before anything is written
     run = _Begun(out_dir, parts, connect_url=connect_url, log=log)
+    bar = progress_bar(parts, progress)
     t_sim = time.perf_counter()
     try:
-        result = Simulation(parts).run(run.sinks)
+        result = Simulation(parts).run([*run.sinks, *([bar.sink] if bar else [])])
     except BaseException:
         # Interrupted outside the loop's ticks (or a bug): still leave a whole, verifiable log of
         # what was sent, and no metrics.json.
         run.close()
         raise
+    finally:
+        if bar is not None:
+            bar.close()
     sim_wall = time.perf_counter() - t_sim
     return run.finish(result, wall_time_s=time.perf_counter() - t0, sim_wall_time_s=sim_wall)
+
+
+#: Wall time before a run's progress bar appears [s]: shorter runs print nothing extra.
+PROGRESS_DELAY_S = 3.0
+
+
+class _ProgressBar:
+    """A tqdm bar over a run's simulated seconds, fed by the loop's blocks."""
+
+    def __init__(self, parts: Any, stream: Any) -> None:
+        from tqdm import tqdm
+
+        self._dt = parts.info.control_period_s
+        self._bar = tqdm(
+            total=parts.nstep * self._dt, unit="sim s", file=stream, delay=PROGRESS_DELAY_S,
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]",
+            leave=False,
+        )  # fmt: skip
+
+    def sink(self, block: Any) -> None:
+        """Advance to the block's last simulated time [s]."""
+        from . import channels as ch
+
+        if block.shape[0]:
+            bar = self._bar
+            t_end = min(float(block[-1, ch.T]) + self._dt, bar.total)  # no float overshoot
+            bar.update(t_end - bar.n)
+
+    def close(self) -> None:
+        self._bar.close()
+
+
+def progress_bar(parts: Any, stream: Any) -> _ProgressBar | None:
+    """A progress bar for a run on ``stream`` when it is a terminal; ``None`` otherwise."""
+    if stream is None or not getattr(stream, "isatty", lambda: False)():
+        return None
+    return _ProgressBar(parts, stream)
 
 
 def execute_batch(

@@ -63,3 +63,37 @@ def test_every_help_text_is_plain_words():
         found = re.findall(r"``|:(?:func|mod|data|class|meth|attr):`", res.stdout)
         assert not found, (args, found)
         assert len(res.stdout.splitlines()) > 3
+
+
+def test_the_printed_wall_time_covers_the_whole_command(tmp_path):
+    """Start-up and imports (about a second) are part of a run's wall time: the print was
+    measured from after them and said 2.5 s of a 3.5 s command (an earlier version: 6.0 s
+    against 48.4 s)."""
+    import re
+    import time
+
+    t0 = time.perf_counter()
+    res = run_cli("run", "--out", str(tmp_path / "r"))
+    outside = time.perf_counter() - t0
+    assert res.returncode == 0, res.stderr
+    printed = float(re.search(r"in ([0-9.]+) s wall", res.stdout).group(1))
+    assert 0.85 * outside <= printed <= outside
+
+
+def test_a_progress_bar_only_on_a_terminal(tmp_path, monkeypatch):
+    import io
+
+    from coopcarry import runner
+    from coopcarry.api import run
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    monkeypatch.setattr(runner, "PROGRESS_DELAY_S", 0.0)
+    tty, pipe = Terminal(), io.StringIO()
+    run(None, out=tmp_path / "a", progress=tty)
+    run(None, out=tmp_path / "b", progress=pipe)
+    text = tty.getvalue()
+    assert "sim s" in text and "14.0/14.0 sim s" in text  # ends at the run's simulated length
+    assert pipe.getvalue() == ""
