@@ -12,6 +12,7 @@ if something listens.  The file sink is always there; the live sink never holds 
 
 from __future__ import annotations
 
+import math
 import socket
 import uuid
 from pathlib import Path
@@ -37,7 +38,11 @@ _SERIES: dict[str, tuple[str | list[str], Any]] = {
     "signals/robot/command_velocity": ("motor set-point", [255, 127, 14]),
     "signals/robot/encoder_position": ("encoder", [188, 189, 34]),
     "signals/robot/motor_force": ("motor force", [140, 86, 75]),
-    "signals/force/sensor": (["fx", "fy", "fz", "tx", "ty", "tz"], None),
+    # The forces and the torques in their own panels, red / green / blue for x / y / z in each.
+    "signals/force/sensor": (
+        ["fx", "fy", "fz", "tx", "ty", "tz"],
+        [[214, 39, 40], [44, 160, 44], [31, 119, 180]] * 2,
+    ),
     "signals/force/human": ("human force (controller's estimate)", [214, 39, 40]),
     "signals/force/human_true": ("human force (true, through the grip)", [148, 103, 189]),
     "signals/impedance/mass": ("robot virtual mass [kg]", [127, 127, 127]),
@@ -56,52 +61,144 @@ _SERIES: dict[str, tuple[str | list[str], Any]] = {
 }
 
 
-def default_blueprint(*, human_leads: bool = True) -> rrb.Blueprint:
-    """3D scene beside time series grouped as position / velocity / force / impedance / state.
+#: The blueprint's time-series panels with a y range from the data, and the record columns
+#: each one shows when the human leads.
+PANEL_COLUMNS: dict[str, tuple[int, ...]] = {
+    "position": (ch.OBJ_X, ch.REF_X, ch.HAND_X),
+    "velocity": (ch.OBJ_V, ch.REF_V),
+    "force": (ch.F_HUMAN, ch.F_HUMAN_TRUE, ch.MOTOR_F),
+    "damping": (ch.IMP_C,),
+    "stiffness": (ch.IMP_K,),
+    "ft_force": (ch.FT0, ch.FT0 + 1, ch.FT0 + 2),
+    "ft_torque": (ch.FT0 + 3, ch.FT0 + 4, ch.FT0 + 5),
+}
 
-    The impedance panel shows the robot's impedance when the human leads (Experiment 2) and the
-    follower arm's ground truth when the robot leads (Experiment 1).
+
+def panel_columns(*, human_leads: bool) -> dict[str, tuple[int, ...]]:
+    """:data:`PANEL_COLUMNS` of a run: when the robot leads, the impedance panels show the
+    follower arm's ground truth (the robot's columns then hold its servo gains)."""
+    if human_leads:
+        return dict(PANEL_COLUMNS)
+    return {**PANEL_COLUMNS, "damping": (ch.TRUTH_C,), "stiffness": (ch.TRUTH_K,)}
+
+
+#: y range of the controller-state panel: every state code (0 rest ... 5 hold) on the axis.
+STATE_RANGE = (-0.5, 5.5)
+
+
+def nice_range(lo: float, hi: float) -> tuple[float, float] | None:
+    """A y range holding ``[lo, hi]`` whose ends are multiples of the power of ten below the
+    span (one to ten steps) with 5 % to spare, or ``None`` (no finite data: the viewer's own).
+
+    The viewer labels its y axis only at multiples of powers of ten with room between them: a
+    range fitted tight to a +-6 N signal in a short panel is labelled 0 alone (its 1 N lines
+    are too close, +-10 N lies outside).  Rounding the ends out to the tens puts labelled
+    values inside it.
     """
-    legend = rrb.PlotLegend(corner=rrb.Corner2D.RightTop)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or hi < lo:
+        return None
+    span = hi - lo
+    if span <= 1e-9 * max(1.0, abs(lo), abs(hi)):  # a constant: one step around it
+        mag = 10.0 ** math.floor(math.log10(abs(lo))) if lo != 0.0 else 1.0
+        lo, hi, span = lo - mag, hi + mag, 2.0 * mag
+    step = 10.0 ** math.floor(math.log10(span))
+    lo_n, hi_n = math.floor(lo / step) * step, math.ceil(hi / step) * step
+    margin = 0.05 * (hi_n - lo_n)
+    return lo_n - margin, hi_n + margin
 
-    def plot(name: str, contents: list[str]) -> rrb.TimeSeriesView:
-        return rrb.TimeSeriesView(name=name, contents=contents, plot_legend=legend)
 
-    impedance = (
-        plot(
-            "robot impedance: damping [N s/m], stiffness [N/m]",
-            ["signals/impedance/damping", "signals/impedance/stiffness"],
+def default_blueprint(
+    *, human_leads: bool = True, ranges: dict[str, tuple[float, float]] | None = None
+) -> rrb.Blueprint:
+    """Three columns: the 3D scene, the F/T sensor and the events; the object's motion and the
+    forces; the impedance and the controller state.
+
+    Every panel has its unit in its title and one unit on its axis (the F/T sensor's forces [N]
+    and torques [N m] apart, damping and stiffness apart).  Legends are off, so they hide no
+    data: each title names its series and their colours.  ``ranges`` gives the y range of the
+    panels of :data:`PANEL_COLUMNS` (the recorder passes the data's, :func:`nice_range`, so the
+    axis is labelled); the state panel shows every state.  The impedance panels show the
+    robot's impedance when the human leads (Experiment 2) and the follower arm's ground truth
+    when the robot leads (Experiment 1).
+    """
+    ranges = ranges or {}
+    hidden = rrb.PlotLegend(visible=False)
+
+    def plot(
+        name: str, contents: list[str], y: tuple[float, float] | None = None,
+        overrides: dict[str, Any] | None = None,
+    ) -> Any:  # fmt: skip
+        axis = rrb.ScalarAxis(range=y, zoom_lock=False) if y is not None else None
+        return rrb.TimeSeriesView(
+            name=name,
+            contents=contents,
+            plot_legend=hidden,
+            axis_y=axis,
+            overrides=overrides,  # type: ignore[arg-type]
         )
-        if human_leads
-        else plot(
-            "arm impedance, ground truth: damping [N s/m], stiffness [N/m]",
-            ["signals/human/truth/damping", "signals/human/truth/stiffness"],
-        )
-    )
-    plots = rrb.Vertical(
+
+    def ft_axes(forces: bool) -> dict[str, Any]:
+        """The F/T entity's three forces or its three torques (one entity of six series)."""
+        show = [forces] * 3 + [not forces] * 3
+        return {"signals/force/sensor": rr.SeriesLines(visible_series=show).visualizer()}
+
+    if human_leads:
+        damping = plot("robot damping [N s/m]", ["signals/impedance/damping"],
+                       ranges.get("damping"))  # fmt: skip
+        stiffness = plot("robot stiffness [N/m]", ["signals/impedance/stiffness"],
+                         ranges.get("stiffness"))  # fmt: skip
+    else:
+        damping = plot("arm damping, ground truth [N s/m]",
+                       ["signals/human/truth/damping"], ranges.get("damping"))  # fmt: skip
+        stiffness = plot("arm stiffness, ground truth [N/m]",
+                         ["signals/human/truth/stiffness"], ranges.get("stiffness"))  # fmt: skip
+    motion = rrb.Vertical(
         plot(
-            "position [m]",
+            "position [m]: object blue, leader's plan white, hand red",
             ["signals/object/position", "signals/reference/position", "signals/human/position"],
+            ranges.get("position"),
         ),
         plot(
-            "velocity [m/s]: object against minimum jerk",
+            "velocity [m/s]: object blue, leader's plan white",
             ["signals/object/velocity", "signals/reference/velocity"],
+            ranges.get("velocity"),
         ),
         plot(
-            "force [N]",
+            "force [N]: human estimate red, true purple; motor brown",
             ["signals/force/human", "signals/force/human_true", "signals/robot/motor_force"],
+            ranges.get("force"),
         ),
-        impedance,
-        plot("controller state (0 rest, 1 move, 2 robot leads)", ["signals/controller/state"]),
-        row_shares=[3, 3, 3, 3, 1],
+    )
+    impedance = rrb.Vertical(
+        damping,
+        stiffness,
+        plot(
+            "state: 0 rest, 1 move, 2 robot leads, 3 alone, 4 partner, 5 hold",
+            ["signals/controller/state"],
+            STATE_RANGE,
+        ),
     )
     left = rrb.Vertical(
         rrb.Spatial3DView(origin="world", name="scene"),
-        plot("F/T sensor, site frame [N, N m]", ["signals/force/sensor"]),
+        plot(
+            "F/T forces [N], site frame: fx red, fy green, fz blue",
+            ["signals/force/sensor"],
+            ranges.get("ft_force"),
+            ft_axes(True),
+        ),
+        plot(
+            "F/T torques [N m], site frame: tx red, ty green, tz blue",
+            ["signals/force/sensor"],
+            ranges.get("ft_torque"),
+            ft_axes(False),
+        ),
         rrb.TextLogView(origin="events", name="events"),
-        row_shares=[3, 2, 2],
+        row_shares=[3, 3.4, 3.4, 2.6],
     )
-    return rrb.Blueprint(rrb.Horizontal(left, plots, column_shares=[2, 3]), collapse_panels=True)
+    return rrb.Blueprint(
+        rrb.Horizontal(left, motion, impedance, column_shares=[2.2, 3, 2.4]),
+        collapse_panels=True,
+    )
 
 
 def viewer_listening(url: str, *, timeout_s: float = 0.05) -> bool:
@@ -126,6 +223,10 @@ class Recorder:
         connect_url: Rerun gRPC URL to stream to as well (``None``: file only).  Streaming is
             skipped, with :attr:`live` False, when nothing listens there.
         human_leads: Which experiment the embedded blueprint is laid out for.
+
+    The blueprint goes into the file when the recorder closes, with y ranges from the data it
+    sent (:func:`nice_range`): one blueprint per file.  A live viewer gets the layout at the
+    start as well (with its own ranges), and the final one at the end.
     """
 
     def __init__(
@@ -145,7 +246,12 @@ class Recorder:
         sinks: list[Any] = [rr.FileSink(str(path))]
         if self.live:
             sinks.append(rr.GrpcSink(connect_url))
-        self.rec.set_sinks(*sinks, default_blueprint=default_blueprint(human_leads=human_leads))
+        self.human_leads = human_leads
+        first = default_blueprint(human_leads=human_leads) if self.live else None
+        self.rec.set_sinks(*sinks, default_blueprint=first)
+        #: ``panel -> [low, high]`` of the data sent so far (:data:`PANEL_COLUMNS`).
+        self._panels = panel_columns(human_leads=human_leads)
+        self.data_range = {p: [math.inf, -math.inf] for p in self._panels}
         self.rec.send_recording_name(recording_name)
         self.world_every = max(1, int(world_every))
         self.signals = ch.signals_for(human_leads=human_leads)
@@ -165,7 +271,7 @@ class Recorder:
                 continue
             kw: dict[str, Any] = {"names": names}
             if color is not None:
-                kw["colors"] = [color]
+                kw["colors"] = color if isinstance(color[0], list) else [color]
             log(path, rr.SeriesLines(**kw), static=True)
         # Geometry mirrors models/carry.xml (visual only; poses come from the simulation).
         log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -242,6 +348,21 @@ class Recorder:
                     entity, indexes=[t_world], columns=rr.Transform3D.columns(translation=xyz)
                 )
         self.sent = end
+        for panel, cols in self._panels.items():
+            vals = block[:, cols]
+            if np.isfinite(vals).any():
+                r = self.data_range[panel]
+                r[0] = min(r[0], float(np.nanmin(vals)))
+                r[1] = max(r[1], float(np.nanmax(vals)))
+
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        """The blueprint's y ranges from the data sent so far (panels without data: none)."""
+        out = {}
+        for panel, (lo, hi) in self.data_range.items():
+            r = nice_range(lo, hi)
+            if r is not None:
+                out[panel] = r
+        return out
 
     def events(self, events: list[tuple[float, str, str]]) -> None:
         """Log ``(time_s, level, text)`` controller/run events as text entries on the timeline."""
@@ -266,6 +387,8 @@ class Recorder:
         what is left, so a viewer that went away cannot hold up the end of the run.
         """
         rec = self.rec
+        final = default_blueprint(human_leads=self.human_leads, ranges=self.ranges())
+        rec.send_blueprint(final, make_active=True, make_default=True)
         try:
             rec.flush(timeout_sec=live_timeout_s if self.live else 600.0)
         except Exception:

@@ -164,7 +164,9 @@ def test_blueprint_3d_scene_properties_and_events_are_in_the_file(run_dir):
     assert len(blueprints) == 1
     bp_entities = {c.entity_path for c in reader.stream(store=blueprints[0])}
     views = {e for e in bp_entities if e.startswith("/view/") and e.count("/") == 2}
-    assert len(views) >= 8  # 3D scene, F/T, events, position, velocity, force, impedance, state
+    # scene, F/T forces, F/T torques, events, position, velocity, force, damping, stiffness,
+    # state
+    assert len(views) == 10
     entities = {c.entity_path for c in reader.stream()}
     for e in ("/world/rail", "/world/carriage", "/world/carriage/handle", "/world/hand", "/events"):
         assert e in entities, e
@@ -172,6 +174,61 @@ def test_blueprint_3d_scene_properties_and_events_are_in_the_file(run_dir):
     assert {"scenario", "versions", "subject", "metrics", "run"} <= set(log.properties)
     kinds = [e[2].split(" at ")[0] for e in log.events]
     assert kinds.count("onset") == 4 and kinds.count("rest") == 4
+
+
+def _blueprint_views(path):
+    """``display name -> {component: value}`` of every view of a log's one blueprint (its y
+    range, legend visibility and the F/T entity's visible series)."""
+    reader = RrdReader(str(path))
+    (store,) = reader.blueprints()
+    by_id, names = {}, {}
+    for c in reader.stream(store=store):
+        parts = c.entity_path.split("/")
+        if len(parts) < 3 or parts[1] != "view":
+            continue
+        rb = c.to_record_batch()
+        for col in rb.schema.names:
+            if col == "ViewBlueprint:display_name":
+                names[parts[2]] = rb.column(col).to_pylist()[-1][0]
+            elif col in ("ScalarAxis:range", "PlotLegend:visible", "SeriesLines:visible_series"):
+                by_id.setdefault(parts[2], {})[col.split(":")[1]] = rb.column(col).to_pylist()[-1]
+    return {names[i]: by_id.get(i, {}) for i in names}
+
+
+def test_the_blueprint_is_readable_units_ranges_and_no_legend_over_data(run_dir):
+    """Every time-series panel has its unit in its title, no legend over its data, one unit on
+    its axis (the F/T forces and torques apart) and a y range that holds its data with a
+    labelled multiple of ten inside (the viewer labels only those)."""
+    views = _blueprint_views(run_dir / "run.rrd")
+    log = read_run(run_dir / "run.rrd")
+    panels = {
+        "position [m]": ["signals/object/position", "signals/reference/position",
+                         "signals/human/position"],
+        "velocity [m/s]": ["signals/object/velocity", "signals/reference/velocity"],
+        "force [N]": ["signals/force/human", "signals/force/human_true",
+                      "signals/robot/motor_force"],
+        "robot damping [N s/m]": ["signals/impedance/damping"],
+        "robot stiffness [N/m]": ["signals/impedance/stiffness"],
+        "F/T forces [N]": [("signals/force/sensor", slice(0, 3))],
+        "F/T torques [N m]": [("signals/force/sensor", slice(3, 6))],
+    }  # fmt: skip
+    for prefix, entities in panels.items():
+        (name,) = [n for n in views if n.startswith(prefix)]
+        view = views[name]
+        assert view["visible"] == [False], name  # the legend: off
+        lo, hi = view["range"][0]
+        data = np.concatenate([
+            (log.signals[e][1] if isinstance(e, str) else log.signals[e[0]][1][:, e[1]]).ravel()
+            for e in entities
+        ])  # fmt: skip
+        assert lo < np.nanmin(data) and np.nanmax(data) < hi, name
+        step = 10.0 ** np.floor(np.log10(hi - lo))  # a power of ten at most the range
+        ticks = np.arange(np.ceil(lo / step), np.floor(hi / step) + 1) * step
+        assert (ticks != 0).any() and hi - lo < 25 * step, name  # labels besides 0, visible
+    ft = {n.split(" [")[0]: v["visible_series"] for n, v in views.items() if n.startswith("F/T")}
+    assert ft == {"F/T forces": [True] * 3 + [False] * 3, "F/T torques": [False] * 3 + [True] * 3}
+    (state,) = [v for n, v in views.items() if n.startswith("state")]
+    assert state["range"][0] == [-0.5, 5.5]  # every state code: the panel is never cut off
 
 
 @pytest.mark.parametrize(

@@ -1,5 +1,7 @@
 """Export column names: units in every name, valid identifiers, one per scalar."""
 
+import numpy as np
+
 from coopcarry import channels as ch
 
 
@@ -20,3 +22,19 @@ def test_the_robot_leads_columns_and_the_sensor_axes_carry_their_own_units():
     ]
     assert [u for _, u in ch.export_columns("signals/force/sensor")] == ["N"] * 3 + ["N m"] * 3
     assert ch.export_columns("signals/controller/state") == [("controller_state", "")]
+
+
+def test_nice_range_rounds_out_to_the_power_of_ten_below_the_span():
+    from coopcarry.recording import nice_range
+
+    assert nice_range(-9.0, 9.0) == (-11.0, 11.0)  # +-10 inside: the axis gets labels
+    lo, hi = nice_range(16.0, 100.0)
+    assert (lo, hi) == (5.5, 104.5)  # tens from 10 to 100, 5 % spare
+    lo, hi = nice_range(-0.31, 0.31)
+    assert np.allclose((lo, hi), (-0.44, 0.44))  # tenths
+    assert np.allclose(nice_range(-0.31, 0.3), (-0.435, 0.335))  # each end on its own
+    lo, hi = nice_range(3.0, 3.0)  # a constant: one step each side
+    assert lo < 2.0 and hi > 4.0
+    assert nice_range(0.0, 0.0) == (-1.1, 1.1)
+    assert nice_range(np.inf, -np.inf) is None  # no finite data: the viewer's own range
+    assert nice_range(np.nan, 1.0) is None
