@@ -289,8 +289,8 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
     k_grip c_grip use_f use_v need_both f_thr v_thr . n_movements``; mov ``(start_s, end_s,
     start_m)`` per planned movement; adm ``x v a origin``; s ``f_meas f_lp a_cmd state onset
     quiet damping stiffness activation nev ring_pos planned force movement clock_start
-    tank_energy k_end``; saf ``soft_lo soft_hi v_max f_handle_max tank capacity 2*braking``; ring
-    the sensor's delay line of ``dly`` readings.  Each copy runs
+    tank_energy k_end``; saf ``soft_lo soft_hi v_max f_handle_max tank capacity 2*braking c_lo
+    c_hi k_lo k_hi``; ring the sensor's delay line of ``dly`` readings.  Each copy runs
     exactly the arithmetic of the Python loop and roles; the copies meet only in ``mj_step``,
     where independent carries do not interact.
     """
@@ -348,6 +348,10 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
                 cc, kk = law_at(lk, lp, tt, tcv, tkv, tl, av_, f_)
                 c1, k1 = law_at(lk, lp, tt, tcv, tkv, tl + 0.5 * h, av_, f_)
                 c2, k2 = law_at(lk, lp, tt, tcv, tkv, tl + h, av_, f_)
+            # the envelope's impedance bounds (coopcarry.controller.FollowerController.step)
+            cl, chh, kl, kh_ = saf[7], saf[8], saf[9], saf[10]
+            cc, c1, c2 = min(max(cc, cl), chh), min(max(c1, cl), chh), min(max(c2, cl), chh)
+            kk, k1, k2 = min(max(kk, kl), kh_), min(max(k1, kl), kh_), min(max(k2, kl), kh_)
             if saf[4] != 0.0:  # the energy tank (coopcarry.safety)
                 kk, k1, k2 = tank_pay(s, s[16], kk, k1, k2, adm[0], adm[0] + h * adm[1], saf[5])
                 e = s[15] + cc * adm[1] * adm[1] * h

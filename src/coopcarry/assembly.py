@@ -457,6 +457,8 @@ def envelope_of(sc: Scenario, scene: Any) -> SafetyEnvelope:
         tank=saf.tank.enabled,
         tank_initial_j=saf.tank.initial_energy_j,
         tank_capacity_j=saf.tank.capacity_j,
+        damping_range_nspm=(saf.damping_range_nspm[0], saf.damping_range_nspm[1]),
+        stiffness_range_npm=(saf.stiffness_range_npm[0], saf.stiffness_range_npm[1]),
     )
 
 

@@ -140,6 +140,8 @@ class FollowerController:
         self._v_max = envelope.max_velocity_mps
         self._two_a = 2.0 * envelope.braking_mps2
         h = admittance.dt_s
+        self._c_lo, self._c_hi = envelope.damping_range_nspm
+        self._k_lo, self._k_hi = envelope.stiffness_range_npm
         self._dc_max = envelope.max_damping_rate_nspmps * h  # largest change per period
         self._dk_max = envelope.max_stiffness_rate_npmps * h
 
@@ -201,6 +203,12 @@ class FollowerController:
             c0, k0 = law(tl, x, v, force_n)
             c1, k1 = law(tl + 0.5 * h, x, v, force_n)
             c2, k2 = law(tl + h, x, v, force_n)
+        # The envelope's impedance bounds, on every law (bundled laws stay inside the defaults).
+        lo, hi, klo, khi = self._c_lo, self._c_hi, self._k_lo, self._k_hi
+        if not (lo <= c0 <= hi and lo <= c1 <= hi and lo <= c2 <= hi):
+            c0, c1, c2 = (min(max(c, lo), hi) for c in (c0, c1, c2))
+        if not (klo <= k0 <= khi and klo <= k1 <= khi and klo <= k2 <= khi):
+            k0, k1, k2 = (min(max(k, klo), khi) for k in (k0, k1, k2))
         if self._dc_max > 0.0 or self._dk_max > 0.0:
             c0, k0, c1, k1, c2, k2 = self._rate_limited(c0, k0, c1, k1, c2, k2)
         tank = self.tank

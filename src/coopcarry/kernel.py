@@ -238,11 +238,13 @@ def _safety_row(parts: Any) -> list[float]:
     role = parts.role
     ctl = getattr(role, "controller", None)
     if ctl is None:  # robot leads: only the handle force limit applies
-        return [-np.inf, np.inf, np.inf, parts.max_handle_force_n, 0.0, 0.0, np.inf]
+        return [-np.inf, np.inf, np.inf, parts.max_handle_force_n, 0.0, 0.0, np.inf,
+                0.0, np.inf, 0.0, np.inf]  # fmt: skip
     env = ctl.envelope
     lo, hi = env.soft_limits_m
+    (c_lo, c_hi), (k_lo, k_hi) = env.damping_range_nspm, env.stiffness_range_npm
     return [lo, hi, env.max_velocity_mps, parts.max_handle_force_n, float(ctl.tank is not None),
-            env.tank_capacity_j, ctl._two_a]  # fmt: skip
+            env.tank_capacity_j, ctl._two_a, c_lo, c_hi, k_lo, k_hi]  # fmt: skip
 
 
 class BatchKernel:

@@ -53,6 +53,8 @@ class SafetyEnvelope:
         tank_capacity_j: Most energy the tank holds [J].
         braking_mps2: Deceleration that shapes the approach to a wall [m/s^2] (``inf``: none,
             the set-point stops at the wall at once).
+        damping_range_nspm: ``(low, high)`` every law's damping is clipped to [N s/m].
+        stiffness_range_npm: ``(low, high)`` every law's stiffness is clipped to [N/m].
     """
 
     soft_limits_m: tuple[float, float] = (-0.37, 0.37)
@@ -64,8 +66,14 @@ class SafetyEnvelope:
     tank_initial_j: float = 0.5
     tank_capacity_j: float = 1.0
     braking_mps2: float = math.inf
+    damping_range_nspm: tuple[float, float] = (0.0, math.inf)
+    stiffness_range_npm: tuple[float, float] = (0.0, math.inf)
 
     def __post_init__(self) -> None:
+        for name in ("damping_range_nspm", "stiffness_range_npm"):
+            a, b = getattr(self, name)
+            if not 0.0 <= a <= b:
+                raise ValueError(f"{name} must be (low, high) with 0 <= low <= high")
         lo, hi = self.soft_limits_m
         if not lo < hi:
             raise ValueError(f"soft_limits_m must be (low, high) with low < high, got {lo}, {hi}")

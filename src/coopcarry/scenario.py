@@ -474,6 +474,23 @@ class SafetySpec(_Model):
     max_stiffness_rate_npmps: float = _f(
         0.0, "N/m/s", "largest change of the stiffness per second (0 = off)", ge=0.0
     )
+    damping_range_nspm: list[Annotated[float, Field(ge=0.0, le=1e6)]] = Field(
+        [5.0, 500.0],
+        min_length=2,
+        max_length=2,
+        description="[low, high] every law's damping is clipped to; the Gymnasium "
+        "environment's action bounds [I: around the paper's 16-100, the low end keeps the "
+        "admittance damped]",
+        json_schema_extra={"unit": "N s/m"},
+    )
+    stiffness_range_npm: list[Annotated[float, Field(ge=0.0, le=1e7)]] = Field(
+        [0.0, 1000.0],
+        min_length=2,
+        max_length=2,
+        description="[low, high] every law's stiffness is clipped to; the Gymnasium "
+        "environment's action bounds [I: 20x the proposed model's 50]",
+        json_schema_extra={"unit": "N/m"},
+    )
     tank: TankSpec = _table(TankSpec)
     fault_monitor: bool = Field(
         False,
@@ -813,6 +830,10 @@ def _check_cross_fields(src: str, sc: Scenario) -> None:
         raise ScenarioError(
             src, "plan.start_m", f"must lie within safety.soft_limits_m [{lo:g}, {hi:g}]"
         )
+    for key in ("damping_range_nspm", "stiffness_range_npm"):
+        a, b = getattr(saf, key)
+        if not a <= b:
+            raise ScenarioError(src, f"safety.{key}", "must be [low, high], low <= high")
     if saf.tank.initial_energy_j > saf.tank.capacity_j:
         raise ScenarioError(
             src, "safety.tank.initial_energy_j",

@@ -37,6 +37,11 @@ CASES = {
         "sensor.handle_mass_compensation_kg": 0.0,
     },
     "both onset mode": {"robot.onset.mode": "both"},
+    # The rest damping (100) and the proposed peaks (100, 50) clipped: both bounds bind.
+    "impedance bounds binding": {
+        "safety.damping_range_nspm": [20.0, 60.0],
+        "safety.stiffness_range_npm": [5.0, 30.0],
+    },
     "velocity onset mode": {"robot.onset.mode": "velocity"},
     "random subject, feedforward": {
         "human.subject": "random",

@@ -201,6 +201,31 @@ def test_the_rate_limit_bounds_every_change_of_the_logged_impedance():
     assert rate_limit(5.0, 1.0, 0.0) == 5.0 and rate_limit(5.0, 1.0, 1.0) == 2.0
 
 
+def test_the_impedance_bounds_clip_every_stage_of_every_state():
+    """Rest (c = 100) and movement values (Jump: c = 20, k = 50) clipped to the bounds; the
+    admittance integrates the clipped values (its velocity after a force step is the
+    first-order response with the bound's damping, not the law's)."""
+    env = dataclasses.replace(
+        UNLIMITED, damping_range_nspm=(30.0, 80.0), stiffness_range_npm=(10.0, 40.0)
+    )
+    ctl = _controller(Jump(), env)
+    ctl.step(0.0, 0.0)  # at rest: the rest law's c = 100, k = 0, both outside
+    assert (ctl.damping_nspm, ctl.stiffness_npm) == (80.0, 10.0)
+    spy = SpyAdmittance(mass_kg=1.0, dt_s=DT)
+    ctl = _controller(Jump(), env)
+    ctl.adm = spy
+    for i in range(5):
+        ctl.step(i * DT, 2.0)  # onset on the first tick: the movement's c = 20, k = 50
+    assert (ctl.damping_nspm, ctl.stiffness_npm) == (30.0, 40.0)
+    assert all(c == (30.0, 40.0, 30.0, 40.0, 30.0, 40.0) for c in spy.stages[1:])
+    # Inside the bounds nothing changes: the law's own values.
+    wide = dataclasses.replace(UNLIMITED, damping_range_nspm=(20.0, 100.0),
+                               stiffness_range_npm=(0.0, 50.0))  # fmt: skip
+    ctl = _controller(Jump(), wide)
+    ctl.step(0.0, 2.0)
+    assert (ctl.damping_nspm, ctl.stiffness_npm) == (20.0, 50.0)
+
+
 @pytest.mark.parametrize("which", ["damping", "stiffness"])
 def test_one_rate_limit_alone_limits_its_stages_by_half_and_whole_periods(which):
     """With only one of the two limits on, that impedance's stages move at most half the

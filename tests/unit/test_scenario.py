@@ -360,3 +360,17 @@ def test_a_law_named_by_a_path_or_module_is_not_imported(tmp_path, monkeypatch, 
     with pytest.raises(ScenarioError, match=r"robot\.impedance\.law: .*must be one of"):
         validate({"name": "x", "robot": {"impedance": {"law": name}}})
     assert not marker.exists()
+
+
+@pytest.mark.parametrize(
+    ("override", "key"),
+    [
+        ("safety.damping_range_nspm=[600.0, 500.0]", "safety.damping_range_nspm"),
+        ("safety.stiffness_range_npm=[10.0, 1.0]", "safety.stiffness_range_npm"),
+    ],
+)
+def test_impedance_bounds_must_be_low_then_high(override, key):
+    with pytest.raises(ScenarioError, match=f"{key}: must be \\[low, high\\], low <= high"):
+        load(SCENARIOS / "exp2_proposed.toml", overrides=[override])
+    # Equal ends are a fixed value, not an error.
+    load(SCENARIOS / "exp2_proposed.toml", overrides=["safety.damping_range_nspm=[50.0, 50.0]"])
