@@ -435,6 +435,56 @@ def assemble(loaded: LoadedScenario) -> RunParts:
     )
 
 
+@dataclass(frozen=True)
+class FollowerLimits:
+    """What an outside controller of the follower robot (the Gymnasium environment) needs to
+    know of a scenario before it builds a run.
+
+    Attributes:
+        control_period_s: The loop's period [s].
+        duration_s: The run's length [s].
+        damping_range_nspm / stiffness_range_npm: The safety table's impedance bounds.
+        soft_limits_m: The set-point's virtual walls [m].
+        max_velocity_mps / max_handle_force_n: The envelope's speed and force limits.
+        follows: ``None`` when the robot follows a human leader; else why it does not.
+    """
+
+    control_period_s: float
+    duration_s: float
+    damping_range_nspm: tuple[float, float]
+    stiffness_range_npm: tuple[float, float]
+    soft_limits_m: tuple[float, float]
+    max_velocity_mps: float
+    max_handle_force_n: float
+    follows: str | None
+
+
+def follower_limits(loaded: LoadedScenario) -> FollowerLimits:
+    """The :class:`FollowerLimits` of a scenario."""
+    sc = loaded.scenario
+    why = None
+    if sc.plan.leader != "human":
+        why = "the robot leads (plan.leader = 'robot')"
+    elif not sc.robot.present:
+        why = "no robot (robot.present = false)"
+    elif sc.human.partner.model != "none":
+        why = "a second human holds the object (human.partner.model)"
+    saf = sc.safety
+    return FollowerLimits(
+        control_period_s=sc.robot.control_period_s,
+        duration_s=sc.duration_s,
+        damping_range_nspm=(float(saf.damping_range_nspm[0]), float(saf.damping_range_nspm[1])),
+        stiffness_range_npm=(
+            float(saf.stiffness_range_npm[0]),
+            float(saf.stiffness_range_npm[1]),
+        ),
+        soft_limits_m=(float(saf.soft_limits_m[0]), float(saf.soft_limits_m[1])),
+        max_velocity_mps=saf.max_velocity_mps,
+        max_handle_force_n=saf.max_handle_force_n,
+        follows=why,
+    )
+
+
 def envelope_of(sc: Scenario, scene: Any) -> SafetyEnvelope:
     """The follower controller's safety envelope of a scenario (``[safety]``) in its scene.
 

@@ -104,7 +104,6 @@ class FollowerController:
         rule: OnsetRule,
         envelope: SafetyEnvelope = UNLIMITED,
     ) -> None:
-        self.law = law
         self.rest = rest
         self.adm = admittance
         self.rule = rule
@@ -116,18 +115,9 @@ class FollowerController:
         self._need_both = r.mode == "both"  # then _onset asks for both, whatever these say
         self._use_f = r.mode in ("force", "either")
         self._use_v = r.mode in ("velocity", "either")
-        self._move_law = law.damping_stiffness
-        rest_law = rest if uses_rest_state(law) else law
-        self._rest_law = rest_law.damping_stiffness
+        self.use_law(law)
         c, k = self._rest_law(0.0, 0.0, 0.0, 0.0)
         self.damping_nspm, self.stiffness_npm = c, k
-        # Constant impedances (the rest state; the constant law in every state) skip the law
-        # calls of the RK4 stages: the same arithmetic with the same values, about 0.7 us less.
-        # Exactly ConstantLaw: a subclass may make its values depend on the state.
-        self._rest_const = (c, k) if type(rest_law) is ConstantLaw else None
-        self._move_const = (
-            (law.damping_nspm, law.stiffness_npm) if type(law) is ConstantLaw else None
-        )
         self.events: list[tuple[float, str, float]] = []
         self.envelope = envelope
         self.tank = (
@@ -144,6 +134,24 @@ class FollowerController:
         self._k_lo, self._k_hi = envelope.stiffness_range_npm
         self._dc_max = envelope.max_damping_rate_nspmps * h  # largest change per period
         self._dk_max = envelope.max_stiffness_rate_npmps * h
+
+    def use_law(self, law: ImpedanceLaw) -> None:
+        """Move with ``law`` from the next period on (and rest with it too when it opts out of
+        the rest state); the state machine and the admittance carry on."""
+        self.law = law
+        self._move_law = law.damping_stiffness
+        rest_law = self.rest if uses_rest_state(law) else law
+        self._rest_law = rest_law.damping_stiffness
+        # Constant impedances (the rest state; the constant law in every state) skip the law
+        # calls of the RK4 stages: the same arithmetic with the same values, about 0.7 us less.
+        # Exactly ConstantLaw: a subclass may make its values depend on the state.
+        self._rest_const = (
+            rest_law.damping_stiffness(0.0, 0.0, 0.0, 0.0) if type(rest_law) is ConstantLaw
+            else None
+        )  # fmt: skip
+        self._move_const = (
+            (law.damping_nspm, law.stiffness_npm) if type(law) is ConstantLaw else None
+        )
 
     def _onset(self, force_n: float) -> bool:
         r = self.rule

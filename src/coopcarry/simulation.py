@@ -278,7 +278,11 @@ class Simulation:
                 )
             block = compose_block(p, loop, rc, i0, t_block, noise6)
             if fault is None:
-                fault = _check(block, d, warn0)
+                # Reading MuJoCo's warning counters costs ~80 us: once per WARNING_CHECK_TICKS
+                # (and at the end), not on every short block of a caller stepping a few ticks.
+                w = WARNING_CHECK_TICKS
+                look = i1 - i0 >= w or i0 // w != i1 // w or i1 == p.nstep
+                fault = _check(block, d, warn0, warnings=look)
             if fault is not None:
                 block = block[: _valid_rows(block)]
             if block.shape[0]:
@@ -420,7 +424,7 @@ class Simulation:
                 step(m, d, nsub)
                 if d.time < t_next_min + t:  # MuJoCo reset the state (bad qacc): stop here
                     raise FloatingPointError(f"MuJoCo reset the simulation ({warned_names(d)})")
-                if j % warn_every == 0 and warning_count(d) > warn0:
+                if (i0 + j) % warn_every == 0 and warning_count(d) > warn0:
                     raise _MujocoWarning(f"MuJoCo warning: {warned_names(d)}")
                 # ---- record: row i is the state at t with its sensor data -------------------
                 s = sd.tolist()
@@ -613,8 +617,10 @@ def _guard_message(x_cmd: float, v_cmd: float, f_m: float) -> str:
     return "the simulation diverged (carriage or hand beyond 10 m)"
 
 
-def _check(block: np.ndarray, d: mujoco.MjData, warn0: int) -> RunFault | None:
-    """Fault check once per block: non-finite values or MuJoCo warnings."""
+def _check(
+    block: np.ndarray, d: mujoco.MjData, warn0: int, *, warnings: bool = True
+) -> RunFault | None:
+    """Fault check once per block: non-finite values or (with ``warnings``) MuJoCo warnings."""
     if not block.shape[0]:
         return None
     core = block[:, [ch.OBJ_X, ch.OBJ_V, ch.CMD_X, ch.CMD_V, ch.F_HUMAN, ch.HAND_X]]
@@ -622,7 +628,7 @@ def _check(block: np.ndarray, d: mujoco.MjData, warn0: int) -> RunFault | None:
     if bad.any():
         j = int(np.argmax(bad))
         return RunFault("non-finite state or command (unstable?)", float(block[j, ch.T]))
-    if warning_count(d) > warn0:
+    if warnings and warning_count(d) > warn0:
         return RunFault(f"MuJoCo warning: {warned_names(d)}", float(block[-1, ch.T]))
     return None
 

@@ -1,0 +1,124 @@
+"""The Gymnasium environment ``coopcarry/Carry-v0``: checker, seeding, reward, actions."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import coopcarry
+from coopcarry import channels as ch
+from coopcarry.gym_env import ENV_ID, CarryEnv
+from coopcarry.simulation import simulate
+
+
+def _episode(env, seed, action):
+    obs, info = env.reset(seed=seed)
+    rewards, observations = [], [obs]
+    while True:
+        obs, r, term, trunc, info = env.step(action)
+        rewards.append(r)
+        observations.append(obs)
+        if term or trunc:
+            return np.array(rewards), np.array(observations), info
+
+
+def test_check_env_passes_and_make_finds_it_by_its_module():
+    env = gym.make(f"coopcarry.gym_env:{ENV_ID}", scenario="exp2_proposed")
+    check_env(env.unwrapped)
+    assert isinstance(env.unwrapped, CarryEnv) and env.unwrapped.ticks_per_step == 10
+
+
+def test_a_constant_action_is_the_constant_law_to_the_bit():
+    """Holding c = 16 N s/m, k = 0 every 10 ms is the bundled constant law: the episode's
+    metrics equal those of ``coopcarry.run`` of the same scenario and seed with that law."""
+    env = CarryEnv("exp2_proposed")
+    a = env.action_of(16.0, 0.0)
+    assert env.impedance(a) == pytest.approx((16.0, 0.0), abs=1e-4)
+    # The float32 action rounds c; use the exact value through reset's options and a step
+    # action that maps to it as well.
+    c, k = env.impedance(a)
+    run = coopcarry.run(
+        "exp2_proposed",
+        overrides={"robot.impedance.law": "constant", "robot.impedance.constant.damping_nspm": c,
+                   "robot.impedance.constant.stiffness_npm": k},
+        seed=4,
+    )  # fmt: skip
+    _, _, info = _episode(env, 4, a)
+    assert info["metrics"]["summary"] == run.metrics["summary"]
+    assert info["metrics"]["movements"] == run.metrics["movements"]
+
+
+def test_the_return_is_the_reward_integral_over_the_whole_record():
+    """The rewards of the steps add up to the documented integral computed on the record of
+    the same run made by ``simulate`` (no slicing into steps)."""
+    env = CarryEnv("exp2_proposed", effort_weight=0.3, force_scale_n=7.0)
+    a = env.action_of(30.0, 20.0)
+    c, k = env.impedance(a)
+    rewards, _, _ = _episode(env, 2, a)
+    loaded = coopcarry.load_scenario(
+        "exp2_proposed",
+        overrides={"robot.impedance.law": "constant", "robot.impedance.constant.damping_nspm": c,
+                   "robot.impedance.constant.stiffness_npm": k},
+        seed=2,
+    )  # fmt: skip
+    rec = simulate(loaded).record
+    v_peak = 1.875 * 0.15 / 1.0  # the plan's fastest movement: 0.15 m in 1 s
+    ev = (rec[:, ch.OBJ_V] - rec[:, ch.REF_V]) / v_peak
+    ef = rec[:, ch.F_HUMAN] / 7.0
+    expected = -np.sum(ev**2 + 0.3 * ef**2) * 0.001
+    assert rewards.sum() == pytest.approx(expected, rel=1e-9)
+    assert rewards.size == -(-rec.shape[0] // 10)  # 14001 ticks in steps of 10
+
+
+def test_seeds_make_episodes_reproducible_and_different():
+    env = CarryEnv("exp2_proposed")
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, -0.6, size=(1401, 2)).astype(np.float32)
+
+    def run(seed):
+        env.reset(seed=seed)
+        out = []
+        for a in actions:
+            obs, r, term, _, _ = env.step(a)
+            out.append((*obs, r))
+            if term:
+                break
+        return np.array(out)
+
+    a1, a2, b = run(5), run(5), run(6)
+    assert np.array_equal(a1, a2)
+    assert not np.array_equal(a1, b)
+
+
+def test_actions_span_the_safety_table_and_reach_the_controller():
+    bounds = {"safety.damping_range_nspm": [10.0, 90.0], "safety.stiffness_range_npm": [0, 40.0]}
+    env = CarryEnv("exp2_proposed", overrides=bounds)
+    assert env.impedance(np.array([-1.0, -1.0])) == (10.0, 0.0)
+    assert env.impedance(np.array([1.0, 1.0])) == (90.0, 40.0)
+    assert env.impedance(np.array([5.0, 0.0])) == (90.0, 20.0)  # clipped into [-1, 1]
+    env.reset(seed=1)
+    _, _, _, _, info = env.step(np.array([0.5, -0.5], dtype=np.float32))
+    ctl = env._parts.role.controller
+    assert (ctl.damping_nspm, ctl.stiffness_npm) == (info["damping_nspm"], info["stiffness_npm"])
+    assert info["damping_nspm"] == pytest.approx(70.0) and info["stiffness_npm"] == 10.0
+
+
+def test_the_observation_is_the_controller_view_and_the_law_clock_runs_from_onset():
+    env = CarryEnv("exp2_proposed")
+    _, obs, _ = _episode(env, 1, env.action_of(16.0, 0.0))
+    force, x, v, clock, moving = obs.T
+    onsets = np.flatnonzero(np.diff(moving) > 0) + 1
+    assert onsets.size == 4  # the four movements of the protocol
+    for i in onsets:  # the clock starts within one step of the onset and grows by 10 ms
+        assert 0.0 < clock[i] <= 0.01 + 1e-6
+        assert clock[i + 1] - clock[i] == pytest.approx(0.01, abs=1e-6)
+    assert np.all(clock[moving == 0] == 0.0)
+    assert x.max() == pytest.approx(0.15, abs=0.01) and x.min() == pytest.approx(-0.15, abs=0.01)
+    assert np.abs(force).max() > 1.0 and np.abs(v).max() > 0.2
+
+
+def test_a_scenario_without_a_following_robot_is_refused():
+    with pytest.raises(ValueError, match="human leads and the robot follows"):
+        CarryEnv("exp1_follower")
+    with pytest.raises(ValueError, match="whole number of control periods"):
+        CarryEnv("exp2_proposed", agent_period_s=0.0105)
