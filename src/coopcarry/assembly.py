@@ -231,8 +231,12 @@ class RunParts:
     fault_monitor: bool = False
 
 
-def assemble(loaded: LoadedScenario) -> RunParts:
+def assemble(loaded: LoadedScenario, *, person_leads: bool = False) -> RunParts:
     """Build every part of a run from a loaded scenario.
+
+    ``person_leads``: a person leads in the simulated human's place (``coopcarry play``): the
+    robot's controller as the scenario makes it, a :class:`~coopcarry.roles.PersonLeads` role
+    (the scenario must be one where the human leads and a robot follows).
 
     Raises:
         ScenarioError: A value that only the compiled model can check (the control period).
@@ -241,7 +245,7 @@ def assemble(loaded: LoadedScenario) -> RunParts:
     from .admittance import Admittance
     from .controller import FollowerController, OnsetRule
     from .human import FeedbackErrorLearner, LeaderArm, PartnerModel
-    from .roles import HumanAlone, HumanLeads, HumanPair, RobotLeads
+    from .roles import HumanAlone, HumanLeads, HumanPair, PersonLeads, RobotLeads
     from .scene import load_scene
     from .sensor import SensorModel
 
@@ -341,6 +345,11 @@ def assemble(loaded: LoadedScenario) -> RunParts:
                 learner=learner,
             )
 
+    if person_leads and follower_limits(loaded).follows is not None:
+        raise ScenarioError(
+            loaded.source, "plan.leader",
+            f"a person can lead only where a robot follows; here {follower_limits(loaded).follows}",
+        )  # fmt: skip
     if sc.plan.leader == "human" and not sc.robot.present:
         role: Any = HumanAlone(arm=leader_arm(), inputs=leader_inputs)
     elif sc.plan.leader == "human" and hum.partner.model != "none":
@@ -374,12 +383,15 @@ def assemble(loaded: LoadedScenario) -> RunParts:
                 min_duration_s=end.min_duration_s,
             ),
         )
-        role = HumanLeads(
-            controller=controller,
-            arm=leader_arm(),
-            inputs=leader_inputs,
-            virtual_mass_kg=imp.virtual_mass_kg,
-        )
+        if person_leads:
+            role = PersonLeads(controller=controller, virtual_mass_kg=imp.virtual_mass_kg)
+        else:
+            role = HumanLeads(
+                controller=controller,
+                arm=leader_arm(),
+                inputs=leader_inputs,
+                virtual_mass_kg=imp.virtual_mass_kg,
+            )
     else:
         pert = _perturbation(sc, plan, nstep, dt, rngs["perturbation"])
 
@@ -483,6 +495,23 @@ def follower_limits(loaded: LoadedScenario) -> FollowerLimits:
         max_handle_force_n=saf.max_handle_force_n,
         follows=why,
     )
+
+
+def follower_laws(loaded: LoadedScenario) -> dict[str, Any]:
+    """Every registered law built from the scenario's ``[robot.impedance.NAME]`` tables
+    (defaults where a table is absent): what ``coopcarry play`` switches between."""
+    from .impedance import broken_law, registered_laws
+
+    tables = loaded.scenario.robot.impedance.laws  # the built-in laws' tables, validated
+    out = {}
+    for name in registered_laws():
+        if broken_law(name) is not None:
+            continue
+        try:
+            out[name] = law_entry(name).build(tables.get(name))
+        except (TypeError, ValueError):  # a plug-in that needs a table the scenario lacks
+            continue
+    return out
 
 
 def envelope_of(sc: Scenario, scene: Any) -> SafetyEnvelope:

@@ -1,5 +1,5 @@
-"""Command line: ``coopcarry run | show | validate | list | inspect | plot | compare | check``,
-``sweep``, ``reproduce``, ``identify``.
+"""Command line: ``coopcarry run | play | show | validate | list | inspect | plot | compare``,
+``check``, ``sweep``, ``reproduce``, ``identify``.
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, the key and the rule; no
 traceback); 1 a run that failed (a clear message; the run folder keeps a verifiable ``run.rrd``
@@ -162,6 +162,20 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_play(args: argparse.Namespace) -> int:
+    from .play import play
+
+    r = play(args.scenario, out=args.out, overrides=args.set, seed=args.seed,
+             connect=args.connect, duration_s=args.duration)  # fmt: skip
+    switches = ", ".join(f"{name} at {t:.2f} s" for t, name in r.law_changes)
+    print(f"played {r.ticks} ticks ({r.real_time_factor:.2f}x real time); laws: {switches}")
+    if r.fault is not None:
+        print(f"coopcarry: the session ended with a fault: {r.fault}", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"wrote {r.out_dir / 'run.rrd'}, {r.out_dir / 'metrics.json'}")
+    return EXIT_OK
+
+
 def _cmd_plot(args: argparse.Namespace) -> int:
     from .plotting import log_path, plot_run
 
@@ -318,6 +332,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="no report (with an export, the report goes to stderr)",
     )  # fmt: skip
     i.set_defaults(func=_cmd_inspect)
+    py = sub.add_parser(
+        "play",
+        help="be the human: drag the handle in MuJoCo's viewer (Ctrl + right-drag) and the "
+        "robot follows with the scenario's law; keys 1-9 switch the law; records run.rrd",
+    )
+    py.add_argument(
+        "scenario", nargs="?", help=f"TOML file or bundled name (default: {DEFAULT_SCENARIO})"
+    )
+    py.add_argument("--out", required=True, help="run folder to write")
+    py.add_argument(
+        "--duration", type=float, default=120.0, metavar="S",
+        help="longest session [s] (default 120; closing the window ends it)",
+    )  # fmt: skip
+    py.add_argument("--seed", type=int, help="replace the scenario's seed")
+    py.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scenario key (as for run)")  # fmt: skip
+    py.add_argument(
+        "--connect", nargs="?", const=DEFAULT_VIEWER_URL, metavar="URL",
+        help=f"also stream live to a Rerun viewer (default {DEFAULT_VIEWER_URL})",
+    )  # fmt: skip
+    py.set_defaults(func=_cmd_play)
     pl = sub.add_parser(
         "plot",
         help="plot a run: position and velocity against the fitted minimum jerk, forces, "

@@ -28,22 +28,33 @@ x - x_start [m], v [m/s], law clock [s], moving (0/1)]``: the controller's human
 from the F/T reading, the encoder position from the start, the object's velocity, the time
 since the detected onset (0 at rest) and whether a movement is on.
 
-**Reward** per step, minus the squared, normalised velocity error to the leader's intended
-minimum-jerk velocity and the squared human force, integrated over the step::
+**Reward** (``reward=``), the closeness to minimum jerk and the human's effort:
 
-    r = -sum_ticks [ ((v - v_plan) / v_peak)^2 + effort_weight (f_h / force_scale_n)^2 ] dt
+* ``"fitted"`` (default): per step the human force's effort,
+  ``-effort_weight sum_ticks (f_h / force_scale_n)^2 dt``, and at the episode's last step
+  ``-shape_weight * velocity_error_fitted_mean``: the project's ranking metric, the normalised
+  RMS velocity error to the minimum jerk fitted to each measured movement (the paper's
+  comparison of shapes), from ``info["metrics"]``.  Everything in it a lab can measure; the
+  shape term is sparse (once per episode), which derivative-free optimisers do not mind;
+* ``"plan"``: dense, per step, the squared velocity error to the leader's intended
+  minimum-jerk velocity normalised by the plan's fastest peak speed ``v_peak``, plus the same
+  effort term::
 
-``v_peak`` is the plan's fastest planned peak speed.  The plan is known to the simulator, not
-to a lab: learned schedules are reported with the project's observable ranking metric as well
-(``info["metrics"]`` at the end of an episode: the ``metrics.json`` body, whose
-``summary.velocity_error_fitted_mean`` is the error to the minimum jerk fitted to the measured
-motion).  A run that faults (a protective stop, a diverging state) ends the episode with
-``terminated`` and a reward of ``-fault_penalty``; ``info["fault"]`` says why.  The episode
-ends with ``terminated`` at the scenario's last tick (the protocol is done).
+      r = -sum_ticks [ ((v - v_plan) / v_peak)^2 + effort_weight (f_h / force_scale_n)^2 ] dt
+
+  The plan is known to the simulator, not to a lab, and a follower that lags its leader's
+  intention scores badly here even when its motion has the minimum-jerk shape.
+
+``info["metrics"]`` at the end of an episode is the ``metrics.json`` body of the run.  A run
+that faults (a protective stop, a diverging state), or a movement no minimum jerk could be
+fitted to under ``"fitted"``, ends the episode with ``terminated`` and a reward of
+``-fault_penalty``; ``info["fault"]`` says why.  The episode ends with ``terminated`` at the
+scenario's last tick (the protocol is done).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -82,7 +93,9 @@ class CarryEnv(gym.Env[np.ndarray, np.ndarray]):
         overrides: Scenario keys to replace (as ``coopcarry.run``'s ``overrides``).
         agent_period_s: Time between the agent's actions [s] (a whole number of control
             periods).
+        reward: ``"fitted"`` or ``"plan"`` (see the module docstring).
         effort_weight: Weight of the human-force term of the reward [-].
+        shape_weight: Weight of the fitted-shape term of ``"fitted"`` [-].
         force_scale_n: Force that counts as one unit of effort [N].
         fault_penalty: Reward of the step on which a run faults.
     """
@@ -95,7 +108,9 @@ class CarryEnv(gym.Env[np.ndarray, np.ndarray]):
         overrides: Any = None,
         *,
         agent_period_s: float = 0.01,
+        reward: str = "fitted",
         effort_weight: float = 0.1,
+        shape_weight: float = 1.0,
         force_scale_n: float = 10.0,
         fault_penalty: float = 10.0,
     ) -> None:
@@ -116,7 +131,11 @@ class CarryEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"agent_period_s must be a whole number of control periods ({dt} s)")
         self.ticks_per_step = round(ticks)
         self.dt_s = dt
+        if reward not in ("fitted", "plan"):
+            raise ValueError(f"reward must be 'fitted' or 'plan', got {reward!r}")
+        self.reward_kind = reward
         self.effort_weight = effort_weight
+        self.shape_weight = shape_weight
         self.force_scale_n = force_scale_n
         self.fault_penalty = fault_penalty
         self.damping_range_nspm = lim.damping_range_nspm
@@ -187,9 +206,12 @@ class CarryEnv(gym.Env[np.ndarray, np.ndarray]):
         rows = sim.advance(sim.tick + self.ticks_per_step, self._sinks)
         info: dict[str, Any] = {"damping_nspm": c, "stiffness_npm": k}
         if rows.shape[0]:
-            ev = (rows[:, ch.OBJ_V] - rows[:, ch.REF_V]) / self._v_peak
             ef = rows[:, ch.F_HUMAN] / self.force_scale_n
-            reward = -float(np.sum(ev * ev + self.effort_weight * ef * ef) * self.dt_s)
+            cost = self.effort_weight * ef * ef
+            if self.reward_kind == "plan":
+                ev = (rows[:, ch.OBJ_V] - rows[:, ch.REF_V]) / self._v_peak
+                cost = cost + ev * ev
+            reward = -float(np.sum(cost) * self.dt_s)
             last = rows[-1]
         else:
             reward, last = 0.0, None
@@ -202,7 +224,14 @@ class CarryEnv(gym.Env[np.ndarray, np.ndarray]):
             result = sim.finish()
             info["events"] = result.events
             if sim.fault is None:
-                info["metrics"] = self._acc.result()
+                metrics = info["metrics"] = self._acc.result()
+                shape = metrics["summary"].get("velocity_error_fitted_mean")
+                if self.reward_kind == "fitted":
+                    if shape is None or not math.isfinite(shape):
+                        reward = -self.fault_penalty
+                        info["fault"] = "no minimum jerk could be fitted to a movement"
+                    else:
+                        reward -= self.shape_weight * shape
         return obs, reward, terminated, False, info
 
     def _observation(self, row: np.ndarray | None) -> np.ndarray:

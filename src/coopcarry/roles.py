@@ -9,6 +9,8 @@ A role owns the robot's side and the human's side of one kind of run:
 * :class:`HumanAlone`: the leader carries the object alone (the reference floor).
 * :class:`HumanPair`: the leader and a second human, whose hand the motor renders (the
   human-human reference).
+* :class:`PersonLeads`: a person leads through the handle (``coopcarry play``); no simulated
+  arm.
 
 The loop calls, per block of ticks, :meth:`Role.begin_block` (the role's per-tick inputs for those
 ticks), then per tick :meth:`Role.tick`, which returns the motor set-point and the muscle force,
@@ -144,6 +146,49 @@ class HumanLeads:
 
     def events(self) -> list[tuple[float, str, float]]:
         return sorted(self.controller.events + self.arm.events, key=lambda e: e[0])
+
+
+class PersonLeads:
+    """A person leads (``coopcarry play``): the robot follows with the controller, and the
+    person's force reaches the handle from outside the roles (the viewer's perturbation, or a
+    scripted force in tests); no simulated arm acts (its grip is released, its muscles off).
+
+    Args:
+        controller: The robot's controller.
+        virtual_mass_kg: The admittance's mass (logged as the robot's impedance mass).
+    """
+
+    leader = "human"
+    truth_mass_kg = math.nan
+
+    def __init__(self, *, controller: FollowerController, virtual_mass_kg: float) -> None:
+        self.controller = controller
+        self.impedance_mass_kg = virtual_mass_kg
+        self.holding = False
+        self._rows: list[tuple[float, ...]] = []
+
+    def begin_block(self, i0: int, i1: int) -> None:
+        self._rows = []
+
+    def tick(
+        self, j: int, t_s: float, x_obj: float, v_obj: float, x_hand: float, v_hand: float,
+        f_h: float, f_hand: float,
+    ) -> tuple[float, float, float, float]:  # fmt: skip
+        ctl = self.controller
+        x_cmd, v_cmd, a_cmd = ctl.step(t_s, f_h, self.holding)
+        nan = math.nan
+        tank = ctl.tank
+        self._rows.append(
+            (a_cmd, ctl.damping_nspm, ctl.stiffness_npm, ctl.state, nan, nan, nan, nan,
+             tank.energy_j if tank is not None else nan)
+        )  # fmt: skip
+        return x_cmd, v_cmd, a_cmd, 0.0
+
+    def end_block(self) -> dict[str, np.ndarray]:
+        return _columns(self._rows)
+
+    def events(self) -> list[tuple[float, str, float]]:
+        return sorted(self.controller.events, key=lambda e: e[0])
 
 
 class HumanAlone:

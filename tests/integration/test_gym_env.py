@@ -51,7 +51,7 @@ def test_a_constant_action_is_the_constant_law_to_the_bit():
 def test_the_return_is_the_reward_integral_over_the_whole_record():
     """The rewards of the steps add up to the documented integral computed on the record of
     the same run made by ``simulate`` (no slicing into steps)."""
-    env = CarryEnv("exp2_proposed", effort_weight=0.3, force_scale_n=7.0)
+    env = CarryEnv("exp2_proposed", reward="plan", effort_weight=0.3, force_scale_n=7.0)
     a = env.action_of(30.0, 20.0)
     c, k = env.impedance(a)
     rewards, _, _ = _episode(env, 2, a)
@@ -68,6 +68,26 @@ def test_the_return_is_the_reward_integral_over_the_whole_record():
     expected = -np.sum(ev**2 + 0.3 * ef**2) * 0.001
     assert rewards.sum() == pytest.approx(expected, rel=1e-9)
     assert rewards.size == -(-rec.shape[0] // 10)  # 14001 ticks in steps of 10
+
+
+def test_the_fitted_reward_is_effort_per_step_and_the_ranking_metric_at_the_end():
+    env = CarryEnv("exp2_proposed", effort_weight=0.2, shape_weight=3.0)
+    a = env.action_of(30.0, 20.0)
+    c, k = env.impedance(a)
+    rewards, _, info = _episode(env, 2, a)
+    run = coopcarry.run(
+        "exp2_proposed",
+        overrides={"robot.impedance.law": "constant", "robot.impedance.constant.damping_nspm": c,
+                   "robot.impedance.constant.stiffness_npm": k},
+        seed=2,
+    )  # fmt: skip
+    _, f = run.signals["signals/force/human"]
+    effort = 0.2 * np.sum((f / 10.0) ** 2) * 0.001
+    shape = run.metrics["summary"]["velocity_error_fitted_mean"]
+    assert rewards[:-1].sum() + rewards[-1] == pytest.approx(-effort - 3.0 * shape, rel=1e-9)
+    # The shape term comes once, at the end: the last step pays it on top of its effort.
+    assert rewards[-1] < -3.0 * shape and rewards[-2] > -1e-3
+    assert info["metrics"]["summary"]["velocity_error_fitted_mean"] == shape
 
 
 def test_seeds_make_episodes_reproducible_and_different():
@@ -122,3 +142,5 @@ def test_a_scenario_without_a_following_robot_is_refused():
         CarryEnv("exp1_follower")
     with pytest.raises(ValueError, match="whole number of control periods"):
         CarryEnv("exp2_proposed", agent_period_s=0.0105)
+    with pytest.raises(ValueError, match="reward must be 'fitted' or 'plan'"):
+        CarryEnv("exp2_proposed", reward="fast")

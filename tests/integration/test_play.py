@@ -1,0 +1,133 @@
+"""``coopcarry play`` headless: a scripted force on the handle drives the robot at 1 kHz."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from coopcarry import channels as ch
+from coopcarry.play import PlaySession, ScriptedForce, ViewerForce, play
+from coopcarry.rrd import read_run
+
+F_N, C_NSPM, M_KG = 4.0, 16.0, 1.0  # push, constant damping, virtual mass
+
+
+def _push(t):
+    return F_N if 0.5 <= t < 1.5 else 0.0
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    out = tmp_path_factory.mktemp("play") / "run"
+    r = play(
+        "exp2_proposed",
+        out=out,
+        overrides={"robot.impedance.law": "constant", "sensor.force_noise_n": 0.0},
+        force=ScriptedForce(_push),
+        duration_s=10.0,
+        law_switches=[(3.0, "proposed")],
+        keep_record=True,
+    )
+    return r
+
+
+def test_a_push_on_the_handle_moves_the_robot_as_the_admittance_says(session):
+    """A 4 N step on the handle through the F/T sensor: the object's velocity is the
+    first-order admittance's, v = F/c (1 - e^(-c t / m)) (k = 0), to within the servo's
+    tracking; at steady speed the sensor reads the push itself (no acceleration)."""
+    rec = session.record
+    assert session.fault is None and session.ticks == rec.shape[0] == 10001
+    t, v = rec[:, ch.T], rec[:, ch.OBJ_V]
+    # The force is applied per 16 ms frame and read a tick late: it starts at the frame on or
+    # after 0.5 s.
+    t_on = t[np.argmax(np.abs(rec[:, ch.F_HUMAN]) > 0.5 * F_N)]
+    assert 0.5 <= t_on <= 0.5 + 0.017
+
+    # Steady state (5 time constants m/c on): the admittance's speed F/c, within 1 %.
+    def first_order(tt):
+        return F_N / C_NSPM * (1.0 - np.exp(-C_NSPM * (tt - t_on) / M_KG))
+
+    sel = (t > t_on + 5 * M_KG / C_NSPM) & (t < 1.49)
+    assert np.abs(v[sel] - first_order(t[sel])).max() < 0.01 * F_N / C_NSPM
+    # Three time constants in: near 95 % of it (the first-order rise; the handle-mass
+    # compensation and the servo shift it by a few per cent).
+    v3 = v[np.searchsorted(t, t_on + 3 * M_KG / C_NSPM)]
+    assert 0.88 * F_N / C_NSPM < v3 < F_N / C_NSPM
+    assert rec[sel, ch.F_HUMAN][-1] == pytest.approx(F_N, abs=0.02)
+    # After the push the robot stops: the damping brakes it within a few time constants.
+    assert abs(v[np.searchsorted(t, 1.5 + 10 * M_KG / C_NSPM)]) < 1e-3
+    # Distance: the integral of the first-order response, F/c (T - m/c (1 - e^(-cT/m))).
+    travelled = rec[np.searchsorted(t, 2.5), ch.OBJ_X] - rec[0, ch.OBJ_X]
+    T = 1.0  # the push lasts 1 s (frames shift both ends alike)
+    assert travelled == pytest.approx(F_N / C_NSPM * T, rel=0.03)
+
+
+def test_the_simulated_arm_is_out_of_the_loop(session):
+    rec = session.record
+    assert np.all(rec[:, ch.MUSCLE_F] == 0.0)
+    assert np.ptp(rec[:, ch.HAND_X]) < 1e-9  # the hand let go: it does not follow the handle
+    assert np.ptp(rec[:, ch.OBJ_X]) > 0.2
+
+
+def test_law_switches_take_effect_and_are_logged(session):
+    rec = session.record
+    t, c = rec[:, ch.T], rec[:, ch.IMP_C]
+    assert session.law_changes[0] == (0.0, "constant")
+    t_switch, name = session.law_changes[1]
+    assert name == "proposed" and 3.0 <= t_switch < 3.0 + 0.017
+    assert np.all(c[t < t_switch] == C_NSPM)
+    assert np.all(c[(t > t_switch) & (t < 9.0)] == 100.0)  # the proposed law's rest damping
+    log = read_run(session.out_dir / "run.rrd")
+    assert any(text == "law switched to proposed" for _, _, text in log.events)
+    assert (session.out_dir / "metrics.json").is_file()
+
+
+def test_the_viewer_drag_becomes_a_force_along_the_rail_on_the_handle(tmp_path):
+    """MuJoCo's perturbation of whatever body is picked (here the carriage) is moved onto the
+    handle, its rail component only: the F/T sensor sits between them."""
+    from coopcarry.api import load_scenario
+
+    s = PlaySession(load_scenario("exp2_proposed"), tmp_path / "r")
+    m, d = s.parts.scene.model, s.parts.scene.data
+    mujoco.mj_forward(m, d)
+    carriage = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "carriage")
+    pert = mujoco.MjvPerturb()
+    pert.select, pert.active = carriage, int(mujoco.mjtPertBit.mjPERT_TRANSLATE)
+    pert.refselpos[:] = d.xpos[carriage] + np.array([0.03, 0.01, -0.02])
+    pert.scale, pert.localmass = 1.0, 7.3  # the viewer sets the mass on selection
+    ref = mujoco.MjData(m)
+    ref.qpos[:] = d.qpos
+    mujoco.mj_forward(m, ref)
+    mujoco.mjv_applyPerturbForce(m, ref, pert)
+    fx = ref.xfrc_applied[carriage, 0]
+    assert fx > 0.0
+    grip = ViewerForce(perturb=pert, lock=lambda: __import__("contextlib").nullcontext())
+    d.xfrc_applied[carriage, 2] = 5.0  # left over from an earlier frame: cleared
+    grip.apply(0.0, m, d, s.handle)
+    expected = np.zeros_like(d.xfrc_applied)
+    expected[s.handle, 0] = fx
+    assert np.array_equal(d.xfrc_applied, expected) and grip.force_n == fx
+    pert.active = 0  # released: no force at all
+    grip.apply(0.0, m, d, s.handle)
+    assert not d.xfrc_applied.any() and grip.force_n == 0.0
+    s.begun.close()
+
+
+def test_keys_pick_the_laws_in_order_and_a_robot_led_scenario_is_refused(tmp_path):
+    from coopcarry.api import load_scenario
+    from coopcarry.errors import ScenarioError
+
+    s = PlaySession(load_scenario("exp2_proposed"), tmp_path / "r")
+    names = list(s.laws)
+    assert {"proposed", "constant", "arbitrary"} <= set(names)
+    s.key(ord("2"))
+    assert s._pending == names[1]
+    s.key(ord("0"))  # not a law's number: nothing changes
+    assert s._pending == names[1]
+    with pytest.raises(KeyError, match="no law 'fast'"):
+        s.switch_law("fast")
+    s.begun.close()
+    with pytest.raises(ScenarioError, match="a person can lead only where a robot follows"):
+        PlaySession(load_scenario("exp1_follower"), tmp_path / "q")
+    assert math.isfinite(F_N)
