@@ -10,9 +10,10 @@ force, the law, its damping and stiffness, the controller state and the leader's
 Keys ``1`` ... ``9`` switch the law live (the registered laws, in the order the overlay lists).
 
 The physics is stepped one frame (``frame_s``, 16 ms) at a time and paced on the wall clock:
-after each frame the loop sleeps until the simulated time is due, then hands the state to the
-viewer.  A frame that takes longer than real time is not caught up (the simulation slows down;
-the overlay shows the real-time factor).  Everything is recorded to ``run.rrd`` like any run
+after each frame the loop sleeps until the simulated time is due; behind schedule it steps
+without sleeping until it has caught up.  The viewer gets the state at most 60 times a second,
+and less often when its last update took long (a software renderer), so drawing never holds
+up the physics.  Everything is recorded to ``run.rrd`` like any run
 (and streamed with ``--connect``); the session ends when the window closes, or at
 ``duration_s``.
 
@@ -23,6 +24,7 @@ without a window.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -303,19 +305,36 @@ def play(
     session.aim(viewer)
     grip = ViewerForce(perturb=viewer.perturb, lock=viewer.lock)
 
+    # The viewer gets the state at most at its refresh rate and at most every second time its
+    # last sync took: a slow renderer (software OpenGL) must not slow the physics down.
+    last = {"at": -math.inf, "cost": 0.0}
+
     def sync(s: PlaySession) -> bool:
         if not viewer.is_running():
             return False
         scripted(s)
-        s.show(viewer)
-        viewer.sync()
+        now = time.perf_counter()
+        if now - last["at"] >= max(1.0 / 60.0, 2.0 * last["cost"]):
+            s.show(viewer)
+            viewer.sync()
+            last["at"], last["cost"] = time.perf_counter(), time.perf_counter() - now
         return True
 
     try:
         return session.run(grip, realtime=True if realtime is None else realtime,
                            after_frame=sync, keep_record=keep_record)  # fmt: skip
     finally:
-        viewer.close()
+        close_viewer(viewer)
+
+
+def close_viewer(viewer: Any, timeout_s: float = 5.0) -> None:
+    """Close a passive viewer and wait for its window to go: a render thread still tearing
+    down its OpenGL context when the interpreter exits crashes the process."""
+    viewer.close()
+    end = time.perf_counter() + timeout_s
+    while viewer.is_running() and time.perf_counter() < end:
+        time.sleep(0.01)
+    time.sleep(0.2)
 
 
 __all__ = ["HandleForce", "PlayResult", "PlaySession", "ScriptedForce", "ViewerForce", "play"]

@@ -144,3 +144,33 @@ def test_a_scenario_without_a_following_robot_is_refused():
         CarryEnv("exp2_proposed", agent_period_s=0.0105)
     with pytest.raises(ValueError, match="reward must be 'fitted' or 'plan'"):
         CarryEnv("exp2_proposed", reward="fast")
+
+
+def test_the_learning_example_runs_in_its_short_form(tmp_path):
+    """examples/learn_impedance_schedule.py --quick: CMA-ES through the environment, a report
+    of the held-out seeds (the full run's numbers are in docs/learning.md)."""
+    import json
+    import subprocess
+    import sys
+
+    from ..conftest import ROOT
+
+    out = tmp_path / "report.json"
+    res = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "learn_impedance_schedule.py"), "--quick",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=600,
+        env={**__import__("os").environ, "PYTHONPATH": str(ROOT / "src")},
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    report = json.loads(out.read_text())
+    models = report["models"]
+    assert set(models) == {"learned schedule", "best constant (same optimiser)",
+                           "constant (paper: 16 N s/m, 0)",
+                           "proposed (paper, as a 100 Hz schedule)"}  # fmt: skip
+    for m in models.values():
+        assert len(m["return_per_seed"]) == len(report["held_out_seeds"]) == 2
+        assert not m["faults"]
+    # The start (the proposed model) is evaluated, then two generations of four, one seed each.
+    assert report["episodes"]["schedule"] == 1 + 2 * 4
+    assert "learned - best constant" in res.stdout

@@ -131,3 +131,62 @@ def test_keys_pick_the_laws_in_order_and_a_robot_led_scenario_is_refused(tmp_pat
     with pytest.raises(ScenarioError, match="a person can lead only where a robot follows"):
         PlaySession(load_scenario("exp1_follower"), tmp_path / "q")
     assert math.isfinite(F_N)
+
+
+def _x_server():
+    """An Xvfb display for the viewer, or a reason there is none (CI installs Xvfb)."""
+    import os
+    import shutil
+    import subprocess
+    import time
+
+    exe = shutil.which("Xvfb")
+    if exe is None:
+        return None, "no Xvfb on this machine (Debian: apt-get install xvfb)"
+    for n in range(120, 140):
+        if not os.path.exists(f"/tmp/.X11-unix/X{n}") and not os.path.exists(f"/tmp/.X{n}-lock"):
+            args = [exe, f":{n}", "-screen", "0", "1280x800x24", "-nolisten", "tcp"]
+            proc = subprocess.Popen(args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            for _ in range(50):
+                if os.path.exists(f"/tmp/.X11-unix/X{n}"):
+                    return (proc, f":{n}"), None
+                time.sleep(0.1)
+            proc.kill()
+            proc.wait()
+    return None, "Xvfb did not start"
+
+
+def test_play_opens_the_viewer_and_paces_on_the_wall_clock(tmp_path):
+    """The real command, in MuJoCo's viewer on a virtual display: it opens, runs 3 s of
+    simulated time in no less than 3 s of wall time (paced, not as fast as it can: headless it
+    runs 1.4x real time), closes cleanly (a render thread left running crashed the process at
+    exit) and writes its run folder."""
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from ..conftest import ROOT
+
+    server, why = _x_server()
+    if server is None:
+        pytest.skip(why)
+    proc, display = server
+    try:
+        env = {**os.environ, "DISPLAY": display, "MUJOCO_GL": "glfw",
+               "PYTHONPATH": str(ROOT / "src")}  # fmt: skip
+        t0 = time.perf_counter()
+        res = subprocess.run(
+            [sys.executable, "-m", "coopcarry", "play", "--out", str(tmp_path / "p"),
+             "--duration", "3", "--set",
+             "plan.movements=[{to_m = 0.1, duration_s = 0.5, hold_s = 0.5}]"],
+            capture_output=True, text=True, env=env, timeout=300,
+        )  # fmt: skip
+        wall = time.perf_counter() - t0
+    finally:
+        proc.kill()
+        proc.wait()
+    assert res.returncode == 0, res.stderr
+    assert "played 3001 ticks" in res.stdout
+    assert wall >= 3.0
+    assert read_run(tmp_path / "p" / "run.rrd").recorded_metrics is not None
