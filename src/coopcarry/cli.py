@@ -268,25 +268,22 @@ DESCRIPTION = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The ``coopcarry`` argument parser."""
-    p = _Parser(prog="coopcarry", description=DESCRIPTION)
-    p.add_argument("--version", action=_VersionAction, help="print coopcarry's version and exit")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    r = sub.add_parser("run", help="simulate a scenario and write run.rrd, metrics.json")
-    r.add_argument(
+def _run_arguments(p: argparse.ArgumentParser) -> None:
+    """The arguments of a run (``run``, ``play``): scenario, run folder, seed, overrides, live
+    stream."""
+    p.add_argument(
         "scenario", nargs="?", help=f"TOML file or bundled name (default: {DEFAULT_SCENARIO})"
     )
-    r.add_argument("--out", required=True, help="run folder to write")
-    r.add_argument("--seed", type=int, help="replace the scenario's seed")
-    r.add_argument(
+    p.add_argument("--out", required=True, help="run folder to write")
+    p.add_argument("--seed", type=int, help="replace the scenario's seed")
+    p.add_argument(
         "--set",
         action="append",
         default=[],
         metavar="KEY=VALUE",
         help="override a scenario key (dotted path, TOML value; bare word = string)",
     )
-    r.add_argument(
+    p.add_argument(
         "--connect",
         nargs="?",
         const=DEFAULT_VIEWER_URL,
@@ -294,6 +291,15 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"also stream live to a Rerun viewer (default {DEFAULT_VIEWER_URL}); skipped at no "
         "cost when nothing listens",
     )
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``coopcarry`` argument parser."""
+    p = _Parser(prog="coopcarry", description=DESCRIPTION)
+    p.add_argument("--version", action=_VersionAction, help="print coopcarry's version and exit")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="simulate a scenario and write run.rrd, metrics.json")
+    _run_arguments(r)
     r.set_defaults(func=_cmd_run)
     sh = sub.add_parser(
         "show",
@@ -337,20 +343,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="be the human: drag the handle in MuJoCo's viewer (Ctrl + right-drag) and the "
         "robot follows with the scenario's law; keys 1-9 switch the law; records run.rrd",
     )
-    py.add_argument(
-        "scenario", nargs="?", help=f"TOML file or bundled name (default: {DEFAULT_SCENARIO})"
-    )
-    py.add_argument("--out", required=True, help="run folder to write")
+    _run_arguments(py)
     py.add_argument(
         "--duration", type=float, default=120.0, metavar="S",
         help="longest session [s] (default 120; closing the window ends it)",
-    )  # fmt: skip
-    py.add_argument("--seed", type=int, help="replace the scenario's seed")
-    py.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="override a scenario key (as for run)")  # fmt: skip
-    py.add_argument(
-        "--connect", nargs="?", const=DEFAULT_VIEWER_URL, metavar="URL",
-        help=f"also stream live to a Rerun viewer (default {DEFAULT_VIEWER_URL})",
     )  # fmt: skip
     py.set_defaults(func=_cmd_play)
     pl = sub.add_parser(

@@ -86,6 +86,14 @@ class Role(Protocol):
         ...
 
 
+def _follower_row(ctl: FollowerController, a_cmd: float) -> tuple[float, ...]:
+    """The role columns of a tick where the robot follows with ``ctl`` (no arm ground truth)."""
+    nan = math.nan
+    tank = ctl.tank
+    return (a_cmd, ctl.damping_nspm, ctl.stiffness_npm, ctl.state, nan, nan, nan, nan,
+            tank.energy_j if tank is not None else nan)  # fmt: skip
+
+
 def _columns(rows: list[tuple[float, ...]]) -> dict[str, np.ndarray]:
     arr = np.array(rows, dtype=float).reshape(len(rows), len(ROLE_COLUMNS))
     return {name: arr[:, j] for j, name in enumerate(ROLE_COLUMNS)}
@@ -133,12 +141,7 @@ class HumanLeads:
         ctl = self.controller
         x_cmd, v_cmd, a_cmd = ctl.step(t_s, f_h, self.holding)
         f_m = self.arm.step(j, t_s, x_hand, v_hand, f_hand, x_obj, v_obj)
-        nan = math.nan
-        tank = ctl.tank
-        self._rows.append(
-            (a_cmd, ctl.damping_nspm, ctl.stiffness_npm, ctl.state, nan, nan, nan, nan,
-             tank.energy_j if tank is not None else nan)
-        )  # fmt: skip
+        self._rows.append(_follower_row(ctl, a_cmd))
         return x_cmd, v_cmd, a_cmd, f_m
 
     def end_block(self) -> dict[str, np.ndarray]:
@@ -176,12 +179,7 @@ class PersonLeads:
     ) -> tuple[float, float, float, float]:  # fmt: skip
         ctl = self.controller
         x_cmd, v_cmd, a_cmd = ctl.step(t_s, f_h, self.holding)
-        nan = math.nan
-        tank = ctl.tank
-        self._rows.append(
-            (a_cmd, ctl.damping_nspm, ctl.stiffness_npm, ctl.state, nan, nan, nan, nan,
-             tank.energy_j if tank is not None else nan)
-        )  # fmt: skip
+        self._rows.append(_follower_row(ctl, a_cmd))
         return x_cmd, v_cmd, a_cmd, 0.0
 
     def end_block(self) -> dict[str, np.ndarray]:

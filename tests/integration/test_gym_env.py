@@ -22,6 +22,15 @@ def _episode(env, seed, action):
             return np.array(rewards), np.array(observations), info
 
 
+def _constant(c, k, seed, run=True):
+    """``coopcarry.run`` (or ``load_scenario``) of the constant law with c, k and seed."""
+    over = {"robot.impedance.law": "constant", "robot.impedance.constant.damping_nspm": c,
+            "robot.impedance.constant.stiffness_npm": k}  # fmt: skip
+    if run:
+        return coopcarry.run("exp2_proposed", overrides=over, seed=seed)
+    return coopcarry.load_scenario("exp2_proposed", overrides=over, seed=seed)
+
+
 def test_check_env_passes_and_make_finds_it_by_its_module():
     env = gym.make(f"coopcarry.gym_env:{ENV_ID}", scenario="exp2_proposed")
     check_env(env.unwrapped)
@@ -37,12 +46,7 @@ def test_a_constant_action_is_the_constant_law_to_the_bit():
     # The float32 action rounds c; use the exact value through reset's options and a step
     # action that maps to it as well.
     c, k = env.impedance(a)
-    run = coopcarry.run(
-        "exp2_proposed",
-        overrides={"robot.impedance.law": "constant", "robot.impedance.constant.damping_nspm": c,
-                   "robot.impedance.constant.stiffness_npm": k},
-        seed=4,
-    )  # fmt: skip
+    run = _constant(c, k, 4)
     _, _, info = _episode(env, 4, a)
     assert info["metrics"]["summary"] == run.metrics["summary"]
     assert info["metrics"]["movements"] == run.metrics["movements"]
@@ -55,12 +59,7 @@ def test_the_return_is_the_reward_integral_over_the_whole_record():
     a = env.action_of(30.0, 20.0)
     c, k = env.impedance(a)
     rewards, _, _ = _episode(env, 2, a)
-    loaded = coopcarry.load_scenario(
-        "exp2_proposed",
-        overrides={"robot.impedance.law": "constant", "robot.impedance.constant.damping_nspm": c,
-                   "robot.impedance.constant.stiffness_npm": k},
-        seed=2,
-    )  # fmt: skip
+    loaded = _constant(c, k, 2, run=False)
     rec = simulate(loaded).record
     v_peak = 1.875 * 0.15 / 1.0  # the plan's fastest movement: 0.15 m in 1 s
     ev = (rec[:, ch.OBJ_V] - rec[:, ch.REF_V]) / v_peak
@@ -75,12 +74,7 @@ def test_the_fitted_reward_is_effort_per_step_and_the_ranking_metric_at_the_end(
     a = env.action_of(30.0, 20.0)
     c, k = env.impedance(a)
     rewards, _, info = _episode(env, 2, a)
-    run = coopcarry.run(
-        "exp2_proposed",
-        overrides={"robot.impedance.law": "constant", "robot.impedance.constant.damping_nspm": c,
-                   "robot.impedance.constant.stiffness_npm": k},
-        seed=2,
-    )  # fmt: skip
+    run = _constant(c, k, 2)
     _, f = run.signals["signals/force/human"]
     effort = 0.2 * np.sum((f / 10.0) ** 2) * 0.001
     shape = run.metrics["summary"]["velocity_error_fitted_mean"]
