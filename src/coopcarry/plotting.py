@@ -176,7 +176,7 @@ def plot_run(target: str | Path, out: str | Path) -> Path:
     ax_i.set_ylabel("damping [N s/m]")
     ax_k = ax_i.twinx()
     if k is not None:
-        ax_k.plot(*k, color="tab:cyan", lw=1.0, label=f"{whose} stiffness [N/m]")
+        ax_k.plot(*k, color="tab:cyan", lw=1.0, ls="--", label=f"{whose} stiffness [N/m]")
     ax_k.set_ylabel("stiffness [N/m]")
     _legend_outside(ax_i, extra=ax_k)
     st = run.signal("signals/controller/state")
