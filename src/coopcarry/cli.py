@@ -19,7 +19,14 @@ from typing import Any
 
 from ._resources import DEFAULT_SCENARIO, bundled_scenarios
 from .channels import DEFAULT_VIEWER_URL
-from .errors import CoopCarryError, IncompleteRun, InputFileError, RunFault, ScenarioError
+from .errors import (
+    CoopCarryError,
+    IncompleteRun,
+    InputFileError,
+    NoDisplay,
+    RunFault,
+    ScenarioError,
+)
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -400,6 +407,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"coopcarry: run failed: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except IncompleteRun as exc:
+        print(f"coopcarry: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except NoDisplay as exc:
         print(f"coopcarry: {exc}", file=sys.stderr)
         return EXIT_FAILED
     except CoopCarryError as exc:  # SceneError and other input problems

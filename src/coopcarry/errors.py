@@ -46,3 +46,7 @@ class RunFault(CoopCarryError):
 
 class IncompleteRun(CoopCarryError):
     """A run log or folder of a run that faulted: there are no complete metrics to use."""
+
+
+class NoDisplay(CoopCarryError):
+    """An interactive window was asked for where there is no display to open it on."""

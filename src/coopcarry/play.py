@@ -127,7 +127,9 @@ class PlaySession:
         self.law_name = parts.info.law
         self.law_changes: list[tuple[float, str]] = [(0.0, self.law_name)]
         self._pending: str | None = None
-        self.begun = _Begun(out_dir, parts, connect_url=connect_url)
+        # The run folder is opened when the session starts: a viewer that cannot open leaves
+        # nothing behind.
+        self._open = lambda: _Begun(out_dir, parts, connect_url=connect_url)
         self.sim = Simulation(parts, kernel="python")
 
     @staticmethod
@@ -177,6 +179,7 @@ class PlaySession:
         frame = max(1, round(frame_s / dt))
         ctl = p.role.controller
         m, d = p.scene.model, p.scene.data
+        begun = self._open()
         sim.start(keep_record=keep_record)
         t_wall0 = time.perf_counter()
         stepping = 0.0
@@ -188,7 +191,7 @@ class PlaySession:
                     self.law_changes.append((sim.tick * dt, self.law_name))
                 force.apply(sim.tick * dt, m, d, self.handle)
                 t0 = time.perf_counter()
-                sim.advance(sim.tick + frame, self.begun.sinks)
+                sim.advance(sim.tick + frame, begun.sinks)
                 stepping += time.perf_counter() - t0
                 if realtime:
                     ahead = sim.tick * dt - (time.perf_counter() - t_wall0)
@@ -197,14 +200,14 @@ class PlaySession:
                 if after_frame is not None and not after_frame(self):
                     break
         except BaseException:
-            self.begun.close()
+            begun.close()
             raise
         result = sim.finish()
         result.events.extend(
             (t, "INFO", f"law switched to {name}") for t, name in self.law_changes[1:]
         )
         result.events.sort(key=lambda e: e[0])
-        outcome = self.begun.finish(result, wall_time_s=time.perf_counter() - t_wall0,
+        outcome = begun.finish(result, wall_time_s=time.perf_counter() - t_wall0,
                                     sim_wall_time_s=stepping)  # fmt: skip
         return PlayResult(
             out_dir=outcome.out_dir,
@@ -281,6 +284,8 @@ def play(
     """
     from .api import load_scenario
 
+    if force is None:
+        _require_display()
     extra = {"duration_s": duration_s} if duration_s is not None else {}
     loaded = load_scenario(scenario, overrides=overrides, seed=seed)
     if extra:
@@ -325,6 +330,27 @@ def play(
                            after_frame=sync, keep_record=keep_record)  # fmt: skip
     finally:
         close_viewer(viewer)
+
+
+def _require_display() -> None:
+    """Fail before anything is written when the viewer has no display (Linux: X11 or Wayland).
+
+    Raises:
+        NoDisplay: Neither ``DISPLAY`` nor ``WAYLAND_DISPLAY`` is set.
+    """
+    import os
+    import sys
+
+    from .errors import NoDisplay
+
+    if sys.platform.startswith("linux") and not (
+        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
+    ):
+        raise NoDisplay(
+            "coopcarry play opens MuJoCo's viewer and needs a display (DISPLAY is not set); "
+            "headless, use coopcarry.play.play(..., force=ScriptedForce(f)) or run it under "
+            "xvfb-run"
+        )
 
 
 def close_viewer(viewer: Any, timeout_s: float = 5.0) -> None:

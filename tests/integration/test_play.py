@@ -111,7 +111,6 @@ def test_the_viewer_drag_becomes_a_force_along_the_rail_on_the_handle(tmp_path):
     pert.active = 0  # released: no force at all
     grip.apply(0.0, m, d, s.handle)
     assert not d.xfrc_applied.any() and grip.force_n == 0.0
-    s.begun.close()
 
 
 def test_keys_pick_the_laws_in_order_and_a_robot_led_scenario_is_refused(tmp_path):
@@ -127,7 +126,6 @@ def test_keys_pick_the_laws_in_order_and_a_robot_led_scenario_is_refused(tmp_pat
     assert s._pending == names[1]
     with pytest.raises(KeyError, match="no law 'fast'"):
         s.switch_law("fast")
-    s.begun.close()
     with pytest.raises(ScenarioError, match="a person can lead only where a robot follows"):
         PlaySession(load_scenario("exp1_follower"), tmp_path / "q")
     assert math.isfinite(F_N)
@@ -190,3 +188,19 @@ def test_play_opens_the_viewer_and_paces_on_the_wall_clock(tmp_path):
     assert "played 3001 ticks" in res.stdout
     assert wall >= 3.0
     assert read_run(tmp_path / "p" / "run.rrd").recorded_metrics is not None
+
+
+def test_play_without_a_display_says_so_in_one_line_and_writes_nothing(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    from ..conftest import ROOT
+
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    env["PYTHONPATH"] = str(ROOT / "src")
+    res = subprocess.run([sys.executable, "-m", "coopcarry", "play", "--out", str(tmp_path / "p")],
+                         capture_output=True, text=True, env=env, timeout=120)  # fmt: skip
+    assert res.returncode == 1
+    assert res.stderr.count("\n") == 1 and "needs a display" in res.stderr
+    assert not (tmp_path / "p").exists()
