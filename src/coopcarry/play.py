@@ -304,9 +304,17 @@ def play(
                            keep_record=keep_record)  # fmt: skip
     import mujoco.viewer
 
+    from .errors import NoDisplay
+
     scene = session.parts.scene
-    viewer = mujoco.viewer.launch_passive(scene.model, scene.data, key_callback=session.key,
-                                          show_right_ui=False)  # fmt: skip
+    try:
+        viewer = mujoco.viewer.launch_passive(scene.model, scene.data, key_callback=session.key,
+                                              show_right_ui=False)  # fmt: skip
+    except RuntimeError as exc:  # macOS outside mjpython; no OpenGL context
+        raise NoDisplay(
+            f"MuJoCo's viewer did not open ({str(exc).splitlines()[0]}); on macOS run "
+            "`mjpython -m coopcarry play ...`"
+        ) from None
     session.aim(viewer)
     grip = ViewerForce(perturb=viewer.perturb, lock=viewer.lock)
 

@@ -204,3 +204,19 @@ def test_play_without_a_display_says_so_in_one_line_and_writes_nothing(tmp_path)
     assert res.returncode == 1
     assert res.stderr.count("\n") == 1 and "needs a display" in res.stderr
     assert not (tmp_path / "p").exists()
+
+
+def test_a_viewer_that_cannot_open_is_one_message_and_nothing_written(tmp_path, monkeypatch):
+    import mujoco.viewer
+
+    from coopcarry.errors import NoDisplay
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("`launch_passive` requires that the Python script be run under "
+                           "`mjpython` on macOS")  # fmt: skip
+
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(mujoco.viewer, "launch_passive", refuse)
+    with pytest.raises(NoDisplay, match="on macOS run `mjpython -m coopcarry play"):
+        play("exp2_proposed", out=tmp_path / "p")
+    assert not (tmp_path / "p").exists()
