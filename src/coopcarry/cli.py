@@ -270,8 +270,9 @@ class _VersionAction(argparse.Action):
 #: What ``coopcarry --help`` says first (plain words: the module docstring is reStructuredText).
 DESCRIPTION = (
     "A MuJoCo testbed for a one-degree-of-freedom human-robot cooperative carry: simulate "
-    "scenarios, inspect and gate their runs, sweep and reproduce studies, identify arm "
-    "impedance. Exit codes: 0 success, 1 a run that failed, 2 bad input."
+    "scenarios, play the human in MuJoCo's viewer, inspect, export, plot, compare and gate "
+    "runs, sweep and reproduce studies, identify arm impedance. Exit codes: 0 success, 1 a run "
+    "that failed, 2 bad input."
 )
 
 
