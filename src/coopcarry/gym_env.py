@@ -159,8 +159,10 @@ class CarryEnv(gym.Env[np.ndarray, np.ndarray]):
     def action_of(self, damping_nspm: float, stiffness_npm: float) -> np.ndarray:
         """The action that gives this damping [N s/m] and stiffness [N/m] (the inverse map)."""
         (c_lo, c_hi), (k_lo, k_hi) = self.damping_range_nspm, self.stiffness_range_npm
-        a = [2.0 * (damping_nspm - c_lo) / (c_hi - c_lo) - 1.0,
-             2.0 * (stiffness_npm - k_lo) / max(k_hi - k_lo, 1e-300) - 1.0]  # fmt: skip
+        # A fixed bound (low = high) maps every action to it: its inverse is any action, 0.
+        a0 = 2.0 * (damping_nspm - c_lo) / (c_hi - c_lo) - 1.0 if c_hi > c_lo else 0.0
+        a1 = 2.0 * (stiffness_npm - k_lo) / (k_hi - k_lo) - 1.0 if k_hi > k_lo else 0.0
+        a = [a0, a1]
         return np.clip(np.array(a, dtype=np.float32), -1.0, 1.0)
 
     def reset(
@@ -191,7 +193,6 @@ class CarryEnv(gym.Env[np.ndarray, np.ndarray]):
         self._sim.start()
         self._v_peak = max(abs(mv.peak_velocity_mps) for mv in parts.plan.movements)
         self._x0 = parts.plan.start_m
-        self._fault: str | None = None
         obs = np.array([-initial_reading(parts), 0.0, 0.0, 0.0, 0.0], dtype=np.float32)
         return self._clip(obs), {"seed": run_seed, "subject": parts.subject.name}
 

@@ -110,6 +110,9 @@ def test_actions_span_the_safety_table_and_reach_the_controller():
     assert env.impedance(np.array([-1.0, -1.0])) == (10.0, 0.0)
     assert env.impedance(np.array([1.0, 1.0])) == (90.0, 40.0)
     assert env.impedance(np.array([5.0, 0.0])) == (90.0, 20.0)  # clipped into [-1, 1]
+    fixed = CarryEnv("exp2_proposed", overrides={"safety.stiffness_range_npm": [0.0, 0.0]})
+    assert fixed.impedance(np.array([0.3, 0.9]))[1] == 0.0
+    assert fixed.action_of(50.0, 0.0)[1] == 0.0  # a fixed bound: no division by zero
     env.reset(seed=1)
     _, _, _, _, info = env.step(np.array([0.5, -0.5], dtype=np.float32))
     ctl = env._parts.role.controller
