@@ -145,12 +145,9 @@ def _load_metrics(target: Path) -> dict[str, Any]:
 def _cmd_inspect(args: argparse.Namespace) -> int:
     from .exports import events_path
     from .inspection import inspect_log, report
+    from .plotting import log_path
 
-    target = Path(args.rrd)
-    if target.is_dir():  # a run folder, as check and identify take it
-        if not (target / "run.rrd").is_file():
-            raise InputFileError(str(target), "not a run folder (no run.rrd)")
-        target = target / "run.rrd"
+    target = log_path(args.rrd)  # a run folder (its run.rrd), as check and identify take it
     paths = {k: Path(v) for k in ("csv", "parquet", "mat") if (v := getattr(args, k))}
     log, metrics = inspect_log(
         target, csv_path=paths.get("csv"), parquet=paths.get("parquet"), mat=paths.get("mat")

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from .errors import InputFileError
+from .report_figures import _plt
 
 #: What a figure can be written as (matplotlib picks the format from the suffix).
 FORMATS = (".png", ".svg", ".pdf")
@@ -40,15 +41,6 @@ MOVEMENT_KEYS = (
 #: The controller states' names (``signals/controller/state``).
 STATE_NAMES = {0: "rest", 1: "move", 2: "robot leads", 3: "no robot", 4: "human partner",
                5: "hold"}  # fmt: skip
-
-
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")  # files only: no display, no GUI toolkit
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def log_path(target: str | Path) -> Path:

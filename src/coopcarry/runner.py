@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from . import channels as ch
 from .assembly import RunInfo, assemble
 from .faults import detections
 from .metrics import MetricsAccumulator, metrics_document
@@ -132,8 +133,6 @@ class _ProgressBar:
 
     def sink(self, block: Any) -> None:
         """Advance to the block's last simulated time [s]."""
-        from . import channels as ch
-
         if block.shape[0]:
             bar = self._bar
             t_end = min(float(block[-1, ch.T]) + self._dt, bar.total)  # no float overshoot

@@ -1,7 +1,5 @@
 """``coopcarry play`` headless: a scripted force on the handle drives the robot at 1 kHz."""
 
-import math
-
 import mujoco
 import numpy as np
 import pytest
@@ -128,7 +126,6 @@ def test_keys_pick_the_laws_in_order_and_a_robot_led_scenario_is_refused(tmp_pat
         s.switch_law("fast")
     with pytest.raises(ScenarioError, match="a person can lead only where a robot follows"):
         PlaySession(load_scenario("exp1_follower"), tmp_path / "q")
-    assert math.isfinite(F_N)
 
 
 def _x_server():
