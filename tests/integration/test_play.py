@@ -170,14 +170,23 @@ def test_play_opens_the_viewer_and_paces_on_the_wall_clock(tmp_path):
     try:
         env = {**os.environ, "DISPLAY": display, "MUJOCO_GL": "glfw",
                "PYTHONPATH": str(ROOT / "src")}  # fmt: skip
-        t0 = time.perf_counter()
-        res = subprocess.run(
-            [sys.executable, "-m", "coopcarry", "play", "--out", str(tmp_path / "p"),
-             "--duration", "3", "--set",
-             "plan.movements=[{to_m = 0.1, duration_s = 0.5, hold_s = 0.5}]"],
-            capture_output=True, text=True, env=env, timeout=300,
-        )  # fmt: skip
-        wall = time.perf_counter() - t0
+        cmd = [sys.executable, "-m", "coopcarry", "play", "--out", str(tmp_path / "p"),
+               "--duration", "3", "--set",
+               "plan.movements=[{to_m = 0.1, duration_s = 0.5, hold_s = 0.5}]"]  # fmt: skip
+        # Xvfb's software GLX once failed a buffer swap in MuJoCo's own render thread
+        # ("X Error ... GLXBadDrawable", X_GLXSwapBuffers) and hung the viewer (1 CI run in 7):
+        # a fault of the virtual display, so a run that shows it is tried once more.
+        for attempt in range(2):
+            t0 = time.perf_counter()
+            try:
+                res = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=90)
+            except subprocess.TimeoutExpired as exc:
+                err = (exc.stderr or b"").decode(errors="replace")
+                if attempt == 0 and "GLXBadDrawable" in err:
+                    continue
+                raise
+            wall = time.perf_counter() - t0
+            break
     finally:
         proc.kill()
         proc.wait()
