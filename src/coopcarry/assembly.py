@@ -30,7 +30,7 @@ from .errors import InputFileError, ScenarioError
 from .faults import Fault
 from .impedance import ConstantLaw, law_entry, registered_laws
 from .safety import SafetyEnvelope
-from .scenario import LoadedScenario, Scenario, to_toml, validate
+from .scenario import LoadedScenario, Scenario, validate
 from .subjects import Subject, make_subject
 from .trajectory import MovementPlan
 
@@ -134,7 +134,7 @@ def run_info(loaded: LoadedScenario, subject_name: str) -> RunInfo:
         subject=subject_name,
         sha256=loaded.sha256,
         source=loaded.source,
-        toml=to_toml(sc),
+        toml=loaded.toml_body,
         resolved_toml=loaded.to_toml(),
         duration_s=run_duration_s(sc),
         control_period_s=sc.robot.control_period_s,

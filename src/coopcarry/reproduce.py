@@ -357,6 +357,35 @@ def _score_run(run_dir: str, figure: bool) -> tuple[dict[tuple[str, str], Any], 
     return errors, ((rec, drawn) if figure else None)
 
 
+def _identify_subject(run_dirs: Sequence[str]) -> SubjectEnsemble | str:
+    """One subject's ensemble estimate over its runs, scored against its truth (in a worker
+    process); the reason as text when the estimate fails."""
+    import numpy as np
+
+    from .identification.errors import IdentificationError
+    from .identification.io import read_run
+    from .identification.pipeline import identify_ensemble
+    from .identification.scoring import profile_errors, truth_profile
+    from .identification.segmentation import segment_movements
+
+    mine = [read_run(d) for d in run_dirs]
+    try:
+        est = identify_ensemble([rec.trial for rec in mine])
+    except IdentificationError as exc:
+        return str(exc)
+    ens = est.fit.ensemble
+    g = ens.time_since_onset_s
+    with_truth = [
+        (rec.trial.time_s, rec.truth,
+         [mv.start for mv in segment_movements(rec.trial.time_s, rec.trial.position_m)])
+        for rec in mine if rec.truth is not None
+    ]  # fmt: skip
+    truth = truth_profile(with_truth, g)
+    est_arr = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
+    err = profile_errors(g, est_arr, truth) if truth is not None else None
+    return SubjectEnsemble(est, est_arr, truth, err)
+
+
 def identify_experiment1(
     sweep: Sweep, results: Sequence[PointResult], design: Design, out: Path, *, jobs: int = 1
 ) -> Identification:
@@ -364,10 +393,8 @@ def identify_experiment1(
     import numpy as np
 
     from .identification.errors import IdentificationError
-    from .identification.io import read_run, write_csv
-    from .identification.pipeline import identify_ensemble
-    from .identification.scoring import profile_errors, truth_profile
-    from .identification.segmentation import segment_movements
+    from .identification.io import write_csv
+    from .identification.scoring import profile_errors
 
     ident = Identification()
     ok = {r.id for r in results if r.status != "failed"}
@@ -385,13 +412,21 @@ def identify_experiment1(
         for p in chosen
     ]
     tasks = [(str(sweep.run_dir(p)), fig) for p, fig in zip(chosen, figure, strict=True)]
+    # One ensemble per subject (the estimator assumes one arm): the longest tasks, so they go
+    # to the workers first and the per-run scoring fills in around them.
+    by_subject: dict[str, list[str]] = {}
+    for p in chosen:
+        by_subject.setdefault(p.values["subject"], []).append(str(sweep.run_dir(p)))
     if jobs > 1 and len(tasks) > 1:
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(max_workers=jobs) as pool:
+            pending = {s: pool.submit(_identify_subject, d) for s, d in by_subject.items()}
             scored = list(pool.map(_score_run, *zip(*tasks, strict=True), chunksize=4))
+            ensembles = {s: f.result() for s, f in pending.items()}
     else:
         scored = [_score_run(*t) for t in tasks]
+        ensembles = {s: _identify_subject(d) for s, d in by_subject.items()}
     sums: dict[tuple[str, str], list[Any]] = {v: [] for v in RECURSIVE_VARIANTS}
     for p, (errors, drawn) in zip(chosen, scored, strict=True):
         for variant, rel in errors.items():
@@ -404,29 +439,14 @@ def identify_experiment1(
         w.writerow(["method", "regressor", "runs", "mass_rel", "damping_rel", "stiffness_rel"])
         for (m, r), e in ident.recursive_errors.items():
             w.writerow([m, r, len(sums[(m, r)]), *(repr(float(x)) for x in e)])
-    records = [(p, read_run(sweep.run_dir(p))) for p in chosen]
-    # One ensemble per subject (the estimator assumes one arm), their profiles averaged (the
-    # paper's Fig. 12), the proposed model fitted per subject and the fits averaged.
-    subjects = list(dict.fromkeys(p.values["subject"] for p, _ in records))
-    for subject in subjects:
-        mine = [rec for p, rec in records if p.values["subject"] == subject]
-        try:
-            est = identify_ensemble([rec.trial for rec in mine])
-        except IdentificationError as exc:
-            ident.warnings.append(f"subject {subject}: the ensemble estimate failed ({exc})")
+    # The subjects' profiles averaged (the paper's Fig. 12), the proposed model fitted per
+    # subject and the fits averaged.
+    for subject, got in ensembles.items():
+        if isinstance(got, str):
+            ident.warnings.append(f"subject {subject}: the ensemble estimate failed ({got})")
             continue
-        ens = est.fit.ensemble
-        g = ens.time_since_onset_s
-        with_truth = [
-            (rec.trial.time_s, rec.truth,
-             [mv.start for mv in segment_movements(rec.trial.time_s, rec.trial.position_m)])
-            for rec in mine if rec.truth is not None
-        ]  # fmt: skip
-        truth = truth_profile(with_truth, g)
-        est_arr = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
-        err = profile_errors(g, est_arr, truth) if truth is not None else None
-        ident.subjects[subject] = SubjectEnsemble(est, est_arr, truth, err)
-        ident.n_movements += int(est.onsets_s.size)
+        ident.subjects[subject] = got
+        ident.n_movements += int(got.pipeline.onsets_s.size)
     if not ident.subjects:
         ident.problem = "the ensemble estimate failed for every subject"
         return ident

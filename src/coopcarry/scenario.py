@@ -20,7 +20,9 @@ typed parts from it.  This module imports neither mujoco nor rerun (``validate``
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
+import json
 import re
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -1146,6 +1148,11 @@ class LoadedScenario:
     path: Path | None
     overrides: tuple[str, ...] = field(default_factory=tuple)
 
+    @functools.cached_property
+    def toml_body(self) -> str:
+        """The resolved scenario as TOML without a header (:func:`to_toml`, made once)."""
+        return to_toml(self.scenario)
+
     @property
     def source(self) -> str:
         """The source as error messages name it."""
@@ -1155,14 +1162,14 @@ class LoadedScenario:
     @property
     def sha256(self) -> str:
         """Hash of the resolved scenario (stable key order), identifying the experiment."""
-        return scenario_hash(self.scenario)
+        return hashlib.sha256(self.toml_body.encode()).hexdigest()
 
     def to_toml(self) -> str:
         """The resolved scenario as TOML, with a header naming its source."""
         head = f"# Resolved scenario (source: {self.path or '<python>'}"
         if self.overrides:
             head += f"; --set {' '.join(self.overrides)}"
-        return head + ")\n" + to_toml(self.scenario)
+        return head + ")\n" + self.toml_body
 
 
 def as_loaded(scenario: LoadedScenario | Scenario) -> LoadedScenario:
@@ -1211,7 +1218,42 @@ def from_data(
         raw["seed"] = seed
     src = str(path) if path is not None else "<python>"
     source = src if not ovr else f"{src} (with --set)"
-    return LoadedScenario(validate(raw, source=source), path, ovr)
+    return LoadedScenario(_validate_seeds(raw, source), path, ovr)
+
+
+#: Scenarios validated in this process, by their data without the seed (:func:`_validate_seeds`).
+_VALIDATED: dict[tuple[str, str], tuple[tuple[tuple[str, Any], ...], Scenario]] = {}
+_VALIDATED_MAX = 32
+
+
+def _validate_seeds(raw: dict[str, Any], source: str) -> Scenario:
+    """:func:`validate`, done once for data that differ only in their seed (a sweep's seeds).
+
+    The seed is a plain field no rule reads, so the scenario of another seed is the validated
+    one with that seed.  The data are keyed as given (their JSON text, key order kept, so equal
+    data give the same TOML and hash), with the source and the registered laws; data JSON cannot
+    hold (a TOML date), an unusual seed and every error take the full path.
+    """
+    seed = raw.get("seed", Scenario.model_fields["seed"].default)
+    if type(seed) is not int or not 0 <= seed <= 2**63 - 1:
+        return validate(raw, source=source)
+    try:
+        text = json.dumps({k: v for k, v in raw.items() if k != "seed"}, allow_nan=False)
+    except (TypeError, ValueError):
+        return validate(raw, source=source)
+    laws = tuple(registered_laws().items())
+    hit = _VALIDATED.get((source, text))
+    if (
+        hit is not None
+        and len(hit[0]) == len(laws)
+        and all(a[0] == b[0] and a[1] is b[1] for a, b in zip(hit[0], laws, strict=True))
+    ):
+        return hit[1] if hit[1].seed == seed else hit[1].model_copy(update={"seed": seed})
+    sc = validate(raw, source=source)
+    if len(_VALIDATED) >= _VALIDATED_MAX:
+        _VALIDATED.pop(next(iter(_VALIDATED)))
+    _VALIDATED[(source, text)] = (laws, sc)
+    return sc
 
 
 def to_toml(sc: Scenario) -> str:

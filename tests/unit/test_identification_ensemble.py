@@ -275,6 +275,32 @@ def test_the_batched_onset_costs_are_the_least_squares_of_each_candidate() -> No
     np.testing.assert_allclose(_onset_cost(u, cols, f, 0.1)[1], want, rtol=1e-6)
 
 
+def test_the_exact_profile_of_many_onsets_is_each_onset_s_own_exact_cost() -> None:
+    """The exact model's profile filters every candidate's product columns in one call; each
+    cost must be that candidate's :func:`_exact_cost`, to the bit (the filter acts on each
+    column alone), so the onset and its interval do not depend on how many are searched."""
+    from coopcarry.identification.regressor import central_derivatives, lowpass
+    from coopcarry.identification.segmentation import _exact_cost, _exact_costs
+
+    rng = np.random.default_rng(8)
+    n = 1200
+    t = np.arange(n) * T
+    x = np.cumsum(rng.normal(size=n)) * 1e-4
+    xf, vf, af = central_derivatives(x, sample_time_s=T, cutoff_hz=30.0)
+    _, vr, _ = central_derivatives(x, sample_time_s=T)
+    ok = np.isfinite(af)
+    tw, cols, raw = t[ok], np.stack([af[ok], vf[ok], xf[ok]]), np.stack([vr[ok], x[ok]])
+    e = np.where(tw >= 0.6, np.exp(-(tw - 0.6) / 0.1), 0.0)
+    a_, v_, x_ = cols
+    fw = lowpass(2.0 * a_ + (5 + 40 * e) * v_ + (10 + 300 * e) * x_,
+                 sample_time_s=T, cutoff_hz=30.0) + rng.normal(size=tw.size) * 0.05  # fmt: skip
+    cands = tw[500:700:9]
+    got = _exact_costs(tw, cols, raw, fw, cands, 0.1, T, 30.0)
+    want = np.array([_exact_cost(tw, cols, raw, fw, float(s), 0.1, T, 30.0)[0] for s in cands])
+    assert np.isfinite(got).all() and np.ptp(got) > 0.0  # a profile, not one repeated cost
+    np.testing.assert_array_equal(got, want)
+
+
 # --- the proposed model's intervals against the textbook formulas ----------------------------
 
 

@@ -608,11 +608,19 @@ def test_the_filter_rules_at_their_bounds_word_for_word() -> None:
     )
     with pytest.raises(ValueError):  # the rule is scipy's own
         scipy.signal.sosfiltfilt(scipy.signal.butter(4, 30.0, fs=1000.0, output="sos"), x[:15])
-    # order 1 is one section: 3 * (2 + 1) = 9
-    assert lowpass(x[:10], sample_time_s=DT, cutoff_hz=30.0, order=1).shape == (10,)
-    assert _refusal(lambda: lowpass(x[:9], sample_time_s=DT, cutoff_hz=30.0, order=1)) == (
-        "signal too short for the filter: 9 samples, need > 9"
+    # order 1 is one section whose second numerator and denominator coefficients are zero (a
+    # zero and a pole at the origin), which scipy takes off its padding: 3 * (2 + 1 - 1) = 6.
+    short = scipy.signal.butter(1, 30.0, fs=1000.0, output="sos")
+    assert lowpass(x[:7], sample_time_s=DT, cutoff_hz=30.0, order=1).shape == (7,)
+    np.testing.assert_array_equal(
+        lowpass(x[:7], sample_time_s=DT, cutoff_hz=30.0, order=1),
+        scipy.signal.sosfiltfilt(short, x[:7]),
     )
+    assert _refusal(lambda: lowpass(x[:6], sample_time_s=DT, cutoff_hz=30.0, order=1)) == (
+        "signal too short for the filter: 6 samples, need > 6"
+    )
+    with pytest.raises(ValueError):
+        scipy.signal.sosfiltfilt(short, x[:6])
 
 
 def test_a_trial_stores_float_arrays_and_refuses_mismatched_ones_word_for_word() -> None:

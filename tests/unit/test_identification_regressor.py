@@ -211,3 +211,24 @@ def test_the_regressors_need_three_rows_after_decimation_and_no_aliasing() -> No
     physical_regressor(time_s=t, position_m=z, force_n=z, cutoff_hz=300.0, decimation=1)
     with pytest.raises(IdentificationError, match=r"must be in \(0, 500\) Hz \(Nyquist\)"):
         physical_regressor(time_s=t, position_m=z, force_n=z, cutoff_hz=600.0, decimation=1)
+
+
+@pytest.mark.parametrize("shape", [(40,), (2000,), (2000, 3), (600, 7)])
+@pytest.mark.parametrize("order", [1, 2, 4, 5])
+def test_lowpass_is_scipys_sosfiltfilt_bit_for_bit(shape: tuple[int, ...], order: int) -> None:
+    """The low-pass repeats ``scipy.signal.sosfiltfilt``'s steps with the design and its
+    initial state cached: the same numbers as scipy itself, for odd and even orders (an odd
+    order has a first-order section, which changes the padding), 1-D and column stacks; a
+    padding, an initial state or a reversal off by one sample would differ."""
+    import scipy.signal
+
+    from coopcarry.identification.regressor import lowpass
+
+    rng = np.random.default_rng(order)
+    x = rng.standard_normal(shape).cumsum(axis=0)
+    for cutoff_hz in (2.0, 30.0, 400.0):
+        sos = scipy.signal.butter(order, cutoff_hz, btype="low", fs=1000.0, output="sos")
+        want = scipy.signal.sosfiltfilt(sos, x, axis=0)
+        got = lowpass(x, sample_time_s=1e-3, cutoff_hz=cutoff_hz, order=order)
+        np.testing.assert_array_equal(got, want)
+        assert got.shape == x.shape

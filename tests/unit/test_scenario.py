@@ -374,3 +374,30 @@ def test_impedance_bounds_must_be_low_then_high(override, key):
         load(SCENARIOS / "exp2_proposed.toml", overrides=[override])
     # Equal ends are a fixed value, not an error.
     load(SCENARIOS / "exp2_proposed.toml", overrides=["safety.damping_range_nspm=[50.0, 50.0]"])
+
+
+def test_the_seeds_of_one_scenario_are_validated_once_each_as_a_fresh_validation(monkeypatch):
+    """A sweep loads one scenario with many seeds; its rules run once, and every seed's scenario
+    is the one a fresh validation gives (same fields, same hash), while other data, a changed
+    value or a broken one, are validated on their own."""
+    import coopcarry.scenario as scen
+
+    data = read_toml(SCENARIOS / "exp2_proposed.toml")
+    calls = []
+    real = scen.validate
+    monkeypatch.setattr(scen, "_VALIDATED", {})
+    monkeypatch.setattr(scen, "validate", lambda raw, **kw: calls.append(1) or real(raw, **kw))
+    loaded = [scen.from_data(data, seed=s) for s in (1, 7, 2**63 - 1)]
+    assert len(calls) == 1
+    for ld, s in zip(loaded, (1, 7, 2**63 - 1), strict=True):
+        fresh = real({**data, "seed": s}, source="<python>")
+        assert ld.scenario.seed == s and ld.scenario == fresh
+        assert ld.sha256 == scen.scenario_hash(fresh) and ld.to_toml().endswith(to_toml(fresh))
+    other = scen.from_data(data, overrides=["robot.impedance.virtual_mass_kg=2.5"], seed=3)
+    assert len(calls) == 2 and other.scenario.robot.impedance.virtual_mass_kg == 2.5
+    with pytest.raises(ScenarioError, match="seed"):  # past the largest seed: refused as ever
+        scen.from_data(data, seed=2**63)
+    bad = {**data, "duration_s": -1.0}
+    for _ in range(2):  # a broken scenario is refused every time, never remembered
+        with pytest.raises(ScenarioError, match="duration_s"):
+            scen.from_data(bad, seed=4)

@@ -105,7 +105,7 @@ def cross_validated_error(
         scale = np.sqrt(np.einsum("ijk,ijk->jk", P, P))
         scale[scale == 0.0] = 1.0
         Ps = P / scale[None]
-        G = np.einsum("ijk,ijl->jkl", Ps, Ps) + 1e-12 * np.eye(3)
+        G = np.einsum("ijk,ijl->jkl", Ps, Ps, optimize=True) + 1e-12 * np.eye(3)
         b = np.einsum("ijk,ij->jk", Ps, np.where(ok[train], F[train], 0.0))
         theta = np.linalg.solve(G, b[..., None])[..., 0] / scale  # (J, 3)
         okt = ok[test]

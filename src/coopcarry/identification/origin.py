@@ -57,7 +57,7 @@ def _per_time(
     scale = np.sqrt(np.einsum("ijk,ijk->jk", P, P))
     scale[scale == 0.0] = 1.0
     Ps = P / scale[None]
-    G = np.einsum("ijk,ijl->jkl", Ps, Ps) + 1e-12 * np.eye(3)
+    G = np.einsum("ijk,ijl->jkl", Ps, Ps, optimize=True) + 1e-12 * np.eye(3)
     Ginv = np.linalg.inv(G)
     theta = np.einsum("jkl,jl->jk", Ginv, np.einsum("ijl,ij->jl", Ps, F)) / scale
     r = F - np.einsum("ijk,jk->ij", P, theta)
@@ -75,7 +75,7 @@ def per_time_residual(
     scale = np.sqrt(np.einsum("ijk,ijk->jk", P, P))
     scale[scale == 0.0] = 1.0
     Ps = P / scale[None]
-    G = np.einsum("ijk,ijl->jkl", Ps, Ps) + 1e-12 * np.eye(3)
+    G = np.einsum("ijk,ijl->jkl", Ps, Ps, optimize=True) + 1e-12 * np.eye(3)
     b = np.einsum("ijk,ij->jk", Ps, Fz)
     theta = np.linalg.solve(G, b[..., None])[..., 0]
     return float(np.sum(Fz * Fz) - np.einsum("jk,jk->", theta, b)), int(ok.sum())
@@ -112,7 +112,7 @@ def _fit_origins(
         k = theta[:, 2]
         P = np.where(ok[..., None], rows(o), 0.0)
         # sum_j k_j^2 P_j G_j^-1 P_j^T as one matrix product over (time, column).
-        B = np.einsum("ijk,jkl->ijl", P, Ginv * (k * k)[:, None, None])
+        B = np.einsum("ijk,jkl->ijl", P, Ginv * (k * k)[:, None, None], optimize=True)
         Q = B.reshape(n, -1) @ P.reshape(n, -1).T
         H = np.diag(okf @ (k * k)) - Q
         g = r @ k  # J^T r (d r / d o = k_j M_j, and M_j r_j = r_j)

@@ -106,12 +106,29 @@ def _check_signals(
 
 
 @functools.lru_cache(maxsize=64)
-def _butter_sos(order: int, cutoff_hz: float, fs_hz: float) -> FloatArray:
-    """The Butterworth design in second-order sections (cached: an ensemble filters hundreds
-    of trials with one design, and the design costs more than the filtering)."""
-    sos = scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos")
+def _butter_sos(order: int, cutoff_hz: float, fs_hz: float) -> tuple[FloatArray, FloatArray, int]:
+    """The Butterworth design in second-order sections, its step-response initial state
+    (``sosfilt_zi``) and ``sosfiltfilt``'s default padding [samples], read-only and cached: an
+    ensemble filters thousands of windows with one design, and the design and the initial
+    state cost more than the filtering."""
+    sos = np.asarray(scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos"))
+    zi = np.asarray(scipy.signal.sosfilt_zi(sos))
+    ntaps = 2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
     sos.setflags(write=False)
-    return np.asarray(sos)
+    zi.setflags(write=False)
+    return sos, zi, 3 * ntaps
+
+
+def _sosfiltfilt(sos: FloatArray, zi: FloatArray, padlen: int, s: FloatArray) -> FloatArray:
+    """``scipy.signal.sosfiltfilt(sos, s, axis=0)`` with its default odd padding, step by step
+    as scipy does it, with ``zi = sosfilt_zi(sos)`` given (the same numbers, bit for bit:
+    tested against scipy)."""
+    ext = np.concatenate((2 * s[:1] - s[padlen:0:-1], s, 2 * s[-1:] - s[-2 : -(padlen + 2) : -1]))
+    z = zi.reshape((len(sos), 2) + (1,) * (s.ndim - 1))
+    sos_w = np.array(sos)  # scipy wants a writable array
+    y, _ = scipy.signal.sosfilt(sos_w, ext, axis=0, zi=z * ext[:1])
+    y, _ = scipy.signal.sosfilt(sos_w, y[::-1], axis=0, zi=z * y[-1:])
+    return np.asarray(y[::-1][padlen:-padlen], dtype=float)
 
 
 def lowpass(
@@ -145,14 +162,12 @@ def lowpass(
         )
     if order < 1:
         raise IdentificationError(f"filter order must be >= 1, got {order}")
-    sos = _butter_sos(order, float(cutoff_hz), fs).copy()  # scipy wants a writable array
-    # sosfiltfilt's default padding: 3 * (2 * n_sections + 1 - min(zeros at origin)) samples.
-    padlen = 3 * (2 * len(sos) + 1)
+    sos, zi, padlen = _butter_sos(order, float(cutoff_hz), fs)
     if s.shape[0] <= padlen:
         raise IdentificationError(
             f"signal too short for the filter: {s.shape[0]} samples, need > {padlen}"
         )
-    return np.asarray(scipy.signal.sosfiltfilt(sos, s, axis=0), dtype=float)
+    return _sosfiltfilt(sos, zi, padlen, s)
 
 
 def central_derivatives(

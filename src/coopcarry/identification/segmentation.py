@@ -279,8 +279,7 @@ def impedance_onset(
     ib = int(np.searchsorted(tw, best[1]))
     h = max(coarse_step, round(interval_halfwidth_s / T))
     idx = np.arange(max(i_lo, ib - h), min(i_hi, ib + h + 1))
-    profile = np.array([_exact_cost(tw, cols, raw, f, float(tw[i]), tau, T, cutoff_hz)[0]
-                      for i in idx])  # fmt: skip
+    profile = _exact_costs(tw, cols, raw, f, tw[idx], tau, T, cutoff_hz)
     j = int(np.argmin(profile))
     onset, rss_min = float(tw[idx[j]]), float(profile[j])
     _, r = _exact_cost(tw, cols, raw, f, onset, tau, T, cutoff_hz)
@@ -320,6 +319,38 @@ def _exact_cost(
     theta, *_ = np.linalg.lstsq(P / scale, f, rcond=1e-10)
     r = f - (P / scale) @ theta
     return float(r @ r), r
+
+
+def _exact_costs(
+    t_s: FloatArray,
+    cols: FloatArray,
+    raw: FloatArray,
+    f: FloatArray,
+    onsets_s: FloatArray,
+    tau_s: float,
+    T: float,
+    cutoff_hz: float,
+) -> FloatArray:
+    """:func:`_exact_cost`'s residual sum of squares for many onsets, the filter run once over
+    every candidate's product columns (the filter acts on each column alone: the same numbers
+    as one candidate at a time, tested)."""
+    a, v, x = cols
+    vr, xr = raw
+    u = t_s[None, :] - onsets_s[:, None]
+    e = np.where(u >= 0.0, exponential_decay(np.maximum(u, 0.0), tau_s), 0.0)  # (K, n)
+    products = np.concatenate([e * vr, e * xr, e]).T  # (n, 3K): e v, e x, e of every candidate
+    moving = lowpass(products, sample_time_s=T, cutoff_hz=cutoff_hz)
+    K = onsets_s.size
+    out = np.empty(K)
+    for j in range(K):
+        P = np.column_stack([a, v, moving[:, j], x, moving[:, K + j], np.ones_like(x),
+                             moving[:, 2 * K + j]])  # fmt: skip
+        scale = np.linalg.norm(P, axis=0)
+        scale[scale == 0.0] = 1.0
+        theta, *_ = np.linalg.lstsq(P / scale, f, rcond=1e-10)
+        r = f - (P / scale) @ theta
+        out[j] = float(r @ r)
+    return out
 
 
 def _correlation_length(r: FloatArray, max_lag: int = 200) -> float:
