@@ -10,7 +10,9 @@ noisy machine.  Not a test: nothing here asserts.
   steps one model per run.
 * **sweep batch, --logs none / all**: the whole command in a new process (``python -m coopcarry
   sweep --seeds 64 --out DIR``), start-up, assembly, the compiled batched loop, metrics,
-  ``summary.csv`` and ``stats.csv`` included.
+  ``summary.csv`` and ``stats.csv`` included; its batches stepped on every core's thread (the
+  default) and on one (``--jobs 1``).  Each ratio to bare is the median of the ratios of one
+  repeat, whose runs are measured one right after the other.
 * **per carry-tick**: in this process, the compiled loop of 64 runs in one model against the
   same 64 runs alone (compiled loop, one model each); loop time only.
 * **process 1 -> 2 workers**: ``--executor process --jobs 1`` and ``--jobs 2`` on the same sweep
@@ -97,11 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     n = args.seeds
     sweep(2)  # compile the kernels and warm the caches once, outside the timings
-    res: dict[str, list[float]] = {k: [] for k in ("bare", "none", "all", "batch", "alone",
-                                                  "jobs1", "jobs2")}  # fmt: skip
+    res: dict[str, list[float]] = {k: [] for k in ("bare", "none", "none1", "all", "batch",
+                                                  "alone", "jobs1", "jobs2")}  # fmt: skip
     for _ in range(args.repeats):
         res["bare"].append(bare(n))
         res["none"].append(sweep(n, "--logs", "none"))
+        res["none1"].append(sweep(n, "--logs", "none", "--jobs", "1"))
         res["all"].append(sweep(n, "--logs", "all"))
         tb, ta = loops(n)
         res["batch"].append(tb)
@@ -113,8 +116,10 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{n} seeds of exp2_proposed (14 001 ticks each), median of {args.repeats}:")
     us = 1e6 * med["bare"] / ticks
     print(f"  bare single-model mj_step     {med['bare']:7.2f} s  ({us:.2f} us/step)")
-    for k, label in (("none", "sweep batch --logs none"), ("all", "sweep batch --logs all")):
-        print(f"  {label:28s}  {med[k]:7.2f} s  = {med[k] / med['bare']:.2f} x bare")
+    for k, label in (("none", "sweep batch --logs none"), ("none1", "  ... --jobs 1 (one thread)"),
+                     ("all", "sweep batch --logs all")):  # fmt: skip
+        ratio = statistics.median(x / b for x, b in zip(res[k], res["bare"], strict=True))
+        print(f"  {label:28s}  {med[k]:7.2f} s  = {ratio:.2f} x bare")
     print(
         f"  loop, {n} in one model         {med['batch']:7.2f} s  "
         f"({1e6 * med['batch'] / ticks:.2f} us per carry-tick)"

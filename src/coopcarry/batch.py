@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import dataclasses
 import gc
-import signal
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +34,7 @@ from .simulation import (
     _catch_stop_signals,
     _check,
     _LimitEpisodes,
+    _release_stop_signals,
     _valid_rows,
     compose_block,
     initial_reading,
@@ -95,8 +95,7 @@ class BatchSimulation:
         try:
             outcomes = self._run(sinks, stop)
         finally:
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
+            _release_stop_signals(stop, previous)
             if was_enabled:
                 gc.enable()
         redeliver_stop(stop, [o.result.fault for o in outcomes])

@@ -6,6 +6,7 @@ Rerun.  Names resolved here are the public MJCF contract (docs/design.md, sectio
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -107,6 +108,11 @@ class Scene:
         return float(self.model.opt.timestep)
 
 
+#: MuJoCo's parser and compiler run one at a time in this process: sweeps build their batches in
+#: threads (:mod:`coopcarry.sweep`), and the compiler is not documented as thread-safe.
+COMPILE_LOCK = threading.Lock()
+
+
 def resolve_model_path(name: str, *, relative_to: Path | None = None) -> Path:
     """Find an MJCF file: absolute, next to the scenario file, or among the bundled models."""
     p = Path(name)
@@ -149,7 +155,8 @@ def scene_spec(
         SceneError: The file does not load or lacks a name it needs.
     """
     try:
-        spec = mujoco.MjSpec.from_file(str(path))
+        with COMPILE_LOCK:
+            spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:  # mujoco raises ValueError with the parser's message
         raise SceneError(f"{path}: cannot load MJCF: {exc}") from None
     for geom, mass in (("object_geom", object_mass_kg), ("hand_geom", hand_mass_kg)):
@@ -193,7 +200,8 @@ def load_scene(path: Path, **values: Any) -> Scene:
     """
     spec = scene_spec(path, **values)
     try:
-        model = spec.compile()
+        with COMPILE_LOCK:
+            model = spec.compile()
     except Exception as exc:
         raise SceneError(f"{path}: does not compile: {exc}") from None
     return resolve(model, mujoco.MjData(model), source=str(path))
@@ -212,13 +220,14 @@ def combine_scenes(specs: list[mujoco.MjSpec], *, source: str) -> list[Scene]:
         One :class:`Scene` per copy, all on the same model and data.
     """
     parent = specs[0]
-    for spec in specs:
-        for key in list(spec.keys):
-            spec.delete(key)
-    for i, spec in enumerate(specs[1:], start=1):
-        parent.attach(spec, prefix=f"b{i}/", frame=parent.worldbody.add_frame())
     try:
-        model = parent.compile()
+        with COMPILE_LOCK:
+            for spec in specs:
+                for key in list(spec.keys):
+                    spec.delete(key)
+            for i, spec in enumerate(specs[1:], start=1):
+                parent.attach(spec, prefix=f"b{i}/", frame=parent.worldbody.add_frame())
+            model = parent.compile()
     except Exception as exc:
         raise SceneError(f"{source}: the combined model does not compile: {exc}") from None
     data = mujoco.MjData(model)

@@ -25,10 +25,11 @@ after a MuJoCo warning; the record up to the fault reaches the sinks.
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import signal
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -171,8 +172,7 @@ class Simulation:
         try:
             result = self._run(sinks, keep_record=keep_record, stop=stop)
         finally:
-            for signum, handler in previous.items():
-                signal.signal(signum, handler)
+            _release_stop_signals(stop, previous)
             if was_enabled:
                 gc.enable()
         redeliver_stop(stop, [result.fault])
@@ -589,9 +589,56 @@ class _ProtectiveStop(Exception):
     """The handle force estimate passed ``safety.max_handle_force_n``: the run stops."""
 
 
+#: The stop lists of the runs going on in other threads while the main thread waits for them
+#: inside :func:`stop_signals_for_threads` (``None`` outside it), and the signals it caught.
+_THREAD_STOPS: list[list[str]] | None = None
+_THREAD_SIGNALS: list[str] = []
+_THREAD_LOCK = threading.RLock()  # re-entrant: the handler runs in the main thread
+
+
+@contextlib.contextmanager
+def stop_signals_for_threads() -> Iterator[list[str]]:
+    """In the main thread, while runs go on in other threads: SIGINT and SIGTERM reach every
+    run started in another thread inside the block (each stops on its next check, as a run in
+    the main thread does, with ``interrupted (SIG...)``), also one that starts after the
+    signal; the yielded list names the signals caught.  Elsewhere, or nested, a no-op."""
+    global _THREAD_STOPS
+    caught: list[str] = []
+    if threading.current_thread() is not threading.main_thread() or _THREAD_STOPS is not None:
+        yield caught
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        name = signal.Signals(signum).name
+        with _THREAD_LOCK:
+            caught.append(name)
+            _THREAD_SIGNALS.append(name)
+            for stop in _THREAD_STOPS or ():
+                stop.append(name)
+
+    with _THREAD_LOCK:
+        _THREAD_STOPS = []
+        _THREAD_SIGNALS.clear()
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield caught
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        with _THREAD_LOCK:
+            _THREAD_STOPS = None
+            _THREAD_SIGNALS.clear()
+
+
 def _catch_stop_signals(stop: list[str]) -> dict[int, Any]:
-    """Turn SIGINT and SIGTERM into an entry of ``stop`` (main thread only); previous handlers."""
+    """Turn SIGINT and SIGTERM into an entry of ``stop``; previous handlers.  In the main thread
+    by handlers of its own; in another thread only inside :func:`stop_signals_for_threads`
+    (release with :func:`_release_stop_signals`)."""
     if threading.current_thread() is not threading.main_thread():
+        with _THREAD_LOCK:
+            if _THREAD_STOPS is not None:
+                _THREAD_STOPS.append(stop)
+                stop.extend(_THREAD_SIGNALS[:1])  # a signal before this run began stops it too
         return {}
     previous: dict[int, Any] = {}
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -601,6 +648,16 @@ def _catch_stop_signals(stop: list[str]) -> dict[int, Any]:
 
         previous[sig] = signal.signal(sig, handler)
     return previous
+
+
+def _release_stop_signals(stop: list[str], previous: dict[int, Any]) -> None:
+    """Undo :func:`_catch_stop_signals`: the previous handlers back, or this run's ``stop`` no
+    longer reached by :func:`stop_signals_for_threads`."""
+    for signum, handler in previous.items():
+        signal.signal(signum, handler)
+    with _THREAD_LOCK:
+        if _THREAD_STOPS is not None:
+            _THREAD_STOPS[:] = [s for s in _THREAD_STOPS if s is not stop]
 
 
 def redeliver_stop(stop: list[str], faults: Sequence[RunFault | None]) -> None:

@@ -291,14 +291,43 @@ def _interrupted(results: Sequence[PointResult]) -> bool:
     return any(r.reason == "interrupted" or _is_interrupt(r.reason) for r in results)
 
 
-def run_inline(groups: Sequence[Sequence[Task]], on_result: OnResult) -> None:
-    """Run the groups one after the other in this process (executor ``batch``)."""
-    for g in groups:
-        results = run_group(g)
-        for r in results:
-            on_result(r)
-        if _interrupted(results):
-            raise KeyboardInterrupt
+def run_inline(groups: Sequence[Sequence[Task]], on_result: OnResult, threads: int = 1) -> None:
+    """Run the groups in this process (executor ``batch``): one after the other, or ``threads``
+    at a time, each on its own thread with its own model.
+
+    The compiled loop runs without Python's global lock, so the batches step in parallel while
+    the interpreter builds, records and scores between blocks; one process pays the imports
+    and the compiled code's loading once (a process per core pays them per process).  A stop
+    signal ends the runs in flight on their next check, as in one thread; the groups not begun
+    are not started.
+    """
+    if threads <= 1 or len(groups) <= 1:
+        for g in groups:
+            results = run_group(g)
+            for r in results:
+                on_result(r)
+            if _interrupted(results):
+                raise KeyboardInterrupt
+        return
+    from concurrent.futures import ThreadPoolExecutor, as_completed
+
+    from .simulation import stop_signals_for_threads
+
+    stopped = False
+    with stop_signals_for_threads() as caught, ThreadPoolExecutor(max_workers=threads) as ex:
+        futures = [ex.submit(run_group, g) for g in groups]
+        for fut in as_completed(futures):
+            if fut.cancelled():
+                continue
+            results = fut.result()
+            for r in results:
+                on_result(r)
+            if not stopped and (caught or _interrupted(results)):
+                stopped = True
+                for f in futures:
+                    f.cancel()
+    if stopped or caught:
+        raise KeyboardInterrupt
 
 
 def run_process(groups: Sequence[Sequence[Task]], jobs: int, on_result: OnResult) -> None:
@@ -446,7 +475,8 @@ class Sweep:
         size = batch_size or MAX_BATCH
         try:
             if executor == "batch":
-                run_inline(group_tasks(tasks, batch_size=size, workers=1), on_result)
+                n = jobs or os.cpu_count() or 1
+                run_inline(group_tasks(tasks, batch_size=size, workers=n), on_result, n)
             elif executor == "process":
                 n = jobs or os.cpu_count() or 1
                 run_process(group_tasks(tasks, batch_size=size, workers=n), n, on_result)

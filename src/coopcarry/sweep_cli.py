@@ -33,14 +33,16 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key for every run (as for run)")  # fmt: skip
     s.add_argument("--executor", choices=("batch", "process", "dask"), default="batch",
-                   help="batch (default): many carries in one MuJoCo model, in this process; "
-                   "process: batches on local worker processes (--jobs); dask: batches on an "
-                   "existing Dask scheduler (--scheduler)")  # fmt: skip
+                   help="batch (default): many carries in one MuJoCo model, batches stepped "
+                   "on --jobs threads of this process; process: batches on local worker "
+                   "processes (--jobs); dask: batches on an existing Dask scheduler "
+                   "(--scheduler)")  # fmt: skip
     s.add_argument("--batch-size", type=int, metavar="N",
                    help="most carries in one model (default 64); a Ctrl-C loses the batch in "
                    "flight")  # fmt: skip
     s.add_argument("--jobs", type=int, metavar="N",
-                   help="local worker processes (default: all cores)")  # fmt: skip
+                   help="batches stepped at once: threads (batch) or local worker processes "
+                   "(process); default: all cores")  # fmt: skip
     s.add_argument("--scheduler", metavar="ADDRESS",
                    help="Dask scheduler address, e.g. tcp://127.0.0.1:8786")  # fmt: skip
     s.add_argument("--logs", choices=("all", "none"), default="all",
@@ -83,7 +85,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     where = {
         "dask": f"Dask scheduler {args.scheduler}",
         "process": f"{args.jobs or os.cpu_count()} local processes",
-        "batch": "this process",
+        "batch": f"this process ({args.jobs or os.cpu_count()} threads)",
     }[args.executor]
     print(f"sweep of {path.name}: {n} runs on {where} into {sweep.out}", file=sys.stderr)
     try:

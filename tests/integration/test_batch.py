@@ -123,3 +123,50 @@ def test_copies_in_one_model_step_bit_identically_to_the_model_alone():
 def test_runs_the_batch_does_not_cover_have_no_batch_key(name):
     (ld,) = _points(name, [({}, 1)])
     assert batch_key(assemble(ld)) is None
+
+
+def test_a_stop_signal_reaches_runs_in_other_threads_and_only_inside_the_block(tmp_path):
+    """Batches stepped on threads (the sweep's ``batch`` executor): Ctrl-C in the main thread
+    ends the run in another thread on its next check, with the main thread's words for it, and
+    a run that starts after the signal too; outside the block the main thread's handler is
+    back and a thread's run is not stopped by anything."""
+    import signal
+    import threading
+
+    from coopcarry.batch import BatchSimulation, combined_parts
+    from coopcarry.simulation import stop_signals_for_threads
+
+    loaded = _points("exp2_proposed", [({"duration_s": 20.0}, 1), ({"duration_s": 20.0}, 2)])
+
+    def batch():
+        return BatchSimulation(combined_parts(loaded, [assemble(ld) for ld in loaded]))
+
+    def in_thread(sim, started=None):
+        out = []
+
+        def go():
+            if started is not None:
+                started.set()
+            out.extend(sim.run([[], []]))
+
+        th = threading.Thread(target=go)
+        th.start()
+        return th, out
+
+    before = signal.getsignal(signal.SIGINT)
+    with stop_signals_for_threads() as caught:
+        started = threading.Event()
+        th, out = in_thread(batch(), started)
+        started.wait()
+        signal.raise_signal(signal.SIGINT)
+        th.join()
+        late, late_out = in_thread(batch())  # begun after the signal: stops on its first check
+        late.join()
+    assert caught == ["SIGINT"] and signal.getsignal(signal.SIGINT) is before
+    for o in (*out, *late_out):
+        assert o.shared and "interrupted (SIGINT)" in str(o.result.fault)
+        assert o.result.fault.sim_time_s < 20.0
+    assert all(o.result.fault.sim_time_s == 0.0 for o in late_out)
+    th, out = in_thread(batch())  # outside the block: nothing stops a thread's run
+    th.join()
+    assert [o.result.fault for o in out] == [None, None]
