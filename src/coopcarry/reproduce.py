@@ -418,9 +418,15 @@ def identify_experiment1(
     for p in chosen:
         by_subject.setdefault(p.values["subject"], []).append(str(sweep.run_dir(p)))
     if jobs > 1 and len(tasks) > 1:
+        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
+        from ._pool import one_blas_thread_per_worker
+
+        with (
+            one_blas_thread_per_worker(),
+            ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool,
+        ):
             pending = {s: pool.submit(_identify_subject, d) for s, d in by_subject.items()}
             scored = list(pool.map(_score_run, *zip(*tasks, strict=True), chunksize=4))
             ensembles = {s: f.result() for s, f in pending.items()}

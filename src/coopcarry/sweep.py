@@ -335,9 +335,12 @@ def run_process(groups: Sequence[Sequence[Task]], jobs: int, on_result: OnResult
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
+    from ._pool import one_blas_thread_per_worker
+
     if not groups:
         return
-    with ProcessPoolExecutor(max_workers=max(1, jobs), mp_context=mp.get_context("spawn")) as ex:
+    ctx = mp.get_context("spawn")
+    with one_blas_thread_per_worker(), ProcessPoolExecutor(max(1, jobs), mp_context=ctx) as ex:
         futures = [ex.submit(run_group, list(g)) for g in groups]
         try:
             for fut in as_completed(futures):

@@ -110,3 +110,26 @@ def test_the_paired_table_and_ranking_from_hand_computed_values():
     # The human alone is a reference, not a contestant: not in the ranking.
     assert rank.startswith("Ranking by the fitted-shape error")
     assert "proposed < proposed (fitted) < constant" in rank and HUMAN_ALONE not in rank
+
+
+def test_worker_processes_get_one_blas_thread_unless_the_user_chose(monkeypatch):
+    """Processes started inside the block inherit one BLAS thread each (N workers with a
+    machine-wide BLAS pool each oversubscribe the cores); a count the user set is kept, and the
+    environment is as before afterwards."""
+    import os
+    import subprocess
+    import sys
+
+    from coopcarry._pool import BLAS_THREAD_VARIABLES, one_blas_thread_per_worker
+
+    for k in BLAS_THREAD_VARIABLES:
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("MKL_NUM_THREADS", "3")
+    with one_blas_thread_per_worker():
+        child = subprocess.run(
+            [sys.executable, "-c", "import os; print([os.environ.get(k) for k in "
+             f"{BLAS_THREAD_VARIABLES!r}])"],
+            capture_output=True, text=True, check=True,
+        )  # fmt: skip
+    assert child.stdout.strip() == "['1', '1', '3']"
+    assert [os.environ.get(k) for k in BLAS_THREAD_VARIABLES] == [None, None, "3"]
