@@ -35,6 +35,7 @@ errors named ``..._vs_plan``.
 
 from __future__ import annotations
 
+import copy
 import math
 from typing import Any
 
@@ -95,8 +96,10 @@ class MetricsAccumulator:
 
     Feed the record in time order with :meth:`add`; :meth:`result` gives
     ``{"summary": ..., "movements": [...]}``.  Only samples inside the movement windows are kept
-    (56 bytes each), so a long run with a short plan costs no more than the plan; every number
-    is computed from the kept samples at the end, so it does not depend on the block sizes.
+    (56 bytes each), so a long run with a short plan costs no more than the plan.  A movement's
+    measures are computed as soon as a block reaches past its window (from that window's
+    samples, all there by then: the numbers do not depend on the block sizes), so most of the
+    work is done while the run goes on: in a sweep on threads, while another batch steps.
 
     Args:
         plan: The leader's intended plan (the movement windows).
@@ -110,6 +113,7 @@ class MetricsAccumulator:
         )
         self._parts: list[tuple[np.ndarray, ...]] = []
         self._count = 0
+        self._measured: dict[int, dict[str, Any]] = {}  # movements whose windows are complete
 
     def add(
         self,
@@ -133,6 +137,19 @@ class MetricsAccumulator:
             cols = (time_s, object_x_m, object_v_mps, ref_x_m, ref_v_mps, human_force_n,
                     robot_force_n)  # fmt: skip
             self._parts.append(tuple(np.array(c[a:b], dtype=float) for c in cols))
+        j = len(self._measured)
+        if time_s.size and j < len(self._windows) and float(time_s[-1]) >= self._windows[j][1]:
+            # Samples come in time order: the windows ending at or before this block's last
+            # sample hold every sample they will ever hold.
+            arrays = self._arrays()
+            t = arrays["t"]
+            dt = float(t[1] - t[0]) if t.size > 1 else math.nan
+            while j < len(self._windows) and float(time_s[-1]) >= self._windows[j][1]:
+                try:
+                    self._measured[j] = self._movement(j, arrays, dt)
+                except Exception:  # measured (and raised) again by result(), as without this
+                    break
+                j += 1
 
     def _arrays(self) -> dict[str, np.ndarray]:
         if not self._parts:
@@ -148,7 +165,10 @@ class MetricsAccumulator:
         a = self._arrays()
         t = a["t"]
         dt = float(t[1] - t[0]) if t.size > 1 else math.nan
-        movements = [self._movement(j, a, dt) for j in range(len(self._windows))]
+        movements = [
+            copy.deepcopy(self._measured[j]) if j in self._measured else self._movement(j, a, dt)
+            for j in range(len(self._windows))
+        ]
         out: dict[str, Any] = {
             "summary": {
                 **self._summary(a, dt, movements, self.plan.movements),

@@ -192,6 +192,9 @@ def test_blocks_do_not_change_a_bit(block):
         s = slice(a, a + block)
         acc.add(time_s=t[s], object_x_m=x[s], object_v_mps=v[s], ref_x_m=xr[s], ref_v_mps=vr[s],
                 human_force_n=fh[s], robot_force_n=fr[s])  # fmt: skip
+        if a <= 3500 < a + block:  # a look mid-run (the first movement measured, the second not)
+            early = acc.result()
+            early["movements"][0]["fit"]["onset_s"] = -1.0  # what a caller does with its copy
     assert acc.result() == whole
 
 
