@@ -479,7 +479,10 @@ class Sweep:
         try:
             if executor == "batch":
                 n = jobs or os.cpu_count() or 1
-                run_inline(group_tasks(tasks, batch_size=size, workers=n), on_result, n)
+                # On threads, two groups per thread: the interpreter's share of one group
+                # (building it, scoring its runs) then overlaps the other groups' stepping.
+                groups = group_tasks(tasks, batch_size=size, workers=2 * n if n > 1 else 1)
+                run_inline(groups, on_result, n)
             elif executor == "process":
                 n = jobs or os.cpu_count() or 1
                 run_process(group_tasks(tasks, batch_size=size, workers=n), n, on_result)
