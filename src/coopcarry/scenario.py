@@ -19,6 +19,7 @@ typed parts from it.  This module imports neither mujoco nor rerun (``validate``
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import functools
 import hashlib
@@ -1250,8 +1251,9 @@ def _validate_seeds(raw: dict[str, Any], source: str) -> Scenario:
     ):
         return hit[1] if hit[1].seed == seed else hit[1].model_copy(update={"seed": seed})
     sc = validate(raw, source=source)
-    if len(_VALIDATED) >= _VALIDATED_MAX:
-        _VALIDATED.pop(next(iter(_VALIDATED)))
+    if len(_VALIDATED) >= _VALIDATED_MAX:  # the oldest out (sweeps on threads share this)
+        with contextlib.suppress(StopIteration, RuntimeError):
+            _VALIDATED.pop(next(iter(_VALIDATED)), None)
     _VALIDATED[(source, text)] = (laws, sc)
     return sc
 
