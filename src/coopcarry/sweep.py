@@ -390,6 +390,28 @@ def group_tasks(tasks: Sequence[Task], *, batch_size: int, workers: int) -> list
     return [list(tasks[i : i + size]) for i in range(0, len(tasks), size)]
 
 
+def staggered_groups(tasks: Sequence[Task], *, batch_size: int, threads: int) -> list[list[Task]]:
+    """:func:`group_tasks` for ``threads`` threads of one process, two groups per thread, the
+    first round staggered: the first ``threads`` groups hold ``1/threads, 2/threads, ..., 1``
+    of a group, so the threads reach their interpreter-bound phases (building a batch, scoring
+    its runs) at different times and each overlaps the others' stepping instead of waiting for
+    the interpreter's lock with them (measured on 2 threads, 64 runs: 3.2 s against 3.8-4.0 s
+    for the loops with their metrics).
+    """
+    if threads <= 1 or not tasks:
+        return group_tasks(tasks, batch_size=batch_size, workers=1)
+    size = max(1, min(batch_size, math.ceil(len(tasks) / (2 * threads))))
+    sizes = itertools.chain((max(1, round(size * (k + 1) / threads)) for k in range(threads)),
+                            itertools.repeat(size))  # fmt: skip
+    out, i = [], 0
+    for n in sizes:
+        if i >= len(tasks):
+            break
+        out.append(list(tasks[i : i + n]))
+        i += n
+    return out
+
+
 # ---------------------------------------------------------------------------------------------
 # The sweep
 # ---------------------------------------------------------------------------------------------
@@ -479,10 +501,7 @@ class Sweep:
         try:
             if executor == "batch":
                 n = jobs or os.cpu_count() or 1
-                # On threads, two groups per thread: the interpreter's share of one group
-                # (building it, scoring its runs) then overlaps the other groups' stepping.
-                groups = group_tasks(tasks, batch_size=size, workers=2 * n if n > 1 else 1)
-                run_inline(groups, on_result, n)
+                run_inline(staggered_groups(tasks, batch_size=size, threads=n), on_result, n)
             elif executor == "process":
                 n = jobs or os.cpu_count() or 1
                 run_process(group_tasks(tasks, batch_size=size, workers=n), n, on_result)

@@ -243,3 +243,20 @@ def test_a_sweep_of_repeated_trials_reports_and_ranks_each_trial(tmp_path):
     stats = list(csv.DictReader((out / "stats.csv").read_text().splitlines()))
     ranked = {r["metric"] for r in stats if r["kind"] == "ranking"}
     assert {"trial1.velocity_error_fitted_mean", "trial2.velocity_error_fitted_mean"} <= ranked
+
+
+def test_threads_get_staggered_groups_that_tile_the_points_in_order():
+    """On threads the first round of groups is staggered (half a group, then a whole one on two
+    threads), then whole groups; together they hold every point once, in the sweep's order, and
+    a batch size caps them. One thread: plain groups of the batch size."""
+    from coopcarry.sweep import staggered_groups
+
+    tasks = list(range(64))
+    for n, batch, want in ((2, 64, [8, 16, 16, 16, 8]), (2, 10, [5, 10, 10, 10, 10, 10, 9]),
+                           (4, 64, [2, 4, 6, 8, 8, 8, 8, 8, 8, 4]), (1, 64, [64]),
+                           (1, 20, [20, 20, 20, 4])):  # fmt: skip
+        groups = staggered_groups(tasks, batch_size=batch, threads=n)
+        assert [len(g) for g in groups] == want, (n, batch)
+        assert [t for g in groups for t in g] == tasks
+    assert [len(g) for g in staggered_groups(tasks[:3], batch_size=64, threads=2)] == [1, 1, 1]
+    assert staggered_groups([], batch_size=64, threads=2) == []
