@@ -91,6 +91,11 @@ def movement_windows(plan: MovementPlan) -> list[tuple[float, float]]:
 _COLUMNS = ("t", "x", "v", "xr", "vr", "fh", "fr")
 
 
+def _sample_time(t: np.ndarray) -> float:
+    """The record's sample time [s] from its first two kept samples (NaN with fewer)."""
+    return float(t[1] - t[0]) if t.size > 1 else math.nan
+
+
 class MetricsAccumulator:
     """The metrics of one run, fed block by block (memory bounded by the plan, not the run).
 
@@ -142,8 +147,7 @@ class MetricsAccumulator:
             # Samples come in time order: the windows ending at or before this block's last
             # sample hold every sample they will ever hold.
             arrays = self._arrays()
-            t = arrays["t"]
-            dt = float(t[1] - t[0]) if t.size > 1 else math.nan
+            dt = _sample_time(arrays["t"])
             while j < len(self._windows) and float(time_s[-1]) >= self._windows[j][1]:
                 try:
                     self._measured[j] = self._movement(j, arrays, dt)
@@ -163,8 +167,7 @@ class MetricsAccumulator:
         repeated trials ``"trials"``: the summary of each trial's movements over its own plan
         window (``trial``, 0-based, and ``first_movement`` name it)."""
         a = self._arrays()
-        t = a["t"]
-        dt = float(t[1] - t[0]) if t.size > 1 else math.nan
+        dt = _sample_time(a["t"])
         movements = [
             copy.deepcopy(self._measured[j]) if j in self._measured else self._movement(j, a, dt)
             for j in range(len(self._windows))

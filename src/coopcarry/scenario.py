@@ -1163,7 +1163,7 @@ class LoadedScenario:
     @property
     def sha256(self) -> str:
         """Hash of the resolved scenario (stable key order), identifying the experiment."""
-        return hashlib.sha256(self.toml_body.encode()).hexdigest()
+        return _toml_hash(self.toml_body)
 
     def to_toml(self) -> str:
         """The resolved scenario as TOML, with a header naming its source."""
@@ -1267,4 +1267,9 @@ def to_toml(sc: Scenario) -> str:
 
 def scenario_hash(sc: Scenario) -> str:
     """SHA-256 of the canonical TOML of a resolved scenario."""
-    return hashlib.sha256(to_toml(sc).encode()).hexdigest()
+    return _toml_hash(to_toml(sc))
+
+
+def _toml_hash(text: str) -> str:
+    """SHA-256 of a scenario's canonical TOML text (:func:`to_toml`)."""
+    return hashlib.sha256(text.encode()).hexdigest()

@@ -308,12 +308,21 @@ def _exact_cost(
 ) -> tuple[float, FloatArray]:
     """Residual sum of squares and residual of the step-and-decay model with the filter
     applied to each product column (exact for the model, unlike :func:`_onset_cost`)."""
-    a, v, x = cols
     vr, xr = raw
     u = t_s - onset_s
     e = np.where(u >= 0.0, exponential_decay(np.maximum(u, 0.0), tau_s), 0.0)
     moving = lowpass(np.column_stack([e * vr, e * xr, e]), sample_time_s=T, cutoff_hz=cutoff_hz)
-    P = np.column_stack([a, v, moving[:, 0], x, moving[:, 1], np.ones_like(x), moving[:, 2]])
+    return _exact_fit(cols, moving[:, 0], moving[:, 1], moving[:, 2], f)
+
+
+def _exact_fit(
+    cols: FloatArray, ev: FloatArray, ex: FloatArray, e: FloatArray, f: FloatArray
+) -> tuple[float, FloatArray]:
+    """Residual sum of squares and residual of the step-and-decay model's least squares on the
+    columns ``a, v, (e v), x, (e x), 1, (e)``, the filtered products given, each column scaled
+    to unit norm."""
+    a, v, x = cols
+    P = np.column_stack([a, v, ev, x, ex, np.ones_like(x), e])
     scale = np.linalg.norm(P, axis=0)
     scale[scale == 0.0] = 1.0
     theta, *_ = np.linalg.lstsq(P / scale, f, rcond=1e-10)
@@ -334,23 +343,16 @@ def _exact_costs(
     """:func:`_exact_cost`'s residual sum of squares for many onsets, the filter run once over
     every candidate's product columns (the filter acts on each column alone: the same numbers
     as one candidate at a time, tested)."""
-    a, v, x = cols
     vr, xr = raw
     u = t_s[None, :] - onsets_s[:, None]
     e = np.where(u >= 0.0, exponential_decay(np.maximum(u, 0.0), tau_s), 0.0)  # (K, n)
     products = np.concatenate([e * vr, e * xr, e]).T  # (n, 3K): e v, e x, e of every candidate
     moving = lowpass(products, sample_time_s=T, cutoff_hz=cutoff_hz)
     K = onsets_s.size
-    out = np.empty(K)
-    for j in range(K):
-        P = np.column_stack([a, v, moving[:, j], x, moving[:, K + j], np.ones_like(x),
-                             moving[:, 2 * K + j]])  # fmt: skip
-        scale = np.linalg.norm(P, axis=0)
-        scale[scale == 0.0] = 1.0
-        theta, *_ = np.linalg.lstsq(P / scale, f, rcond=1e-10)
-        r = f - (P / scale) @ theta
-        out[j] = float(r @ r)
-    return out
+    return np.array([
+        _exact_fit(cols, moving[:, j], moving[:, K + j], moving[:, 2 * K + j], f)[0]
+        for j in range(K)
+    ])  # fmt: skip
 
 
 def _correlation_length(r: FloatArray, max_lag: int = 200) -> float:
