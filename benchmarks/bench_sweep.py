@@ -13,6 +13,11 @@ noisy machine.  Not a test: nothing here asserts.
   ``summary.csv`` and ``stats.csv`` included; its batches stepped on every core's thread (the
   default) and on one (``--jobs 1``).  Each ratio to bare is the median of the ratios of one
   repeat, whose runs are measured one right after the other.
+* **bare, in motion**: the same 64 x 14 001 single-model ``mj_step``, each run driven by the
+  motor and muscle set-points a run of the default scenario recorded (seeds 1-4, replayed open
+  loop from compiled code): the solver's work of a carry that moves, without any controller.
+* **bare, two threads**: the 64 bare runs at rest split over two threads at once: how much of a
+  second core this machine gives to two ``mj_step`` loops (2.0 on an idle, ideal machine).
 * **per carry-tick**: in this process, the compiled loop of 64 runs in one model against the
   same 64 runs alone (compiled loop, one model each); loop time only.
 * **process 1 -> 2 workers**: ``--executor process --jobs 1`` and ``--jobs 2`` on the same sweep
@@ -36,6 +41,7 @@ import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 
 def bare(seeds: int) -> float:
@@ -49,6 +55,37 @@ def bare(seeds: int) -> float:
     for _ in range(seeds):
         d = mujoco.MjData(m)
         mujoco.mj_step(m, d, parts.nstep)
+    return time.perf_counter() - t0
+
+
+def bare_in_motion(seeds: int, setpoints: list[np.ndarray]) -> float:
+    """Seconds of ``seeds`` single-model runs replaying recorded set-points, fresh data each."""
+    from bench_solver import _replay
+
+    from coopcarry.api import load_scenario
+    from coopcarry.assembly import assemble
+    from coopcarry.kernel import _mj_step_address
+
+    m = assemble(load_scenario("exp2_proposed")).scene.model
+    step = _mj_step_address()
+    t0 = time.perf_counter()
+    for i in range(seeds):
+        d = mujoco.MjData(m)
+        _replay(step, m._address, d._address, d.ctrl, setpoints[i % len(setpoints)])
+    return time.perf_counter() - t0
+
+
+def bare_two_threads(seeds: int) -> float:
+    """Seconds of :func:`bare` split over two threads running at once."""
+    import threading
+
+    half = [seeds // 2, seeds - seeds // 2]
+    threads = [threading.Thread(target=bare, args=(h,)) for h in half]
+    t0 = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
     return time.perf_counter() - t0
 
 
@@ -98,11 +135,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
     n = args.seeds
+    from bench_solver import recorded_setpoints
+
     sweep(2)  # compile the kernels and warm the caches once, outside the timings
-    res: dict[str, list[float]] = {k: [] for k in ("bare", "none", "none1", "all", "batch",
-                                                  "alone", "jobs1", "jobs2")}  # fmt: skip
+    setpoints = recorded_setpoints()
+    bare_in_motion(1, setpoints)  # compile the replay loop
+    names = ("bare", "motion", "two", "none", "none1", "all", "batch", "alone", "jobs1", "jobs2")
+    res: dict[str, list[float]] = {k: [] for k in names}
     for _ in range(args.repeats):
         res["bare"].append(bare(n))
+        res["motion"].append(bare_in_motion(n, setpoints))
+        res["two"].append(bare_two_threads(n))
         res["none"].append(sweep(n, "--logs", "none"))
         res["none1"].append(sweep(n, "--logs", "none", "--jobs", "1"))
         res["all"].append(sweep(n, "--logs", "all"))
@@ -116,10 +159,18 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{n} seeds of exp2_proposed (14 001 ticks each), median of {args.repeats}:")
     us = 1e6 * med["bare"] / ticks
     print(f"  bare single-model mj_step     {med['bare']:7.2f} s  ({us:.2f} us/step)")
+    mot = statistics.median(x / b for x, b in zip(res["motion"], res["bare"], strict=True))
+    print(
+        f"  ... in motion (replayed)      {med['motion']:7.2f} s  "
+        f"({1e6 * med['motion'] / ticks:.2f} us/step) = {mot:.2f} x bare"
+    )
+    two = statistics.median(b / x for x, b in zip(res["two"], res["bare"], strict=True))
+    print(f"  ... at rest on two threads    {med['two']:7.2f} s  = a speed-up of {two:.2f}")
     for k, label in (("none", "sweep batch --logs none"), ("none1", "  ... --jobs 1 (one thread)"),
                      ("all", "sweep batch --logs all")):  # fmt: skip
         ratio = statistics.median(x / b for x, b in zip(res[k], res["bare"], strict=True))
-        print(f"  {label:28s}  {med[k]:7.2f} s  = {ratio:.2f} x bare")
+        rm = statistics.median(x / b for x, b in zip(res[k], res["motion"], strict=True))
+        print(f"  {label:28s}  {med[k]:7.2f} s  = {ratio:.2f} x bare ({rm:.2f} x in motion)")
     print(
         f"  loop, {n} in one model         {med['batch']:7.2f} s  "
         f"({1e6 * med['batch'] / ticks:.2f} us per carry-tick)"
