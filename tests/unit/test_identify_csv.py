@@ -9,6 +9,10 @@ plain string formatting, as a user would.
 from __future__ import annotations
 
 import csv
+import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +22,7 @@ from coopcarry.errors import ScenarioError
 from coopcarry.identification.io import read_csv
 
 from ..analytic import min_jerk
-from ..conftest import run_cli
+from ..conftest import ROOT, run_cli
 
 T = 1e-3
 
@@ -256,6 +260,36 @@ def test_text_cell_and_bad_options_exit_2(tmp_path):
         res = run_cli("identify", str(src), *extra, "--out", str(tmp_path / "o.csv"))
         assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
         assert "Traceback" not in res.stderr and not (tmp_path / "o.csv").exists()
+
+
+def test_bad_input_is_rejected_before_scipy_is_imported(tmp_path):
+    """A missing file, a text cell and a bad option exit 2 without importing scipy (its signal
+    and optimize packages cost 2-3 s to import): the identification modules import scipy where
+    they use it. Fails when a module-level ``import scipy.signal`` comes back."""
+    t, x, f = _good()
+    src = _write(tmp_path / "a.csv", t, x, f)
+    bad = tmp_path / "b.csv"
+    bad.write_text(src.read_text().replace("0.005000,", "abc,", 1))
+    cases = [
+        [str(tmp_path / "nope.csv")],
+        [str(bad)],
+        [str(src), "--regressor", "paper"],
+    ]
+    code = (
+        "import json, sys\n"
+        "from coopcarry.cli import main\n"
+        "rcs = [main(['identify', *a, '--out', sys.argv[2]]) for a in json.loads(sys.argv[1])]\n"
+        "print(json.dumps([rcs, sorted(m for m in sys.modules if m.startswith('scipy'))]))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    res = subprocess.run(
+        [sys.executable, "-c", code, json.dumps(cases), str(tmp_path / "o.csv")],
+        capture_output=True, text=True, env=env, check=True,
+    )  # fmt: skip
+    rcs, scipy_modules = json.loads(res.stdout.strip().splitlines()[-1])
+    assert rcs == [2, 2, 2], res.stderr
+    assert scipy_modules == []
+    assert not (tmp_path / "o.csv").exists()
 
 
 def test_cli_choices_match_the_pipeline():

@@ -29,8 +29,6 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
-import scipy.signal
 from numpy.typing import NDArray
 
 from .errors import IdentificationError
@@ -85,6 +83,8 @@ RIGID = Grip()
 
 @functools.lru_cache(maxsize=64)
 def _lag_design(time_constant_s: float, fs_hz: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    import scipy.signal  # where used, as in regressor.py (its import costs 2 s)
+
     b, a = scipy.signal.bilinear([1.0], [time_constant_s, 1.0], fs=fs_hz)
     return np.asarray(b), np.asarray(a), np.asarray(scipy.signal.lfilter_zi(b, a))
 
@@ -107,6 +107,8 @@ def lagged_force(
         raise IdentificationError(f"grip time constant must be >= 0 s, got {time_constant_s}")
     if time_constant_s == 0.0:
         return f.copy()
+    import scipy.signal
+
     b, a, zi = _lag_design(float(time_constant_s), 1.0 / sample_time_s)
     y, _ = scipy.signal.lfilter(b, a, f, zi=zi * f[0])
     return np.asarray(y, dtype=float)
@@ -180,6 +182,8 @@ class _Pencil:
 def _best_compliance(cost: Callable[[float], float]) -> tuple[float, float]:
     """(least residual sum of squares, its compliance) over :data:`COMPLIANCES_M_PER_N`,
     refined by a bounded search in log compliance."""
+    import scipy.optimize  # where used, as scipy.signal (regressor.py): its import costs 1 s
+
     costs = np.array([cost(float(kap)) for kap in COMPLIANCES_M_PER_N])
     i = int(np.argmin(costs))
     if i == 0:
@@ -308,6 +312,8 @@ def estimate_grip(
             c, kappa = cost(skew, tau)
             if kappa > 0.0 and c < found[skew][0]:
                 found[skew] = (c, Grip(kappa, float(tau)))
+    import scipy.optimize
+
     rigid = rigid_rss.get(0, rigid_rss[int(skews[0])])
     for skew in sorted(found, key=lambda k: found[k][0])[:3]:
         c0, g0 = found[skew]

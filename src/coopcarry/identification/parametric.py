@@ -23,8 +23,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.optimize
-import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
 from ..impedance import ScheduleLaw, exponential_decay, exponential_schedule
@@ -254,6 +252,9 @@ def fit_proposed_model_aligned(
 
     lower = np.array([-np.inf] * 5 + [1e-4])
     x0[5] = max(x0[5], 2e-4)
+    import scipy.optimize  # where used, as scipy.signal (regressor.py): its import costs 1 s
+    import scipy.special  # Student's t quantile without scipy.stats' 2.5 s import
+
     sol = scipy.optimize.least_squares(
         residual, x0, jac=jacobian, bounds=(lower, np.inf), x_scale="jac", method="trf"
     )
@@ -263,7 +264,7 @@ def fit_proposed_model_aligned(
     J = sol.jac
     _, sv, vt = np.linalg.svd(J, full_matrices=False)
     cov = sigma2 * (vt.T / sv**2) @ vt
-    tq = float(scipy.stats.t.ppf(0.975, dof))
+    tq = float(scipy.special.stdtrit(dof, 0.975))  # scipy.stats.t.ppf(0.975, dof)
     half = tq * _root_variances(cov)
     # Newey-West: bread (J^T J)^-1, meat sum over lags |l| <= L of Bartlett-weighted score
     # cross products within each trial (samples of different trials are independent).

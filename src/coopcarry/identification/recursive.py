@@ -42,7 +42,6 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import IdentificationError
@@ -258,6 +257,8 @@ def running_condition(
     if forgetting == 1.0:
         R = np.cumsum(outer, axis=0)
     else:
+        import scipy.signal  # where used, as in regressor.py (its import costs 2 s)
+
         R = scipy.signal.lfilter([1.0], [1.0, -forgetting], outer, axis=0)
     d = np.sqrt(np.einsum("kii->ki", R))
     with np.errstate(divide="ignore", invalid="ignore"):

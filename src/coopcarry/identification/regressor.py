@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import IdentificationError
@@ -110,7 +109,13 @@ def _butter_sos(order: int, cutoff_hz: float, fs_hz: float) -> tuple[FloatArray,
     """The Butterworth design in second-order sections, its step-response initial state
     (``sosfilt_zi``) and ``sosfiltfilt``'s default padding [samples], read-only and cached: an
     ensemble filters thousands of windows with one design, and the design and the initial
-    state cost more than the filtering."""
+    state cost more than the filtering.
+
+    ``scipy.signal`` is imported here, where it is used, and not with the module: its import
+    (with ``scipy.stats``) costs about 2 s, which every command that reads identification input
+    paid before it could reject a missing file or a bad option."""
+    import scipy.signal
+
     sos = np.asarray(scipy.signal.butter(order, cutoff_hz, btype="low", fs=fs_hz, output="sos"))
     zi = np.asarray(scipy.signal.sosfilt_zi(sos))
     ntaps = 2 * len(sos) + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
@@ -123,6 +128,8 @@ def _sosfiltfilt(sos: FloatArray, zi: FloatArray, padlen: int, s: FloatArray) ->
     """``scipy.signal.sosfiltfilt(sos, s, axis=0)`` with its default odd padding, step by step
     as scipy does it, with ``zi = sosfilt_zi(sos)`` given (the same numbers, bit for bit:
     tested against scipy)."""
+    import scipy.signal
+
     ext = np.concatenate((2 * s[:1] - s[padlen:0:-1], s, 2 * s[-1:] - s[-2 : -(padlen + 2) : -1]))
     z = zi.reshape((len(sos), 2) + (1,) * (s.ndim - 1))
     sos_w = np.array(sos)  # scipy wants a writable array
