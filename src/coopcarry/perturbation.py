@@ -16,7 +16,6 @@ with 0.25 s raised-cosine ramps, so set-points stay continuous.
 from __future__ import annotations
 
 import numpy as np
-from scipy import signal
 
 FADE_S = 0.25
 """Length of the raised-cosine fade-in and fade-out [s]."""
@@ -65,6 +64,8 @@ def perturbation(
         arg = 2 * np.pi * freqs[:, None] * t[None, :] + phases[:, None]
         raw = np.sin(arg).sum(axis=0)
     elif kind == "prbs":
+        from scipy import signal  # only here: importing it costs 1.4-2 s of a run's start-up
+
         hold = max(1, round(1.0 / (hi * dt)))
         levels = rng.choice([-1.0, 1.0], size=t.size // hold + 1)
         steps = np.repeat(levels, hold)[: t.size]

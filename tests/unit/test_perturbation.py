@@ -50,3 +50,27 @@ def test_seeded():
 def test_none_is_zero():
     x, v = _make("none")
     assert not x.any() and not v.any()
+
+
+def test_an_experiment_1_run_is_assembled_without_importing_scipy():
+    """The bundled perturbed Experiment 1 scenario (a multisine) is built without scipy, whose
+    signal package alone cost 1.4-2 s of every such run's start-up; only the PRBS's filter
+    imports it. Fails when a module-level scipy import comes back on the run's path."""
+    import os
+    import subprocess
+    import sys
+
+    from ..conftest import ROOT
+
+    code = (
+        "import sys\n"
+        "from coopcarry.api import load_scenario\n"
+        "from coopcarry.assembly import assemble\n"
+        "assemble(load_scenario('exp1_follower_perturbed'))\n"
+        "print(sorted(m for m in sys.modules if m.startswith('scipy')))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout
