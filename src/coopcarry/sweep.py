@@ -488,10 +488,17 @@ class Sweep:
                                   self.logs))  # fmt: skip
         total, done = len(self.points), len(results)
 
+        warmed = False
+
         def on_result(r: PointResult) -> None:
-            nonlocal done
+            nonlocal done, warmed
             results[r.id] = r
             done += 1
+            if not warmed and done < total:
+                # The statistics' imports (scipy.special, about 0.25 s) load on the first
+                # result, in the waiting main thread while other runs step, not after the last.
+                warmed = True
+                from . import stats  # noqa: F401
             if progress is not None:
                 progress(done, total, r)
 
