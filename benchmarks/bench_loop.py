@@ -113,7 +113,7 @@ def part_costs(ls, n: int) -> dict[str, float]:
     tick = role.tick
     timed(
         "role tick (robot + human + row)",
-        lambda: [tick(j, j * 1e-3, 0.0, 0.0, 0.0, 0.0, force[j]) for j in range(n)],
+        lambda: [tick(j, j * 1e-3, 0.0, 0.0, 0.0, 0.0, force[j], 0.0) for j in range(n)],
     )
     timed("role record (per block)", role.end_block)
     sensor = parts.sensor
