@@ -34,8 +34,9 @@ import numpy as np
 from .roles import ROLE_COLUMNS
 
 #: Runs with at least this many ticks use the compiled loop when it is available (``auto``):
-#: importing numba and loading the compiled code from its cache cost about 0.7 s per process
-#: (measured), which the compiled loop wins back at about 4 us per tick after ~175 000 ticks.
+#: importing numba and loading the compiled code from its cache cost 1.2-1.6 s per process, which
+#: the compiled loop wins back at 40 us per tick (measured 2026-12-24: a whole ``coopcarry run``
+#: breaks even at about 60 000 ticks; 200 000 keeps every run that uses it well past that).
 AUTO_MIN_TICKS = 200_000
 
 #: Transition codes the kernels log, and the words the Python roles log for them.
