@@ -181,7 +181,7 @@ class Simulation:
     def _run(self, sinks: Sequence[BlockSink], *, keep_record: bool, stop: list[str]) -> RunResult:
         self.start(keep_record=keep_record, stop=stop)
         while not self.done:
-            self.advance(self.parts.nstep, sinks)
+            self._advance(self.parts.nstep, sinks, collect=False)
         return self.finish()
 
     # ---- stepping: start, advance, finish (run() is these three; play and the Gymnasium ------
@@ -254,6 +254,11 @@ class Simulation:
             The record of the ticks stepped, shape ``(n, channels.NCHAN)`` (fewer rows than
             asked when a fault stopped the run: see :attr:`fault`).
         """
+        return self._advance(until_tick, sinks, collect=True)
+
+    def _advance(self, until_tick: int, sinks: Sequence[BlockSink], *, collect: bool) -> np.ndarray:
+        """:meth:`advance`; ``collect=False`` (a whole run, :meth:`run`) keeps no block once its
+        sinks have it, so memory stays flat in run length, and returns an empty record."""
         p = self.parts
         sce, sensor = p.scene, p.sensor
         d, dt = sce.data, p.info.control_period_s
@@ -292,7 +297,8 @@ class Simulation:
                 if self._keep:
                     self._kept.append(block)
                 self._nrows += block.shape[0]
-                out.append(block)
+                if collect:
+                    out.append(block)
             if fault is None and stop:  # the signal came while the block was handed out
                 fault = RunFault(f"interrupted ({stop[0]})", float(t_block[-1]) + dt)
             self._fault = fault

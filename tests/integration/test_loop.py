@@ -235,3 +235,35 @@ def test_stepping_a_few_ticks_at_a_time_gives_the_whole_run(name):
     assert {p.shape[0] for p in parts[:-1]} == {7}
     assert np.array_equal(np.concatenate(parts), whole.record, equal_nan=True)
     assert stepped.events == whole.events
+
+
+def test_a_run_keeps_no_block_once_its_sinks_have_it():
+    """Memory is flat in run length: from the first block to the last of a 30 s run (blocks of
+    5000 ticks) the interpreter's allocations grow by under 2 MB. A loop that kept its blocks
+    (as ``advance`` did for ``run()`` when it returned the ticks stepped) holds 256 bytes per
+    tick, 6.4 MB here; the metrics keep only the plan window's 56 bytes per tick. The compiled
+    loop, because tracing the Python loop's allocations costs 20 s; the blocks are kept or not in
+    the code both loops share."""
+    import tracemalloc
+
+    from coopcarry.assembly import assemble
+    from coopcarry.kernel import SingleKernel
+    from coopcarry.metrics import MetricsAccumulator
+    from coopcarry.simulation import Simulation, metrics_sink
+
+    over = {"duration_s": 30.0, "log.chunk_steps": 5000}
+    parts = assemble(load(SCENARIOS / "exp2_proposed.toml", overrides=over))
+    acc = MetricsAccumulator(parts.plan)
+    held: list[int] = []
+
+    def probe(block: np.ndarray) -> None:
+        held.append(tracemalloc.get_traced_memory()[0])
+
+    sim = Simulation(parts, kernel=SingleKernel(parts))
+    tracemalloc.start()
+    try:
+        result = sim.run([metrics_sink(acc), probe])
+    finally:
+        tracemalloc.stop()
+    assert result.fault is None and len(held) == 7  # 6 blocks of 5000 ticks and the last tick
+    assert max(held) - held[0] < 2e6, [h / 1e6 for h in held]
