@@ -38,18 +38,36 @@ def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[
     """
     if os.environ.get("COOPCARRY_TEST_CLI_IN_PROCESS") == "1":
         return _run_cli_in_process(list(args), cwd)
-    env = dict(os.environ)
-    src = str(ROOT / "src")
-    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     return subprocess.run(
         [sys.executable, "-m", "coopcarry", *args],
         capture_output=True,
         text=True,
         cwd=cwd,
-        env=env,
+        env=_src_env(),
         timeout=300,
         check=False,
     )
+
+
+def run_python(code: str, *args: str) -> subprocess.CompletedProcess[str]:
+    """Run ``python -c CODE ARGS`` in a fresh interpreter that imports the src package (what a
+    new process imports: the tests of which modules a command loads)."""
+    return subprocess.run(
+        [sys.executable, "-c", code, *args],
+        capture_output=True,
+        text=True,
+        env=_src_env(),
+        timeout=300,
+        check=False,
+    )
+
+
+def _src_env() -> dict[str, str]:
+    """This environment with ``src`` first on ``PYTHONPATH``."""
+    env = dict(os.environ)
+    src = str(ROOT / "src")
+    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
 
 
 def _run_cli_in_process(args: list[str], cwd: Path | None) -> subprocess.CompletedProcess[str]:

@@ -14,7 +14,7 @@ from coopcarry.metrics import rms
 from coopcarry.rrd import read_properties, read_signals
 from coopcarry.scenario import load, scenario_hash
 
-from ..conftest import SCENARIOS, run_cli
+from ..conftest import SCENARIOS, run_cli, run_python
 
 BUNDLED = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
 REQUIRED_ENTITIES = [
@@ -198,13 +198,7 @@ def test_list_and_validate_do_not_import_mujoco_or_rerun():
         "assert rc == 0; bad = [m for m in ('mujoco', 'rerun') if m in sys.modules]; "
         "assert not bad, bad"
     )
-    res = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        check=False,
-        env={**__import__("os").environ, "PYTHONPATH": str(SCENARIOS.parent / "src")},
-    )
+    res = run_python(code)
     assert res.returncode == 0, res.stderr
     for name in BUNDLED:
         assert name in res.stdout

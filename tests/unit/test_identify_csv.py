@@ -10,9 +10,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +19,7 @@ from coopcarry.errors import ScenarioError
 from coopcarry.identification.io import read_csv
 
 from ..analytic import min_jerk
-from ..conftest import ROOT, run_cli
+from ..conftest import run_cli, run_python
 
 T = 1e-3
 
@@ -281,11 +278,8 @@ def test_bad_input_is_rejected_before_scipy_is_imported(tmp_path):
         "rcs = [main(['identify', *a, '--out', sys.argv[2]]) for a in json.loads(sys.argv[1])]\n"
         "print(json.dumps([rcs, sorted(m for m in sys.modules if m.startswith('scipy'))]))\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    res = subprocess.run(
-        [sys.executable, "-c", code, json.dumps(cases), str(tmp_path / "o.csv")],
-        capture_output=True, text=True, env=env, check=True,
-    )  # fmt: skip
+    res = run_python(code, json.dumps(cases), str(tmp_path / "o.csv"))
+    assert res.returncode == 0, res.stderr
     rcs, scipy_modules = json.loads(res.stdout.strip().splitlines()[-1])
     assert rcs == [2, 2, 2], res.stderr
     assert scipy_modules == []

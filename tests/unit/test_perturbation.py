@@ -56,11 +56,7 @@ def test_an_experiment_1_run_is_assembled_without_importing_scipy():
     """The bundled perturbed Experiment 1 scenario (a multisine) is built without scipy, whose
     signal package alone cost 1.4-2 s of every such run's start-up; only the PRBS's filter
     imports it. Fails when a module-level scipy import comes back on the run's path."""
-    import os
-    import subprocess
-    import sys
-
-    from ..conftest import ROOT
+    from ..conftest import run_python
 
     code = (
         "import sys\n"
@@ -69,8 +65,6 @@ def test_an_experiment_1_run_is_assembled_without_importing_scipy():
         "assemble(load_scenario('exp1_follower_perturbed'))\n"
         "print(sorted(m for m in sys.modules if m.startswith('scipy')))\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src")}
-    res = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
-    )
+    res = run_python(code)
+    assert res.returncode == 0, res.stderr
     assert res.stdout.strip().splitlines()[-1] == "[]", res.stdout
