@@ -1,6 +1,7 @@
 """coopcarry: a MuJoCo testbed for one-degree-of-freedom human-robot cooperative carrying.
 
-Python API (``docs/api.md``): :func:`run`, :func:`load_scenario`, :func:`register_law`.
+Python API (``docs/api.md``): :func:`run`, :func:`load_scenario`, :func:`register_law`,
+:func:`predict_stability`.
 
 Pure cores (no MuJoCo): :mod:`~coopcarry.trajectory`, :mod:`~coopcarry.impedance`,
 :mod:`~coopcarry.admittance`, :mod:`~coopcarry.controller`, :mod:`~coopcarry.human`,
@@ -20,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from .api import RunResult as RunResult
     from .api import load_scenario as load_scenario
+    from .api import predict_stability as predict_stability
     from .api import run as run
     from .impedance import register_law as register_law
 
@@ -27,6 +29,7 @@ _LAZY = {
     "run": "api",
     "load_scenario": "api",
     "RunResult": "api",
+    "predict_stability": "api",
     "register_law": "impedance",
 }
 

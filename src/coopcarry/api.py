@@ -19,11 +19,14 @@ import weakref
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ._resources import DEFAULT_SCENARIO, bundled_scenarios
 from .errors import ScenarioError
 from .scenario import LoadedScenario, as_loaded, from_data, load, read_toml
+
+if TYPE_CHECKING:
+    from .stability import StabilityReport
 
 Overrides = Mapping[str, Any] | Sequence[str] | None
 """``{"dotted.key": value}`` (Python values) or ``["dotted.key=TOML_VALUE", ...]`` (``--set``)."""
@@ -202,3 +205,31 @@ def run(
     if tmp is not None:
         weakref.finalize(result, tmp.cleanup)
     return result
+
+
+def predict_stability(
+    scenario: str | Path | Mapping[str, Any] | Any | None = None,
+    overrides: Overrides = None,
+    seed: int | None = None,
+) -> StabilityReport:
+    """The coupled loop's stability predicted from the carry linearised at rest, without
+    simulating (:mod:`coopcarry.stability`; ``coopcarry stability``).
+
+    Args:
+        scenario / overrides / seed: As for :func:`run`.
+
+    Returns:
+        A :class:`~coopcarry.stability.StabilityReport`: ``verdict`` (``stable``, ``marginal``
+        or ``unstable``), ``worst`` (the frozen impedance of largest spectral radius) and every
+        frozen impedance with its dominant mode (``spectral_radius``, ``growth_per_s``,
+        ``frequency_hz``).
+
+    Raises:
+        ScenarioError: Bad scenario or override.
+        NotCovered: No admittance loop to analyse (the robot leads, no robot, a second human),
+            or a part the linear loop does not have (``key`` names the scenario key).
+    """
+    from .assembly import assemble
+    from .stability import coupled_stability
+
+    return coupled_stability(assemble(load_scenario(scenario, overrides=overrides, seed=seed)))

@@ -1,5 +1,5 @@
 """Command line: ``coopcarry run | play | show | validate | list | inspect | plot | compare``,
-``check``, ``sweep``, ``reproduce``, ``identify``.
+``check``, ``sweep``, ``reproduce``, ``identify``, ``stability``.
 
 Exit codes: 0 success; 2 bad input (one line on stderr naming the file, the key and the rule; no
 traceback); 1 a run that failed (a clear message; the run folder keeps a verifiable ``run.rrd``
@@ -385,11 +385,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="write the baseline from this run instead of checking (deliberate)",
     )
     c.set_defaults(func=_cmd_check)
-    from . import identify_cli, reproduce_cli, sweep_cli
+    from . import identify_cli, reproduce_cli, stability_cli, sweep_cli
 
     sweep_cli.add_parser(sub)
     reproduce_cli.add_parser(sub)
     identify_cli.add_parser(sub)
+    stability_cli.add_parser(sub)
     return p
 
 

@@ -69,6 +69,7 @@ PURE_CORES = frozenset(
         "scenario",
         "subjects",
         "perturbation",
+        "coupled_loop",
     }
 )
 FORBIDDEN_IN_CORES = ("mujoco", "rerun")

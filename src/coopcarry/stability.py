@@ -1,0 +1,213 @@
+"""Coupled stability predicted from the scene: the carry linearised at rest, closed by the follower
+controller at each of its frozen impedances (the MuJoCo shell of :mod:`coopcarry.coupled_loop`).
+
+The scene's ``mj_step`` is linearised about its rest state with MuJoCo's finite-difference
+transition matrices (``mjd_transitionFD``: the same integrator, grip constraint, servo and
+sensor as a run), with the rail's Coulomb friction left out: it holds a carriage at rest against
+any small force, so a linearisation with it would see a locked rail; in a run the motor's
+forces are far above it, and it only dissipates.  The controller's impedance law is frozen at
+the impedances it passes through: the rest state, and the movement law sampled over its time
+since onset and at its lowest damping, each clipped to the envelope's bounds.  The leader arm
+holds a fixed equilibrium (its muscle stiffness and damping act on the hand).
+
+Each frozen impedance gives a loop matrix whose spectral radius says whether small disturbances
+decay (< 1) or grow.  Runs agree with it on both sides of the boundary (tested): where it
+predicts growth, a run of the same scenario diverges within a fraction of a second; where it
+predicts decay, the run stays at rest in its holds.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .coupled_loop import LinearPlant, LoopGains, Stability, closed_loop_matrix, stability
+
+#: Times since onset at which a time-varying movement law is frozen [s].
+LAW_SAMPLE_TIMES_S = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 10.0)
+
+
+class NotCovered(ValueError):
+    """The analysis does not cover these parts.
+
+    Attributes:
+        key: The scenario key that puts them outside it.
+        reason: Why.
+    """
+
+    def __init__(self, key: str, reason: str) -> None:
+        super().__init__(f"{key}: {reason}")
+        self.key, self.reason = key, reason
+
+
+@dataclass(frozen=True)
+class FrozenImpedance:
+    """One impedance the controller passes through, and the loop's stability at it.
+
+    Attributes:
+        label: Where it comes from (``rest``, ``moving, 0.1 s after onset``, ...).
+        damping_nspm / stiffness_npm: The impedance, after the envelope's bounds [N s/m, N/m].
+        stability: The loop's dominant mode there.
+    """
+
+    label: str
+    damping_nspm: float
+    stiffness_npm: float
+    stability: Stability
+
+
+@dataclass(frozen=True)
+class StabilityReport:
+    """The predicted coupled stability of a human-leads run.
+
+    Attributes:
+        virtual_mass_kg: The admittance's virtual mass [kg].
+        delay_ticks: The sensor's extra delay [control periods].
+        impedances: Every frozen impedance analysed, rest first.
+    """
+
+    virtual_mass_kg: float
+    delay_ticks: int
+    impedances: tuple[FrozenImpedance, ...]
+
+    @property
+    def worst(self) -> FrozenImpedance:
+        """The impedance of largest spectral radius."""
+        return max(self.impedances, key=lambda f: f.stability.spectral_radius)
+
+    @property
+    def verdict(self) -> str:
+        """``stable`` when every frozen impedance is, else the worst one's verdict."""
+        return self.worst.stability.verdict
+
+
+def linear_plant(scene: Any, axis_site: Any, substeps: int = 1) -> LinearPlant:
+    """The scene's step over one control period (``substeps`` physics steps) about its rest
+    state, without the rail's friction, and its axial F/T reading along ``axis_site``.
+
+    The reading is that of the period's last physics step (the loop reads the sensor after
+    stepping: its values belong to the state that step started from).
+    """
+    import mujoco
+
+    m = copy.deepcopy(scene.model)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetData(m, d)
+    mujoco.mj_forward(m, d)
+    nx, nu, ns = 2 * m.nv + m.na, m.nu, m.nsensordata
+    A, B = np.zeros((nx, nx)), np.zeros((nx, nu))
+    C, D = np.zeros((ns, nx)), np.zeros((ns, nu))
+    mujoco.mjd_transitionFD(m, d, 1e-6, True, A, B, C, D)
+    axis = np.asarray(axis_site, dtype=float)
+    fa = int(scene.ft_force_adr)
+    c_row, d_row = axis @ C[fa : fa + 3], axis @ D[fa : fa + 3]
+    # Over the period: substeps - 1 steps to the last one's start state, then the last step.
+    a_pre, b_pre = np.eye(nx), np.zeros((nx, nu))
+    for _ in range(int(substeps) - 1):
+        a_pre, b_pre = A @ a_pre, A @ b_pre + B
+    return LinearPlant(
+        A=A @ a_pre,
+        B=A @ b_pre + B,
+        reading_state=c_row @ a_pre,
+        reading_input=c_row @ b_pre + d_row,
+        motor_position_input=int(scene.motor_ctrl),
+        motor_velocity_input=int(scene.motor_ctrl) + 1,
+        muscle_input=int(scene.muscle_ctrl),
+        hand_position_state=int(scene.arm_qvel),  # tangent space: dof addresses
+        hand_velocity_state=m.nv + int(scene.arm_qvel),
+        dt_s=float(scene.timestep_s) * int(substeps),
+    )
+
+
+def frozen_impedances(controller: Any) -> list[tuple[str, float, float]]:
+    """``(label, damping, stiffness)`` the controller passes through, clipped to its envelope.
+
+    The rest state's impedance, then the movement law at :data:`LAW_SAMPLE_TIMES_S` after onset
+    (at rest: no velocity, no force) and, when the law declares one, at its lowest damping
+    (state-dependent laws reach it while moving) with its stiffness at the last sample time.
+    """
+    from .impedance import uses_rest_state
+
+    env = controller.envelope
+    (c_lo, c_hi), (k_lo, k_hi) = env.damping_range_nspm, env.stiffness_range_npm
+
+    def clip(label: str, c: float, k: float) -> tuple[str, float, float]:
+        return label, min(max(float(c), c_lo), c_hi), min(max(float(k), k_lo), k_hi)
+
+    law = controller.law
+    rest = controller.rest if uses_rest_state(law) else law
+    out = [clip("rest", *rest.damping_stiffness(0.0, 0.0, 0.0, 0.0))]
+    k_last = 0.0
+    for t in LAW_SAMPLE_TIMES_S:
+        c, k = law.damping_stiffness(float(t), 0.0, 0.0, 0.0)
+        out.append(clip(f"moving, {t:g} s after onset", c, k))
+        k_last = float(k)
+    floor = getattr(law, "damping_floor_nspm", None)
+    if floor is not None:
+        out.append(clip("moving, at the law's lowest damping", float(floor), k_last))
+    unique: dict[tuple[float, float], tuple[str, float, float]] = {}
+    for label, c, k in out:
+        unique.setdefault((c, k), (label, c, k))  # the first label of each distinct impedance
+    return list(unique.values())
+
+
+def coupled_stability(parts: Any) -> StabilityReport:
+    """The predicted stability of assembled human-leads parts (:func:`coopcarry.assembly.
+    assemble`) at each frozen impedance of their controller.
+
+    Raises:
+        NotCovered: No robot follows through an admittance (the robot leads, no robot, a
+            second human), or a part the linear loop does not have: a servo set-point latency,
+            a leader other than the equilibrium-point one.
+    """
+    from .human import LeaderArm
+    from .roles import HumanAlone, HumanLeads, HumanPair, RobotLeads
+
+    role = parts.role
+    if type(role) is not HumanLeads:
+        key, why = {
+            RobotLeads: (
+                "plan.leader",
+                "the robot leads on its position servo: there is no admittance loop to analyse",
+            ),
+            HumanAlone: ("robot.present", "no robot: there is no admittance loop to analyse"),
+            HumanPair: (
+                "human.partner.model",
+                "a second human holds the object in the "
+                "robot's place: there is no admittance loop to analyse",
+            ),
+        }.get(type(role), ("plan.leader", f"the role {type(role).__name__} is not covered"))
+        raise NotCovered(key, why)
+    if parts.servo_latency_ticks:
+        raise NotCovered("robot.servo.latency_s", "a set-point latency is not in the linear loop")
+    arm = role.arm
+    if type(arm) is not LeaderArm:
+        raise NotCovered("human.leader.model", "the linear loop has the equilibrium-point "
+                         "leader's muscles, not this leader's feedback")  # fmt: skip
+    # The arm's partner model and trial-to-trial learning shape its command, not its feedback
+    # on the hand: with the equilibrium held they are constant inputs, outside the loop.
+    ctl, sen = role.controller, parts.sensor
+    plant = linear_plant(parts.scene, sen.axis_site, parts.substeps)
+    if not math.isclose(plant.dt_s, ctl.adm.dt_s, rel_tol=1e-9):
+        raise NotCovered("robot.control_period_s", "the control period is not a whole number of "
+                         "physics steps")  # fmt: skip
+    out = []
+    for label, c, k in frozen_impedances(ctl):
+        gains = LoopGains(
+            virtual_mass_kg=ctl.adm.mass_kg,
+            damping_nspm=c,
+            stiffness_npm=k,
+            lowpass_alpha=sen.alpha,
+            handle_mass_compensation_kg=sen.handle_mass_compensation_kg,
+            delay_ticks=sen.delay_ticks,
+            arm_stiffness_npm=arm.k,
+            arm_damping_nspm=arm.c,
+        )
+        mode = stability(closed_loop_matrix(plant, gains), plant.dt_s)
+        out.append(FrozenImpedance(label, c, k, mode))
+    return StabilityReport(ctl.adm.mass_kg, int(sen.delay_ticks), tuple(out))

@@ -1,0 +1,107 @@
+"""``coopcarry stability``: the coupled stability of a scenario, or of a grid of it, predicted
+from the linearised loop (:mod:`coopcarry.stability`) without simulating."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+from typing import Any
+
+from .errors import ScenarioError
+
+EXIT_OK, EXIT_FAILED = 0, 1
+
+#: Columns of the CSV after the grid keys and the seed.
+COLUMNS = ("verdict", "spectral_radius", "growth_per_s", "frequency_hz", "worst_impedance",
+           "damping_nspm", "stiffness_npm")  # fmt: skip
+
+
+def add_parser(sub: Any) -> None:
+    """Add ``stability`` to the ``coopcarry`` sub-commands."""
+    s = sub.add_parser(
+        "stability",
+        help="predict where the coupled human-robot loop is stable (linearised; no simulation)",
+        description="Linearise the carry at rest, close it with the follower controller at "
+        "each impedance its law passes through, and print whether small disturbances decay "
+        "(spectral radius of the loop below 1) for the scenario or for every point of the "
+        "grids: a coupled-stability map in milliseconds per point, to confirm with "
+        "coopcarry sweep.",
+    )
+    s.add_argument("scenario", nargs="?", help="TOML file or bundled name (default: the default)")
+    s.add_argument("--grid", action="append", default=[], metavar="KEY=TOML_ARRAY",
+                   help="a grid axis, as for sweep")  # fmt: skip
+    s.add_argument("--seeds", type=int, metavar="N", help="every grid point with seeds 1..N "
+                   "(a population of human.subject = \"random\")")  # fmt: skip
+    s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key for every point")  # fmt: skip
+    s.add_argument("--csv", metavar="FILE", help="also write one row per point to FILE")
+    s.add_argument("--require-stable", action="store_true",
+                   help="exit 1 when a point is not predicted stable (a CI gate)")  # fmt: skip
+    s.set_defaults(func=cmd_stability)
+
+
+def _label(values: dict[str, Any], seed: int | None) -> str:
+    parts = [f"{k}={v}" for k, v in values.items()]
+    if seed is not None:
+        parts.append(f"seed={seed}")
+    return ", ".join(parts) or "scenario"
+
+
+def cmd_stability(args: argparse.Namespace) -> int:
+    """Print the prediction of every point; exit 0 (1 with ``--require-stable`` and a point
+    that is not stable)."""
+    from .api import resolve_scenario_path
+    from .assembly import assemble
+    from .scenario import load, parse_override
+    from .stability import NotCovered, coupled_stability
+    from .sweep import expand, parse_grid
+
+    path = resolve_scenario_path(args.scenario)
+    base = load(path, overrides=args.set)  # bad input stops here, with exit code 2
+    if args.seeds is not None and args.seeds < 1:
+        raise ScenarioError("--seeds", "seeds", f"must be >= 1, got {args.seeds}")
+    axes = [parse_grid(g) for g in args.grid]
+    seeds = list(range(1, args.seeds + 1)) if args.seeds else [base.scenario.seed]
+    overrides = {".".join(k): v for k, v in (parse_override(t) for t in args.set)}
+    points = expand(axes, seeds)
+    # Every point is validated and analysed before anything is written.
+    rows: list[dict[str, Any]] = []
+    for pt in points:
+        loaded = load(path, overrides={**overrides, **pt.settings}, seed=pt.seed)
+        try:
+            rep = coupled_stability(assemble(loaded))
+        except NotCovered as exc:
+            where = f"{path} ({_label(pt.values, None)})" if pt.values else str(path)
+            raise ScenarioError(where, exc.key, exc.reason) from None
+        w = rep.worst
+        rows.append({**pt.values, "seed": pt.seed, "verdict": rep.verdict,
+                     "spectral_radius": w.stability.spectral_radius,
+                     "growth_per_s": w.stability.growth_per_s,
+                     "frequency_hz": w.stability.frequency_hz, "worst_impedance": w.label,
+                     "damping_nspm": w.damping_nspm, "stiffness_npm": w.stiffness_npm})  # fmt: skip
+    print(f"coupled stability of {path.name}, linearised at rest ({len(rows)} points; radius "
+          "< 1: disturbances decay)")  # fmt: skip
+    for pt, r in zip(points, rows, strict=True):
+        mode = (f"grows {r['growth_per_s']:.3g} /s" if r["growth_per_s"] > 0
+                else f"decays {-r['growth_per_s']:.3g} /s")  # fmt: skip
+        print(f"{_label(pt.values, pt.seed if args.seeds else None)}: {r['verdict']:8s} radius "
+              f"{r['spectral_radius']:.5f} ({mode} at {r['frequency_hz']:.3g} Hz), worst "
+              f"{r['worst_impedance']} (c {r['damping_nspm']:.4g} N s/m, k "
+              f"{r['stiffness_npm']:.4g} N/m)")  # fmt: skip
+    if args.csv:
+        out = Path(args.csv)
+        tmp = out.with_name(out.name + ".part")
+        with open(tmp, "w", newline="") as fh:
+            wr = csv.DictWriter(fh, fieldnames=[*(k for k, _ in axes), "seed", *COLUMNS])
+            wr.writeheader()
+            wr.writerows(rows)
+        tmp.replace(out)  # never a half-written table under the name asked for
+        print(f"wrote {out}")
+    bad = [r for r in rows if r["verdict"] != "stable"]
+    if args.require_stable and bad:
+        print(f"coopcarry: {len(bad)} of {len(rows)} points not predicted stable",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_FAILED
+    return EXIT_OK

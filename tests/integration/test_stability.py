@@ -1,0 +1,203 @@
+"""The predicted coupled stability (coopcarry.stability) against simulated runs on both sides of
+its boundary, and ``coopcarry stability`` on the command line."""
+
+import csv
+
+import pytest
+
+from coopcarry.assembly import assemble
+from coopcarry.scenario import load
+from coopcarry.stability import NotCovered, coupled_stability, frozen_impedances
+from coopcarry.sweep import STABLE_REST_VELOCITY_MPS, Sweep
+
+from ..conftest import SCENARIOS, run_cli
+
+# (scenario, virtual mass [kg], sensor delay [s], seed, predicted): pairs on either side of the
+# boundary the prediction draws, each within one grid step of it (measured with sweeps of 42
+# constant-law and 126 random-subject proposed-law points, every one agreeing).
+CASES = [
+    ("exp2_constant", 0.2, 0.0, 1, "unstable"),
+    ("exp2_constant", 0.3, 0.0, 1, "stable"),
+    ("exp2_constant", 1.0, 0.006, 1, "stable"),
+    ("exp2_constant", 1.0, 0.008, 1, "unstable"),
+    ("exp2_proposed", 0.7, 0.002, 1, "stable"),
+    ("exp2_proposed", 0.7, 0.004, 1, "unstable"),
+]
+RANDOM = {"exp2_proposed": {"human.subject": "random"}}
+
+
+def _predict(name, mass, delay, seed, extra=None):
+    over = {**RANDOM.get(name, {}), **(extra or {}), "robot.impedance.virtual_mass_kg": mass,
+            "sensor.delay_s": delay}  # fmt: skip
+    return coupled_stability(assemble(load(SCENARIOS / f"{name}.toml", overrides=over, seed=seed)))
+
+
+def _simulated(tmp_path, name, axes, overrides):
+    """Stable or not per (virtual mass, delay), by the sweep's rule: complete, and at rest in
+    every hold."""
+    sweep = Sweep(SCENARIOS / f"{name}.toml", axes, [1], tmp_path / "s", logs=False,
+                  overrides=overrides)  # fmt: skip
+    rows = sweep.rows(sweep.run(executor="batch", jobs=1))
+    return {
+        (float(r["robot.impedance.virtual_mass_kg"]), float(r["sensor.delay_s"])): "stable"
+        if r["status"] == "complete"
+        and float(r["rest_velocity_rms_max_mps"]) <= STABLE_REST_VELOCITY_MPS
+        else "unstable"
+        for r in rows
+    }
+
+
+@pytest.mark.parametrize("name, mass, delay, seed, predicted", CASES)
+def test_the_prediction_on_either_side_of_the_boundary(name, mass, delay, seed, predicted):
+    assert _predict(name, mass, delay, seed).verdict == predicted
+
+
+@pytest.mark.parametrize("name", ["exp2_constant", "exp2_proposed"])
+def test_simulated_runs_are_stable_exactly_where_the_prediction_says(tmp_path, name):
+    """Each case simulated in full (the sweep's stability rule: complete, and at rest in every
+    hold): the nonlinear run with its friction, force limits and noise agrees with the linear
+    prediction on both sides of the boundary."""
+    cases = [c for c in CASES if c[0] == name]
+    axes = [("robot.impedance.virtual_mass_kg", sorted({c[1] for c in cases})),
+            ("sensor.delay_s", sorted({c[2] for c in cases}))]  # fmt: skip
+    simulated = _simulated(tmp_path, name, axes, RANDOM.get(name, {}))
+    for _, mass, delay, seed, _ in cases:
+        assert simulated[mass, delay] == _predict(name, mass, delay, seed).verdict, (mass, delay)
+    assert set(simulated.values()) == {"stable", "unstable"}
+
+
+def test_a_control_period_of_two_physics_steps_is_predicted_as_simulated(tmp_path):
+    """A 2 ms control period over two 1 ms steps: the plant over the period and the reading of
+    its last step (15 of 15 points of a sweep agreed; here one on each side)."""
+    extra = {"robot.control_period_s": 0.002}
+    assert assemble(load(SCENARIOS / "exp2_constant.toml", overrides=extra)).substeps == 2
+    want = {(0.5, 0.0): "stable", (0.5, 0.004): "unstable"}
+    for (mass, delay), verdict in want.items():
+        assert _predict("exp2_constant", mass, delay, 1, extra).verdict == verdict
+    axes = [("robot.impedance.virtual_mass_kg", [0.5]), ("sensor.delay_s", [0.0, 0.004])]
+    assert _simulated(tmp_path, "exp2_constant", axes, extra) == want
+
+
+def test_a_growing_mode_is_the_fast_admittance_servo_oscillation():
+    """Too little virtual mass: the mode that grows oscillates at about 125 Hz, the admittance
+    loop through the servo and grip, not a slow drift."""
+    worst = _predict("exp2_constant", 0.2, 0.0, 1).worst
+    assert worst.stability.growth_per_s > 50.0
+    assert 80.0 < worst.stability.frequency_hz < 250.0
+
+
+def test_the_linearised_plant_has_the_muscle_push_the_hand_alone():
+    """The muscle column of the plant's step: it accelerates the hand (about dt over the hand's
+    mass; the palm behind the grip takes a little) and, within the step, not the carriage, whose
+    rows the loop must not mistake for the hand's."""
+    from coopcarry.stability import linear_plant
+
+    p = assemble(load(SCENARIOS / "exp2_constant.toml"))
+    sce = p.scene
+    plant = linear_plant(sce, p.sensor.axis_site)
+    nv, mu = sce.model.nv, plant.muscle_input
+    h, m_hand = plant.dt_s, p.subject.hand_mass_kg
+    assert plant.hand_position_state == sce.arm_qvel
+    assert plant.hand_velocity_state == nv + sce.arm_qvel
+    dv = plant.B[plant.hand_velocity_state, mu]
+    assert dv == pytest.approx(h / m_hand, rel=0.1)
+    assert plant.B[plant.hand_position_state, mu] == pytest.approx(h * dv, rel=1e-6)
+    assert plant.B[nv + sce.rail_qvel, mu] == 0.0 and plant.B[sce.rail_qvel, mu] == 0.0
+    assert plant.B[nv + sce.rail_qvel, plant.motor_position_input] > 0.0  # the servo's push
+
+
+def test_the_plant_over_two_physics_steps_is_two_mj_steps_differenced_by_hand():
+    """The period's plant against central differences of two ``mj_step`` calls (state and
+    ctrl perturbed, the reading taken as the loop takes it: after the second step)."""
+    import copy
+
+    import mujoco
+    import numpy as np
+
+    from coopcarry.stability import linear_plant
+
+    p = assemble(load(SCENARIOS / "exp2_constant.toml"))
+    sce = p.scene
+    plant = linear_plant(sce, p.sensor.axis_site, substeps=2)
+    m = copy.deepcopy(sce.model)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS)
+    nv, nu, fa = m.nv, m.nu, sce.ft_force_adr
+
+    def two_steps(dx, du):
+        d = mujoco.MjData(m)
+        d.qpos[:] += dx[:nv]  # slide joints: the tangent space is qpos itself
+        d.qvel[:] = dx[nv:]
+        d.ctrl[:] = du
+        mujoco.mj_step(m, d)
+        mujoco.mj_step(m, d)
+        return np.concatenate([d.qpos, d.qvel]), float(d.sensordata[fa])
+
+    eps = 1e-6
+    cols = []
+    for i in range(2 * nv + nu):
+        e = np.zeros(2 * nv + nu)
+        e[i] = eps
+        (zp, rp), (zm, rm) = (
+            two_steps(e[: 2 * nv], e[2 * nv :]),
+            two_steps(-e[: 2 * nv], -e[2 * nv :]),
+        )
+        cols.append((np.append(zp, rp) - np.append(zm, rm)) / (2 * eps))
+    fd = np.array(cols).T  # rows: next state, reading; columns: state, ctrl
+    ours = np.block([[plant.A, plant.B], [plant.reading_state, plant.reading_input]])
+    assert np.allclose(ours, fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+
+
+def test_the_frozen_impedances_follow_the_law_from_rest():
+    ctl = assemble(load(SCENARIOS / "exp2_proposed.toml")).role.controller
+    imps = frozen_impedances(ctl)
+    assert imps[0] == ("rest", 100.0, 0.0)
+    assert imps[1] == ("moving, 0 s after onset", 100.0, 50.0)
+    assert imps[-1][1] == pytest.approx(16.0) and imps[-1][2] == pytest.approx(0.0, abs=1e-9)
+    dampings = [c for _, c, _ in imps[1:]]
+    assert dampings == sorted(dampings, reverse=True)  # the exponential decay, sampled
+    constant = assemble(load(SCENARIOS / "exp2_constant.toml")).role.controller
+    assert frozen_impedances(constant) == [("rest", 16.0, 0.0)]
+
+
+def test_parts_without_an_admittance_loop_are_refused():
+    with pytest.raises(NotCovered) as exc:
+        coupled_stability(assemble(load(SCENARIOS / "exp1_follower_perturbed.toml")))
+    assert exc.value.key == "plan.leader"
+
+
+def test_cli_writes_the_map_and_gates_on_it(tmp_path):
+    out = tmp_path / "map.csv"
+    res = run_cli("stability", "exp2_constant", "--grid",
+                  "robot.impedance.virtual_mass_kg=[0.2, 1.0]", "--csv", str(out))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "robot.impedance.virtual_mass_kg=0.2: unstable" in res.stdout
+    assert "robot.impedance.virtual_mass_kg=1.0: stable" in res.stdout
+    with out.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["verdict"] for r in rows] == ["unstable", "stable"]
+    assert list(rows[0])[:3] == ["robot.impedance.virtual_mass_kg", "seed", "verdict"]
+    gated = run_cli("stability", "exp2_constant", "--set", "robot.impedance.virtual_mass_kg=0.2",
+                    "--require-stable")  # fmt: skip
+    assert gated.returncode == 1 and "1 of 1 points not predicted stable" in gated.stderr
+
+
+def test_cli_refuses_a_scenario_it_does_not_cover_in_one_line(tmp_path):
+    out = tmp_path / "map.csv"
+    res = run_cli("stability", "exp1_follower_perturbed", "--csv", str(out))
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "exp1_follower_perturbed.toml" in lines[0]
+    assert "plan.leader" in lines[0] and "Traceback" not in res.stderr
+    assert not out.exists()
+
+
+def test_the_python_api_predicts_as_the_command_does():
+    import coopcarry
+
+    rep = coopcarry.predict_stability(
+        "exp2_constant", overrides={"robot.impedance.virtual_mass_kg": 0.2}
+    )
+    assert rep == _predict("exp2_constant", 0.2, 0.0, 1)
+    assert rep.verdict == "unstable" and rep.worst.label == "rest"
+    with pytest.raises(NotCovered):
+        coopcarry.predict_stability("exp1_follower_perturbed")
