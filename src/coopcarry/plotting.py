@@ -304,3 +304,59 @@ def compare_runs(targets: Sequence[str | Path], out: str | Path | None) -> tuple
     fig.savefig(out_path, dpi=100)
     plt.close(fig)
     return table, out_path
+
+
+def stability_map(
+    path: str | Path,
+    x: tuple[str, Sequence[float]],
+    y: tuple[str, Sequence[float]],
+    growth_per_s: np.ndarray,
+    *,
+    title: str,
+) -> Path:
+    """A coupled-stability map: the worst mode's growth rate over two grid axes.
+
+    Args:
+        path: Figure file (:data:`FORMATS`).
+        x / y: ``(grid key, values)`` of the horizontal and vertical axes.
+        growth_per_s: Growth rate [1/s] per ``(y, x)`` cell, shape ``(len(y), len(x))``
+            (negative: disturbances decay; the largest over seeds for a population).
+        title: The figure's title.
+
+    Each cell is one grid point, in grid order (the axes are the values, evenly spaced as cells
+    whatever their spacing), coloured by its growth rate on a scale symmetric about 0 (linear
+    within 5 /s, logarithmic beyond) and marked ``U`` where it grows; the black line is the
+    stability boundary.
+    """
+    p = figure_path(path)
+    plt = _plt()
+    g = np.asarray(growth_per_s, dtype=float)
+    (xk, xs), (yk, ys) = x, y
+    lim = float(np.nanmax(np.abs(g[np.isfinite(g)]))) if np.isfinite(g).any() else 1.0
+    fig, ax = plt.subplots(figsize=(1.0 + 0.8 * len(xs) + 2.0, 1.2 + 0.5 * len(ys) + 0.8),
+                           constrained_layout=True)  # fmt: skip
+    from matplotlib.colors import SymLogNorm
+
+    # Logarithmic beyond 5 /s either way: a slow decay and a fast divergence both show.
+    norm = SymLogNorm(linthresh=5.0, vmin=-lim, vmax=lim)
+    mesh = ax.pcolormesh(np.clip(g, -lim, lim), cmap="RdBu_r", norm=norm)
+    grows = g > 0
+    for i in range(len(ys)):  # the boundary: every cell edge between growth and decay
+        for j in range(len(xs)):
+            if j + 1 < len(xs) and grows[i, j] != grows[i, j + 1]:
+                ax.plot([j + 1, j + 1], [i, i + 1], color="k", lw=2)
+            if i + 1 < len(ys) and grows[i, j] != grows[i + 1, j]:
+                ax.plot([j, j + 1], [i + 1, i + 1], color="k", lw=2)
+    for i in range(len(ys)):
+        for j in range(len(xs)):
+            if g[i, j] > 0:
+                ax.text(j + 0.5, i + 0.5, "U", ha="center", va="center", fontsize=8)
+    ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs])
+    ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys])
+    ax.set(xlabel=xk, ylabel=yk, title=title)
+    ticks = [t for t in (-1000.0, -100.0, -10.0, 0.0, 10.0, 100.0, 1000.0) if abs(t) <= lim]
+    fig.colorbar(mesh, ax=ax, ticks=ticks, format="%g",
+                 label="growth of the worst mode [1/s] (< 0: stable)")  # fmt: skip
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    return p

@@ -37,6 +37,9 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key for every point")  # fmt: skip
     s.add_argument("--csv", metavar="FILE", help="also write one row per point to FILE")
+    s.add_argument("--plot", metavar="FILE", help="also draw the map of two --grid axes of "
+                   "numbers, the first down and the second across (.png, .svg, .pdf): the "
+                   "worst mode's growth rate per point, the largest over seeds")  # fmt: skip
     s.add_argument("--require-stable", action="store_true",
                    help="exit 1 when a point is not predicted stable (a CI gate)")  # fmt: skip
     s.set_defaults(func=cmd_stability)
@@ -63,6 +66,14 @@ def cmd_stability(args: argparse.Namespace) -> int:
     if args.seeds is not None and args.seeds < 1:
         raise ScenarioError("--seeds", "seeds", f"must be >= 1, got {args.seeds}")
     axes = [parse_grid(g) for g in args.grid]
+    if args.plot is not None:
+        from .plotting import figure_path
+
+        figure_path(args.plot)  # a bad suffix stops here, before any work
+        numeric = all(isinstance(v, int | float) and not isinstance(v, bool)
+                      for _, vals in axes for v in vals)  # fmt: skip
+        if len(axes) != 2 or not numeric:
+            raise ScenarioError("--plot", "grid", "a map needs exactly two --grid axes of numbers")
     seeds = list(range(1, args.seeds + 1)) if args.seeds else [base.scenario.seed]
     overrides = {".".join(k): v for k, v in (parse_override(t) for t in args.set)}
     points = expand(axes, seeds)
@@ -99,6 +110,21 @@ def cmd_stability(args: argparse.Namespace) -> int:
             wr.writerows(rows)
         tmp.replace(out)  # never a half-written table under the name asked for
         print(f"wrote {out}")
+    if args.plot is not None:
+        import numpy as np
+
+        from .plotting import stability_map
+
+        (xk, xs), (yk, ys) = axes[1], axes[0]  # the last grid across, the first down
+        growth = np.full((len(ys), len(xs)), -np.inf)
+        for r in rows:
+            i, j = ys.index(r[yk]), xs.index(r[xk])
+            growth[i, j] = max(growth[i, j], r["growth_per_s"])
+        fixed = ", ".join(args.set)
+        title = f"{path.stem}: coupled stability" + (f" ({fixed})" if fixed else "")
+        if args.seeds:
+            title += f", worst of {len(seeds)} seeds"
+        print(f"wrote {stability_map(args.plot, (xk, xs), (yk, ys), growth, title=title)}")
     bad = [r for r in rows if r["verdict"] != "stable"]
     if args.require_stable and bad:
         print(f"coopcarry: {len(bad)} of {len(rows)} points not predicted stable",

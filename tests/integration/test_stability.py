@@ -201,3 +201,28 @@ def test_the_python_api_predicts_as_the_command_does():
     assert rep.verdict == "unstable" and rep.worst.label == "rest"
     with pytest.raises(NotCovered):
         coopcarry.predict_stability("exp1_follower_perturbed")
+
+
+def test_cli_draws_the_map_of_two_numeric_axes(tmp_path):
+    fig = tmp_path / "map.png"
+    grids = ["--grid", "sensor.delay_s=[0.0, 0.008]",
+             "--grid", "robot.impedance.virtual_mass_kg=[0.2, 1.0]"]  # fmt: skip
+    res = run_cli("stability", "exp2_constant", *grids, "--plot", str(fig))
+    assert res.returncode == 0, res.stderr
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f"wrote {fig}" in res.stdout
+
+
+@pytest.mark.parametrize(
+    "args, key",
+    [
+        (["--grid", "sensor.delay_s=[0.0, 0.008]"], "grid"),  # one axis
+        (["--grid", "sensor.delay_s=[0.0]", "--grid", 'robot.impedance.law=["constant"]'], "grid"),
+    ],
+)
+def test_cli_refuses_a_map_it_cannot_draw_before_any_work(tmp_path, args, key):
+    fig = tmp_path / "map.png"
+    res = run_cli("stability", "exp2_constant", *args, "--plot", str(fig))
+    assert res.returncode == 2 and f"--plot: {key}: " in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not fig.exists()
+    wrong = run_cli("stability", "exp2_constant", "--plot", str(tmp_path / "map.jpg"))
+    assert wrong.returncode == 2 and "map.jpg" in wrong.stderr and "Traceback" not in wrong.stderr
