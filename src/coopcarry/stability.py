@@ -19,7 +19,9 @@ predicts decay, the run stays at rest in its holds.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -156,9 +158,33 @@ def frozen_impedances(controller: Any) -> list[tuple[str, float, float]]:
     return list(unique.values())
 
 
-def coupled_stability(parts: Any) -> StabilityReport:
-    """The predicted stability of assembled human-leads parts (:func:`coopcarry.assembly.
-    assemble`) at each frozen impedance of their controller.
+@dataclass(frozen=True)
+class LinearLoop:
+    """A run's loop, linearised once: its plant, its gains at the scenario's values and the
+    frozen impedances of its law (:func:`linear_loop`)."""
+
+    plant: LinearPlant
+    gains: LoopGains
+    impedances: tuple[tuple[str, float, float], ...]
+
+    def modes(self, **changes: Any) -> list[FrozenImpedance]:
+        """The dominant mode at each frozen impedance, with ``changes`` to the gains
+        (``virtual_mass_kg``, ``delay_ticks``, ...: :class:`LoopGains` fields)."""
+        base = dataclasses.replace(self.gains, **changes)
+        out = []
+        for label, c, k in self.impedances:
+            gains = dataclasses.replace(base, damping_nspm=c, stiffness_npm=k)
+            mode = stability(closed_loop_matrix(self.plant, gains), self.plant.dt_s)
+            out.append(FrozenImpedance(label, c, k, mode))
+        return out
+
+    def stable(self, **changes: Any) -> bool:
+        """Whether every frozen impedance is stable with ``changes`` to the gains."""
+        return all(f.stability.verdict == "stable" for f in self.modes(**changes))
+
+
+def linear_loop(parts: Any) -> LinearLoop:
+    """Linearise assembled human-leads parts (:func:`coopcarry.assembly.assemble`).
 
     Raises:
         NotCovered: No robot follows through an admittance (the robot leads, no robot, a
@@ -196,18 +222,85 @@ def coupled_stability(parts: Any) -> StabilityReport:
     if not math.isclose(plant.dt_s, ctl.adm.dt_s, rel_tol=1e-9):
         raise NotCovered("robot.control_period_s", "the control period is not a whole number of "
                          "physics steps")  # fmt: skip
-    out = []
-    for label, c, k in frozen_impedances(ctl):
-        gains = LoopGains(
-            virtual_mass_kg=ctl.adm.mass_kg,
-            damping_nspm=c,
-            stiffness_npm=k,
-            lowpass_alpha=sen.alpha,
-            handle_mass_compensation_kg=sen.handle_mass_compensation_kg,
-            delay_ticks=sen.delay_ticks,
-            arm_stiffness_npm=arm.k,
-            arm_damping_nspm=arm.c,
-        )
-        mode = stability(closed_loop_matrix(plant, gains), plant.dt_s)
-        out.append(FrozenImpedance(label, c, k, mode))
-    return StabilityReport(ctl.adm.mass_kg, int(sen.delay_ticks), tuple(out))
+    gains = LoopGains(
+        virtual_mass_kg=ctl.adm.mass_kg,
+        damping_nspm=0.0,
+        stiffness_npm=0.0,
+        lowpass_alpha=sen.alpha,
+        handle_mass_compensation_kg=sen.handle_mass_compensation_kg,
+        delay_ticks=sen.delay_ticks,
+        arm_stiffness_npm=arm.k,
+        arm_damping_nspm=arm.c,
+    )
+    return LinearLoop(plant, gains, tuple(frozen_impedances(ctl)))
+
+
+def coupled_stability(parts: Any) -> StabilityReport:
+    """The predicted stability of assembled human-leads parts (:func:`coopcarry.assembly.
+    assemble`) at each frozen impedance of their controller.
+
+    Raises:
+        NotCovered: See :func:`linear_loop`.
+    """
+    loop = linear_loop(parts)
+    g = loop.gains
+    return StabilityReport(g.virtual_mass_kg, int(g.delay_ticks), tuple(loop.modes()))
+
+
+#: Virtual masses :func:`stability_margins` tries, 10 per decade from 0.01 to 10 kg [kg].
+MARGIN_MASSES_KG = tuple(float(f"{10.0 ** (e / 10.0):.3g}") for e in range(-20, 11))
+
+
+@dataclass(frozen=True)
+class Margins:
+    """How far a run is from the stability boundary, one parameter at a time.
+
+    Attributes:
+        max_stable_delay_s: The largest extra sensor delay [s] (whole control periods) up to
+            which every delay keeps every frozen impedance stable, at the run's virtual mass;
+            NaN when the run is not stable without delay; ``inf`` past the delays tried.
+        min_stable_virtual_mass_kg: The smallest virtual mass from which every larger one of
+            :data:`MARGIN_MASSES_KG` is stable, at the run's delay, refined to 1 % between the
+            grid's last stable and first unstable mass [kg]; NaN when none is.
+    """
+
+    max_stable_delay_s: float
+    min_stable_virtual_mass_kg: float
+
+
+def stability_margins(parts: Any, *, max_delay_ticks: int = 100,
+                      masses_kg: Sequence[float] = MARGIN_MASSES_KG) -> Margins:  # fmt: skip
+    """The margins of assembled parts in sensor delay and virtual mass (:class:`Margins`).
+
+    One linearisation serves both scans (neither the delay nor the virtual mass changes the
+    scene): the delay grows one period at a time and the mass falls down the grid, each until
+    the first unstable point.
+
+    Raises:
+        NotCovered: See :func:`linear_loop`.
+    """
+    loop = linear_loop(parts)
+    dt = loop.plant.dt_s
+    delay = math.nan
+    for d in range(int(max_delay_ticks) + 1):
+        if not loop.stable(delay_ticks=d):
+            break
+        delay = d * dt
+    else:
+        delay = math.inf
+    mass, unstable = math.nan, math.nan
+    for m in sorted(masses_kg, reverse=True):
+        if not loop.stable(virtual_mass_kg=float(m)):
+            unstable = float(m)
+            break
+        mass = float(m)
+    if math.isfinite(mass) and math.isfinite(unstable):
+        lo, hi = unstable, mass  # unstable at lo, stable at hi: bisect (geometrically) to 1 %
+        while hi / lo > 1.01:
+            mid = math.sqrt(lo * hi)
+            if loop.stable(virtual_mass_kg=mid):
+                hi = mid
+            else:
+                lo = mid
+        mass = hi
+    return Margins(delay, mass)

@@ -16,6 +16,8 @@ EXIT_OK, EXIT_FAILED = 0, 1
 #: Columns of the CSV after the grid keys and the seed.
 COLUMNS = ("verdict", "spectral_radius", "growth_per_s", "frequency_hz", "worst_impedance",
            "damping_nspm", "stiffness_npm")  # fmt: skip
+#: Columns ``--margins`` adds.
+MARGIN_COLUMNS = ("max_stable_delay_s", "min_stable_virtual_mass_kg")
 
 
 def add_parser(sub: Any) -> None:
@@ -40,6 +42,9 @@ def add_parser(sub: Any) -> None:
     s.add_argument("--plot", metavar="FILE", help="also draw the map of two --grid axes of "
                    "numbers, the first down and the second across (.png, .svg, .pdf): the "
                    "worst mode's growth rate per point, the largest over seeds")  # fmt: skip
+    s.add_argument("--margins", action="store_true",
+                   help="also find each point's largest stable sensor delay and smallest stable "
+                   "virtual mass (one parameter at a time)")  # fmt: skip
     s.add_argument("--require-stable", action="store_true",
                    help="exit 1 when a point is not predicted stable (a CI gate)")  # fmt: skip
     s.set_defaults(func=cmd_stability)
@@ -58,7 +63,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
     from .api import resolve_scenario_path
     from .assembly import assemble
     from .scenario import load, parse_override
-    from .stability import NotCovered, coupled_stability
+    from .stability import NotCovered, coupled_stability, stability_margins
     from .sweep import expand, parse_grid
 
     path = resolve_scenario_path(args.scenario)
@@ -82,7 +87,9 @@ def cmd_stability(args: argparse.Namespace) -> int:
     for pt in points:
         loaded = load(path, overrides={**overrides, **pt.settings}, seed=pt.seed)
         try:
-            rep = coupled_stability(assemble(loaded))
+            parts = assemble(loaded)
+            rep = coupled_stability(parts)
+            mg = stability_margins(parts) if args.margins else None
         except NotCovered as exc:
             where = f"{path} ({_label(pt.values, None)})" if pt.values else str(path)
             raise ScenarioError(where, exc.key, exc.reason) from None
@@ -92,6 +99,9 @@ def cmd_stability(args: argparse.Namespace) -> int:
                      "growth_per_s": w.stability.growth_per_s,
                      "frequency_hz": w.stability.frequency_hz, "worst_impedance": w.label,
                      "damping_nspm": w.damping_nspm, "stiffness_npm": w.stiffness_npm})  # fmt: skip
+        if mg is not None:
+            rows[-1].update(max_stable_delay_s=mg.max_stable_delay_s,
+                            min_stable_virtual_mass_kg=mg.min_stable_virtual_mass_kg)  # fmt: skip
     print(f"coupled stability of {path.name}, linearised at rest ({len(rows)} points; radius "
           "< 1: disturbances decay)")  # fmt: skip
     for pt, r in zip(points, rows, strict=True):
@@ -101,11 +111,15 @@ def cmd_stability(args: argparse.Namespace) -> int:
               f"{r['spectral_radius']:.5f} ({mode} at {r['frequency_hz']:.3g} Hz), worst "
               f"{r['worst_impedance']} (c {r['damping_nspm']:.4g} N s/m, k "
               f"{r['stiffness_npm']:.4g} N/m)")  # fmt: skip
+        if args.margins:
+            print(f"  margins: stable up to {1e3 * r['max_stable_delay_s']:g} ms of sensor delay, "
+                  f"down to {r['min_stable_virtual_mass_kg']:.3g} kg of virtual mass")  # fmt: skip
     if args.csv:
         out = Path(args.csv)
         tmp = out.with_name(out.name + ".part")
         with open(tmp, "w", newline="") as fh:
-            wr = csv.DictWriter(fh, fieldnames=[*(k for k, _ in axes), "seed", *COLUMNS])
+            extra = MARGIN_COLUMNS if args.margins else ()
+            wr = csv.DictWriter(fh, fieldnames=[*(k for k, _ in axes), "seed", *COLUMNS, *extra])
             wr.writeheader()
             wr.writerows(rows)
         tmp.replace(out)  # never a half-written table under the name asked for

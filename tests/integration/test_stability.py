@@ -226,3 +226,31 @@ def test_cli_refuses_a_map_it_cannot_draw_before_any_work(tmp_path, args, key):
     assert len(res.stderr.strip().splitlines()) == 1 and not fig.exists()
     wrong = run_cli("stability", "exp2_constant", "--plot", str(tmp_path / "map.jpg"))
     assert wrong.returncode == 2 and "map.jpg" in wrong.stderr and "Traceback" not in wrong.stderr
+
+
+def test_the_margins_sit_on_the_boundary_a_full_prediction_draws():
+    """Delay and virtual mass margins from one linearisation against the prediction of the
+    scenario assembled at those values (and the simulated boundary: 6 ms stable and 8 ms
+    unstable, 0.2 kg unstable and 0.3 kg stable)."""
+    from coopcarry.stability import stability_margins
+
+    p = assemble(load(SCENARIOS / "exp2_constant.toml"))
+    mg = stability_margins(p)
+    assert mg.max_stable_delay_s == pytest.approx(0.006)
+    assert _predict("exp2_constant", 1.0, 0.006, 1).verdict == "stable"
+    assert _predict("exp2_constant", 1.0, 0.007, 1).verdict == "unstable"
+    m = mg.min_stable_virtual_mass_kg
+    assert 0.2 < m < 0.3
+    assert _predict("exp2_constant", m, 0.0, 1).verdict == "stable"
+    assert _predict("exp2_constant", m / 1.02, 0.0, 1).verdict == "unstable"
+
+
+def test_cli_margins_add_two_columns(tmp_path):
+    out = tmp_path / "m.csv"
+    res = run_cli("stability", "exp2_constant", "--margins", "--csv", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "margins: stable up to 6 ms of sensor delay, down to 0.2" in res.stdout
+    with out.open() as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert float(row["max_stable_delay_s"]) == pytest.approx(0.006)
+    assert 0.2 < float(row["min_stable_virtual_mass_kg"]) < 0.3
