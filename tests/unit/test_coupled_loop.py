@@ -93,6 +93,23 @@ def test_a_first_order_admittance_on_a_spring_relaxes_at_its_rate():
     assert math.log(abs(slow)) / h == pytest.approx(-(3.0 + 5.0) / 2.0, rel=1e-3)
 
 
+@pytest.mark.parametrize("delay", [0, 1, 2, 5])
+def test_the_delay_line_puts_the_boundary_where_levin_and_may_put_it(delay):
+    """A first-order admittance (M = 0, K = 0) on the spring plant is the difference-delay
+    equation y_{n+1} = y_n - a y_{n-k}, a = h k_env / C, with k = delay + 1 (the plant's period
+    and the reading's): stable exactly for 0 < a < 2 cos(k pi / (2k + 1)) (Levin & May 1976,
+    Theor. Popul. Biol. 9:178). A delay line one period short or long moves the boundary."""
+    h, c = 1e-3, 10.0
+    k = delay + 1
+    bound = 2.0 * math.cos(k * math.pi / (2 * k + 1))
+    for factor, verdict in ((0.98, "stable"), (1.02, "unstable")):
+        k_env = factor * bound * c / h
+        loop = closed_loop_matrix(_spring_plant(k_env, h),
+                                  _gains(virtual_mass_kg=0.0, damping_nspm=c, stiffness_npm=0.0,
+                                         delay_ticks=delay))  # fmt: skip
+        assert stability(loop, h).verdict == verdict, (factor, delay)
+
+
 def _probe_plant() -> LinearPlant:
     """One state that holds its value and is read as it is: a reading to follow."""
     return LinearPlant(
