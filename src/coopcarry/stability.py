@@ -12,8 +12,8 @@ holds a fixed equilibrium (its muscle stiffness and damping act on the hand).
 
 Each frozen impedance gives a loop matrix whose spectral radius says whether small disturbances
 decay (< 1) or grow.  Runs agree with it on both sides of the boundary (tested): where it
-predicts growth, a run of the same scenario diverges within a fraction of a second; where it
-predicts decay, the run stays at rest in its holds.
+predicts growth, a run of the same scenario faults or ends its holds still moving; where it
+predicts decay, the run comes to rest in its holds.
 """
 
 from __future__ import annotations
