@@ -103,6 +103,8 @@ def admittance_step(
         the new position's rate and the change of rate over the period.
     """
     m, c, k, h = float(mass_kg), float(damping_nspm), float(stiffness_npm), float(dt_s)
+    if not m >= 0.0:
+        raise ValueError(f"the virtual mass must be >= 0, got {m}")
     if m > 0.0:
         a = np.array([[0.0, 1.0], [-k / m, -c / m]])
         b = np.array([0.0, 1.0 / m])

@@ -6,14 +6,17 @@ transition matrices (``mjd_transitionFD``: the same integrator, grip constraint,
 sensor as a run), with the rail's Coulomb friction left out: it holds a carriage at rest against
 any small force, so a linearisation with it would see a locked rail; in a run the motor's
 forces are far above it, and it only dissipates.  The controller's impedance law is frozen at
-the impedances it passes through: the rest state, and the movement law sampled over its time
-since onset and at its lowest damping, each clipped to the envelope's bounds.  The leader arm
+a sample of the impedances it passes through: the rest state, and the movement law over its
+time since onset, at rest and at the positions, velocities and forces of a carry, each clipped to
+the envelope's bounds.  A load added between trials is a plant of its own.  The leader arm
 holds a fixed equilibrium (its muscle stiffness and damping act on the hand).
 
 Each frozen impedance gives a loop matrix whose spectral radius says whether small disturbances
-decay (< 1) or grow.  Runs agree with it on both sides of the boundary (tested): where it
-predicts growth, a run of the same scenario faults or ends its holds still moving; where it
-predicts decay, the run comes to rest in its holds.
+decay (< 1) or grow.  Its loop is the run's own loop, term for term: from a nudged rest the
+two give the same motion to 1e-9 (tested, Python and compiled loop).  On 218 of 219 points of
+four simulated sweeps (README) the runs agree: where it predicts growth they fault or end their
+holds still moving, where it predicts decay they come to rest; the exception is a slow, stable
+mode (2.4 /s) that leaves a hold moving at 5.1 mm/s, just over the sweeps' rule.
 """
 
 from __future__ import annotations
@@ -31,6 +34,15 @@ from .coupled_loop import LinearPlant, LoopGains, Stability, closed_loop_matrix,
 
 #: Times since onset at which a time-varying movement law is frozen [s].
 LAW_SAMPLE_TIMES_S = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 1.0, 2.0, 10.0)
+#: ``(position [m], velocity [m/s], force [N])`` around a carry's at which a movement law is also
+#: frozen, besides rest (the grid the scenario validator evaluates a law on).
+LAW_SAMPLE_STATES = tuple(
+    (x, v, f)
+    for x in (-0.1, 0.0, 0.1)
+    for v in (-1.0, -0.1, -0.01, 0.0, 0.01, 0.1, 1.0)
+    for f in (-50.0, -5.0, 0.0, 5.0, 50.0)
+    if (x, v, f) != (0.0, 0.0, 0.0)
+)
 
 
 class NotCovered(ValueError):
@@ -87,9 +99,12 @@ class StabilityReport:
         return self.worst.stability.verdict
 
 
-def linear_plant(scene: Any, axis_site: Any, substeps: int = 1) -> LinearPlant:
+def linear_plant(
+    scene: Any, axis_site: Any, substeps: int = 1, *, object_mass_kg: float | None = None
+) -> LinearPlant:
     """The scene's step over one control period (``substeps`` physics steps) about its rest
-    state, without the rail's friction, and its axial F/T reading along ``axis_site``.
+    state, without the rail's friction, and its axial F/T reading along ``axis_site``;
+    ``object_mass_kg`` replaces the carried object's mass (a load changed between trials).
 
     The reading is that of the period's last physics step (the loop reads the sensor after
     stepping: its values belong to the state that step started from).
@@ -98,6 +113,9 @@ def linear_plant(scene: Any, axis_site: Any, substeps: int = 1) -> LinearPlant:
 
     m = copy.deepcopy(scene.model)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_FRICTIONLOSS)
+    if object_mass_kg is not None:
+        m.body_mass[scene.object_body] = float(object_mass_kg)
+        mujoco.mj_setConst(m, mujoco.MjData(m))  # as simulation.set_object_mass does
     d = mujoco.MjData(m)
     mujoco.mj_resetData(m, d)
     mujoco.mj_forward(m, d)
@@ -130,8 +148,11 @@ def frozen_impedances(controller: Any) -> list[tuple[str, float, float]]:
     """``(label, damping, stiffness)`` the controller passes through, clipped to its envelope.
 
     The rest state's impedance, then the movement law at :data:`LAW_SAMPLE_TIMES_S` after onset
-    (at rest: no velocity, no force) and, when the law declares one, at its lowest damping
-    (state-dependent laws reach it while moving) with its stiffness at the last sample time.
+    (and a table's own times), each at rest and at the positions, velocities and forces of
+    :data:`LAW_SAMPLE_STATES` around a carry's: a state-dependent law (velocity-switched,
+    intention damping) reaches its high and low damping there.  A plug-in law that takes
+    scalars only is sampled at rest, and at its declared lowest damping
+    (``damping_floor_nspm``) with its last sampled stiffness.
     """
     from .impedance import uses_rest_state
 
@@ -144,14 +165,26 @@ def frozen_impedances(controller: Any) -> list[tuple[str, float, float]]:
     law = controller.law
     rest = controller.rest if uses_rest_state(law) else law
     out = [clip("rest", *rest.damping_stiffness(0.0, 0.0, 0.0, 0.0))]
-    k_last = 0.0
-    for t in LAW_SAMPLE_TIMES_S:
-        c, k = law.damping_stiffness(float(t), 0.0, 0.0, 0.0)
-        out.append(clip(f"moving, {t:g} s after onset", c, k))
-        k_last = float(k)
-    floor = getattr(law, "damping_floor_nspm", None)
-    if floor is not None:
-        out.append(clip("moving, at the law's lowest damping", float(floor), k_last))
+    times = sorted({*LAW_SAMPLE_TIMES_S, *(float(t) for t in getattr(law, "time_s", None) or ())})
+    # Per time, at rest first: a schedule's labels then read as times after onset.
+    samples = [(t, *st) for t in times for st in ((0.0, 0.0, 0.0), *LAW_SAMPLE_STATES)]
+    t_a, x_a, v_a, f_a = (np.array(col, dtype=float) for col in zip(*samples, strict=True))
+    try:
+        c_a, k_a = law.damping_stiffness(t_a, x_a, v_a, f_a)
+        c_a, k_a = np.broadcast_arrays(np.asarray(c_a, float), np.asarray(k_a, float), t_a)[:2]
+    except Exception:  # a plug-in law of scalars only (docs/api.md): at rest, and its floor
+        k_last = 0.0
+        for t in times:
+            c, k = law.damping_stiffness(float(t), 0.0, 0.0, 0.0)
+            out.append(clip(f"moving, {t:g} s after onset", c, k))
+            k_last = float(k)
+        floor = getattr(law, "damping_floor_nspm", None)
+        if floor is not None:
+            out.append(clip("moving, at the law's lowest damping", float(floor), k_last))
+    else:
+        for (t, x, v, f), c, k in zip(samples, c_a.tolist(), k_a.tolist(), strict=True):
+            at = "" if x == v == f == 0.0 else f" at x {x:+g} m, v {v:+g} m/s, f {f:+g} N"
+            out.append(clip(f"moving, {t:g} s after onset{at}", c, k))
     unique: dict[tuple[float, float], tuple[str, float, float]] = {}
     for label, c, k in out:
         unique.setdefault((c, k), (label, c, k))  # the first label of each distinct impedance
@@ -160,22 +193,30 @@ def frozen_impedances(controller: Any) -> list[tuple[str, float, float]]:
 
 @dataclass(frozen=True)
 class LinearLoop:
-    """A run's loop, linearised once: its plant, its gains at the scenario's values and the
-    frozen impedances of its law (:func:`linear_loop`)."""
+    """A run's loop, linearised once: its plant (one per object mass the run carries), its
+    gains at the scenario's values and the frozen impedances of its law (:func:`linear_loop`).
+    """
 
-    plant: LinearPlant
+    plants: tuple[tuple[float, LinearPlant], ...]
     gains: LoopGains
     impedances: tuple[tuple[str, float, float], ...]
 
+    @property
+    def plant(self) -> LinearPlant:
+        """The plant with the object's mass at the run's start."""
+        return self.plants[0][1]
+
     def modes(self, **changes: Any) -> list[FrozenImpedance]:
-        """The dominant mode at each frozen impedance, with ``changes`` to the gains
-        (``virtual_mass_kg``, ``delay_ticks``, ...: :class:`LoopGains` fields)."""
+        """The dominant mode at each frozen impedance (and object mass), with ``changes`` to the
+        gains (``virtual_mass_kg``, ``delay_ticks``, ...: :class:`LoopGains` fields)."""
         base = dataclasses.replace(self.gains, **changes)
         out = []
-        for label, c, k in self.impedances:
-            gains = dataclasses.replace(base, damping_nspm=c, stiffness_npm=k)
-            mode = stability(closed_loop_matrix(self.plant, gains), self.plant.dt_s)
-            out.append(FrozenImpedance(label, c, k, mode))
+        for mass, plant in self.plants:
+            load = f", object {mass:g} kg" if len(self.plants) > 1 else ""
+            for label, c, k in self.impedances:
+                gains = dataclasses.replace(base, damping_nspm=c, stiffness_npm=k)
+                mode = stability(closed_loop_matrix(plant, gains), plant.dt_s)
+                out.append(FrozenImpedance(label + load, c, k, mode))
         return out
 
     def stable(self, **changes: Any) -> bool:
@@ -218,7 +259,13 @@ def linear_loop(parts: Any) -> LinearLoop:
     # The arm's partner model and trial-to-trial learning shape its command, not its feedback
     # on the hand: with the equilibrium held they are constant inputs, outside the loop.
     ctl, sen = role.controller, parts.sensor
-    plant = linear_plant(parts.scene, sen.axis_site, parts.substeps)
+    sce = parts.scene
+    # A load changed between trials (object_mass_schedule) is another plant: each is analysed.
+    masses = [float(sce.model.body_mass[sce.object_body])]
+    masses += [float(m) for _, m in parts.object_mass_schedule if float(m) not in masses]
+    plants = tuple((m, linear_plant(sce, sen.axis_site, parts.substeps, object_mass_kg=m))
+                   for m in masses)  # fmt: skip
+    plant = plants[0][1]
     if not math.isclose(plant.dt_s, ctl.adm.dt_s, rel_tol=1e-9):
         raise NotCovered("robot.control_period_s", "the control period is not a whole number of "
                          "physics steps")  # fmt: skip
@@ -232,7 +279,7 @@ def linear_loop(parts: Any) -> LinearLoop:
         arm_stiffness_npm=arm.k,
         arm_damping_nspm=arm.c,
     )
-    return LinearLoop(plant, gains, tuple(frozen_impedances(ctl)))
+    return LinearLoop(plants, gains, tuple(frozen_impedances(ctl)))
 
 
 def coupled_stability(parts: Any) -> StabilityReport:
@@ -247,6 +294,8 @@ def coupled_stability(parts: Any) -> StabilityReport:
     return StabilityReport(g.virtual_mass_kg, int(g.delay_ticks), tuple(loop.modes()))
 
 
+#: Extra sensor delays :func:`stability_margins` tries: 0 to this many control periods.
+MARGIN_DELAY_TICKS = 100
 #: Virtual masses :func:`stability_margins` tries, 10 per decade from 0.01 to 10 kg [kg].
 MARGIN_MASSES_KG = tuple(float(f"{10.0 ** (e / 10.0):.3g}") for e in range(-20, 11))
 
@@ -261,14 +310,15 @@ class Margins:
             NaN when the run is not stable without delay; ``inf`` past the delays tried.
         min_stable_virtual_mass_kg: The smallest virtual mass from which every larger one of
             :data:`MARGIN_MASSES_KG` is stable, at the run's delay, refined to 1 % between the
-            grid's last stable and first unstable mass [kg]; NaN when none is.
+            grid's last stable and first unstable mass [kg]; NaN when none is; the smallest
+            mass tried when every one is.
     """
 
     max_stable_delay_s: float
     min_stable_virtual_mass_kg: float
 
 
-def stability_margins(parts: Any, *, max_delay_ticks: int = 100,
+def stability_margins(parts: Any, *, max_delay_ticks: int = MARGIN_DELAY_TICKS,
                       masses_kg: Sequence[float] = MARGIN_MASSES_KG) -> Margins:  # fmt: skip
     """The margins of assembled parts in sensor delay and virtual mass (:class:`Margins`).
 
@@ -289,7 +339,7 @@ def stability_margins(parts: Any, *, max_delay_ticks: int = 100,
     else:
         delay = math.inf
     mass, unstable = math.nan, math.nan
-    for m in sorted(masses_kg, reverse=True):
+    for m in sorted((float(x) for x in masses_kg if x > 0.0), reverse=True):
         if not loop.stable(virtual_mass_kg=float(m)):
             unstable = float(m)
             break

@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError
+from .errors import InputFileError, ScenarioError
 
 EXIT_OK, EXIT_FAILED = 0, 1
 
@@ -28,7 +28,7 @@ def add_parser(sub: Any) -> None:
         description="Linearise the carry at rest, close it with the follower controller at "
         "each impedance its law passes through, and print whether small disturbances decay "
         "(spectral radius of the loop below 1) for the scenario or for every point of the "
-        "grids: a coupled-stability map in milliseconds per point, to confirm with "
+        "grids: a coupled-stability map in tens of milliseconds per point, to confirm with "
         "coopcarry sweep.",
     )
     s.add_argument("scenario", nargs="?", help="TOML file or bundled name (default: the default)")
@@ -57,6 +57,28 @@ def _label(values: dict[str, Any], seed: int | None) -> str:
     return ", ".join(parts) or "scenario"
 
 
+def _margins_text(row: dict[str, Any]) -> str:
+    """The margins of a row in words (not stable without delay, or past every mass tried)."""
+    import math
+
+    from .stability import MARGIN_DELAY_TICKS, MARGIN_MASSES_KG
+
+    d, m = row["max_stable_delay_s"], row["min_stable_virtual_mass_kg"]
+    if math.isnan(d):
+        delay = "not stable without extra sensor delay"
+    elif math.isinf(d):
+        delay = f"stable with every sensor delay tried (up to {MARGIN_DELAY_TICKS} periods)"
+    else:
+        delay = f"stable up to {1e3 * d:g} ms of sensor delay"
+    if math.isnan(m):
+        mass = "not stable at any virtual mass tried"
+    elif m <= min(MARGIN_MASSES_KG):
+        mass = f"stable down to the smallest virtual mass tried, {m:g} kg"
+    else:
+        mass = f"down to {m:.3g} kg of virtual mass"
+    return f"{delay}, {mass}"
+
+
 def cmd_stability(args: argparse.Namespace) -> int:
     """Print the prediction of every point; exit 0 (1 with ``--require-stable`` and a point
     that is not stable)."""
@@ -71,6 +93,9 @@ def cmd_stability(args: argparse.Namespace) -> int:
     if args.seeds is not None and args.seeds < 1:
         raise ScenarioError("--seeds", "seeds", f"must be >= 1, got {args.seeds}")
     axes = [parse_grid(g) for g in args.grid]
+    for flag, target in (("--csv", args.csv), ("--plot", args.plot)):
+        if target is not None and not Path(target).resolve().parent.is_dir():
+            raise InputFileError(str(target), f"{flag}: its folder does not exist")
     if args.plot is not None:
         from .plotting import figure_path
 
@@ -112,8 +137,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
               f"{r['worst_impedance']} (c {r['damping_nspm']:.4g} N s/m, k "
               f"{r['stiffness_npm']:.4g} N/m)")  # fmt: skip
         if args.margins:
-            print(f"  margins: stable up to {1e3 * r['max_stable_delay_s']:g} ms of sensor delay, "
-                  f"down to {r['min_stable_virtual_mass_kg']:.3g} kg of virtual mass")  # fmt: skip
+            print(f"  margins: {_margins_text(r)}")
     if args.csv:
         out = Path(args.csv)
         tmp = out.with_name(out.name + ".part")

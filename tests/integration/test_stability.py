@@ -159,10 +159,20 @@ def test_the_frozen_impedances_follow_the_law_from_rest():
     assert frozen_impedances(constant) == [("rest", 16.0, 0.0)]
 
 
-def test_parts_without_an_admittance_loop_are_refused():
+@pytest.mark.parametrize(
+    "name, over, key",
+    [
+        ("exp1_follower_perturbed", {}, "plan.leader"),
+        ("exp2_human_alone", {}, "robot.present"),
+        ("exp2_human_pair", {}, "human.partner.model"),
+        ("exp2_ofc", {}, "human.leader.model"),
+        ("exp2_constant", {"robot.servo.latency_s": 0.002}, "robot.servo.latency_s"),
+    ],
+)
+def test_parts_outside_the_linear_loop_are_refused_naming_the_key(name, over, key):
     with pytest.raises(NotCovered) as exc:
-        coupled_stability(assemble(load(SCENARIOS / "exp1_follower_perturbed.toml")))
-    assert exc.value.key == "plan.leader"
+        coupled_stability(assemble(load(SCENARIOS / f"{name}.toml", overrides=over)))
+    assert exc.value.key == key
 
 
 def test_cli_writes_the_map_and_gates_on_it(tmp_path):
@@ -181,6 +191,24 @@ def test_cli_writes_the_map_and_gates_on_it(tmp_path):
     assert gated.returncode == 1 and "1 of 1 points not predicted stable" in gated.stderr
 
 
+def test_cli_refuses_an_output_in_a_missing_folder_before_writing_anything(tmp_path):
+    table = tmp_path / "m.csv"
+    res = run_cli("stability", "exp2_constant", "--csv", str(table), "--grid",
+                  "sensor.delay_s=[0.0, 0.008]", "--grid", "robot.impedance.virtual_mass_kg=[1.0]",
+                  "--plot", str(tmp_path / "no" / "map.png"))  # fmt: skip
+    assert res.returncode == 2 and "--plot: its folder does not exist" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not table.exists()
+    res = run_cli("stability", "exp2_constant", "--csv", str(tmp_path / "no" / "m.csv"))
+    assert res.returncode == 2 and "no/m.csv: --csv: its folder does not exist" in res.stderr
+
+
+def test_cli_margins_say_when_there_is_no_margin():
+    res = run_cli("stability", "exp2_constant", "--margins", "--set",
+                  "robot.impedance.virtual_mass_kg=0.2")  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "margins: not stable without extra sensor delay, down to 0.2" in res.stdout
+
+
 def test_cli_refuses_a_scenario_it_does_not_cover_in_one_line(tmp_path):
     out = tmp_path / "map.csv"
     res = run_cli("stability", "exp1_follower_perturbed", "--csv", str(out))
@@ -191,14 +219,20 @@ def test_cli_refuses_a_scenario_it_does_not_cover_in_one_line(tmp_path):
     assert not out.exists()
 
 
-def test_the_python_api_predicts_as_the_command_does():
+def test_the_python_api_predicts_as_the_command_does(tmp_path):
     import coopcarry
 
     rep = coopcarry.predict_stability(
         "exp2_constant", overrides={"robot.impedance.virtual_mass_kg": 0.2}
     )
-    assert rep == _predict("exp2_constant", 0.2, 0.0, 1)
-    assert rep.verdict == "unstable" and rep.worst.label == "rest"
+    out = tmp_path / "one.csv"
+    res = run_cli("stability", "exp2_constant", "--set", "robot.impedance.virtual_mass_kg=0.2",
+                  "--csv", str(out))  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    with out.open() as fh:
+        (row,) = list(csv.DictReader(fh))
+    assert float(row["spectral_radius"]) == rep.worst.stability.spectral_radius
+    assert row["verdict"] == rep.verdict == "unstable" and row["worst_impedance"] == "rest"
     with pytest.raises(NotCovered):
         coopcarry.predict_stability("exp1_follower_perturbed")
 
@@ -254,3 +288,113 @@ def test_cli_margins_add_two_columns(tmp_path):
         (row,) = list(csv.DictReader(fh))
     assert float(row["max_stable_delay_s"]) == pytest.approx(0.006)
     assert 0.2 < float(row["min_stable_virtual_mass_kg"]) < 0.3
+
+
+# Noise, the rail's friction and the encoder's quantisation off: what the linear loop leaves out.
+_QUIET = {"sensor.force_noise_n": 0.0, "human.arm.motor_noise_n": 0.0,
+          "human.arm.motor_noise_cv": 0.0, "robot.friction.coulomb_n": 0.0,
+          "sensor.position_resolution_m": 0.0}  # fmt: skip
+
+
+@pytest.mark.parametrize("kernel", ["python", "compiled"])
+@pytest.mark.parametrize(
+    "name, over",
+    [
+        ("exp2_constant", {}),
+        ("exp2_constant", {"robot.impedance.virtual_mass_kg": 0.2}),  # grows
+        # first order: grows by 1.19 a period through the compensated acceleration
+        (
+            "exp2_constant",
+            {
+                "robot.impedance.virtual_mass_kg": 0.0,
+                "robot.impedance.constant.damping_nspm": 200.0,
+            },
+        ),
+        ("exp2_constant", {"sensor.delay_s": 0.003}),
+        ("exp2_constant", {"sensor.lowpass_hz": 30.0}),
+        ("exp2_constant", {"sensor.handle_mass_compensation_kg": 0.0}),
+        ("exp2_constant", {"robot.control_period_s": 0.002}),
+        ("exp2_proposed", {}),
+    ],
+)
+def test_the_loop_matrix_is_the_simulated_loop_from_a_perturbed_rest(name, over, kernel):
+    """300 ticks of the run's own loop (the Python loop and the compiled one), from rest with
+    the hand nudged at 0.1 mm/s, against the loop matrix's powers on the same nudge: every term
+    of the matrix (the first-order admittance's acceleration, the compensation, the delay line,
+    the low-pass, two physics steps per period) to 1e-9 of the motion."""
+    import dataclasses
+
+    import mujoco
+    import numpy as np
+
+    from coopcarry.coupled_loop import closed_loop_matrix
+    from coopcarry.simulation import Simulation
+    from coopcarry.stability import linear_loop
+
+    p = assemble(load(SCENARIOS / f"{name}.toml", overrides={**_QUIET, **over}, seed=1))
+    loop = linear_loop(p)
+    _, c, k = loop.impedances[0]  # at rest: the nudge stays far below the onset thresholds
+    L = closed_loop_matrix(loop.plant, dataclasses.replace(loop.gains, damping_nspm=c,
+                                                           stiffness_npm=k))  # fmt: skip
+    if kernel == "compiled":
+        from coopcarry.kernel import SingleKernel
+
+        sim = Simulation(p, kernel=SingleKernel(p))
+    else:
+        sim = Simulation(p, kernel="python")
+    sim.start()
+    sce = p.scene
+    m, d = sce.model, sce.data
+    q0, v0 = d.qpos.copy(), d.qvel.copy()
+    x = np.zeros(L.shape[0])
+    d.qvel[sce.arm_qvel] += 1e-4
+    x[m.nv + sce.arm_qvel] = 1e-4
+    mujoco.mj_forward(m, d)
+    ran, lin = [], []
+    for j in range(300):
+        sim.advance(j + 1)
+        assert sim.fault is None
+        x = L @ x
+        state = np.concatenate([d.qpos - q0, d.qvel - v0])
+        if np.abs(state).max() > 1e-2:  # a growing mode: compared while it is still small
+            break
+        ran.append(state)
+        lin.append(x[: 2 * m.nv].copy())
+    ran_a, lin_a = np.array(ran), np.array(lin)
+    assert len(ran) >= 5
+    assert np.abs(ran_a - lin_a).max() <= 1e-9 * np.abs(ran_a).max()
+
+
+def test_a_state_dependent_law_is_frozen_at_its_high_damping_too(tmp_path):
+    """The velocity-switched law brakes with its high damping at small speeds: at 0.15 kg a high
+    damping of 400 N s/m makes the loop grow although its rest and low damping (100) do not;
+    simulated, the run faults, and with a high damping of 100 it completes at rest."""
+    law = "robot.impedance.velocity_switched"
+    over = {"robot.impedance.law": "velocity_switched", f"{law}.low_damping_nspm": 100.0,
+            "robot.impedance.virtual_mass_kg": 0.15}  # fmt: skip
+    for high, want in ((100.0, "stable"), (400.0, "unstable")):
+        with_high = {**over, f"{law}.high_damping_nspm": high}
+        rep = coupled_stability(
+            assemble(load(SCENARIOS / "exp2_constant.toml", overrides=with_high))
+        )
+        assert rep.verdict == want, high
+    assert rep.worst.damping_nspm == 400.0
+    sweep = Sweep(SCENARIOS / "exp2_constant.toml", [(f"{law}.high_damping_nspm", [100.0, 400.0])],
+                  [1], tmp_path / "s", logs=False, overrides=over)  # fmt: skip
+    rows = {r[f"{law}.high_damping_nspm"]: r for r in sweep.rows(sweep.run(jobs=1))}
+    assert rows[100.0]["status"] == "complete"
+    assert float(rows[100.0]["rest_velocity_rms_max_mps"]) <= STABLE_REST_VELOCITY_MPS
+    assert rows[400.0]["status"] == "failed"
+
+
+def test_a_load_added_between_trials_is_analysed_as_its_own_plant():
+    """Two trials, 30 kg added to the object in the second: the heavier carriage's loop grows
+    at 0.3 kg of virtual mass, where the first trial's does not (simulated: the second trial ends
+    its holds moving at 26 mm/s RMS, the first at 0.6 mm/s)."""
+    over = {"human.leader.trials": 2, "scene.object_added_mass_by_trial_kg": [0.0, 30.0],
+            "robot.impedance.virtual_mass_kg": 0.3}  # fmt: skip
+    rep = coupled_stability(assemble(load(SCENARIOS / "exp2_constant.toml", overrides=over)))
+    assert rep.verdict == "unstable" and rep.worst.label == "rest, object 32 kg"
+    light = {**over, "scene.object_added_mass_by_trial_kg": [0.0, 0.0]}
+    assert coupled_stability(assemble(load(SCENARIOS / "exp2_constant.toml",
+                                           overrides=light))).verdict == "stable"  # fmt: skip
