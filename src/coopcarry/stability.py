@@ -165,7 +165,8 @@ def frozen_impedances(controller: Any) -> list[tuple[str, float, float]]:
     law = controller.law
     rest = controller.rest if uses_rest_state(law) else law
     out = [clip("rest", *rest.damping_stiffness(0.0, 0.0, 0.0, 0.0))]
-    times = sorted({*LAW_SAMPLE_TIMES_S, *(float(t) for t in getattr(law, "time_s", None) or ())})
+    table = getattr(law, "time_s", None) if getattr(law, "shape", None) == "table" else None
+    times = sorted({*LAW_SAMPLE_TIMES_S, *(float(t) for t in table or ())})
     # Per time, at rest first: a schedule's labels then read as times after onset.
     samples = [(t, *st) for t in times for st in ((0.0, 0.0, 0.0), *LAW_SAMPLE_STATES)]
     t_a, x_a, v_a, f_a = (np.array(col, dtype=float) for col in zip(*samples, strict=True))

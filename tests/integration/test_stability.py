@@ -157,6 +157,15 @@ def test_the_frozen_impedances_follow_the_law_from_rest():
     assert dampings == sorted(dampings, reverse=True)  # the exponential decay, sampled
     constant = assemble(load(SCENARIOS / "exp2_constant.toml")).role.controller
     assert frozen_impedances(constant) == [("rest", 16.0, 0.0)]
+    law = "robot.impedance.proposed"
+    table = {
+        f"{law}.shape": "table",
+        f"{law}.time_s": [0.0, 0.15, 0.7],
+        f"{law}.damping_nspm": [100.0, 40.0, 16.0],
+        f"{law}.stiffness_npm": [50.0, 10.0, 0.0],
+    }
+    ctl = assemble(load(SCENARIOS / "exp2_proposed.toml", overrides=table)).role.controller
+    assert ("moving, 0.15 s after onset", 40.0, 10.0) in frozen_impedances(ctl)  # its breakpoint
 
 
 @pytest.mark.parametrize(
