@@ -96,36 +96,42 @@ def admittance_step(
 
     Returns:
         ``(Phi, gamma, a_row, a_force)``: the new ``(x, v) = Phi (x, v) + gamma f`` and the
-        commanded acceleration ``a = a_row . (x, v)_new + a_force f`` [SI units].  For ``M > 0``
-        the step of a linear system is its Taylor series to fourth order, ``Phi = sum_k
-        (hA)^k / k!`` (k <= 4) and ``gamma = h sum_k (hA)^k / (k+1)! b`` (k <= 3).  For ``M = 0``
-        the position follows ``x' = (f - K x) / C`` with the same step, and ``v`` and ``a`` are
-        the new position's rate and the change of rate over the period.
+        commanded acceleration ``a = a_row . (x, v)_new + a_force f`` [SI units]
+        (:func:`_rk4_linear` on ``(x, v)``).  For ``M = 0`` the position follows ``x' = (f - K
+        x) / C`` with the same step, and ``v`` and ``a`` are the new position's rate and the
+        change of rate over the period.
     """
     m, c, k, h = float(mass_kg), float(damping_nspm), float(stiffness_npm), float(dt_s)
     if not m >= 0.0:
         raise ValueError(f"the virtual mass must be >= 0, got {m}")
     if m > 0.0:
-        a = np.array([[0.0, 1.0], [-k / m, -c / m]])
-        b = np.array([0.0, 1.0 / m])
-        ha = h * a
-        eye = np.eye(2)
-        powers = [eye, ha, ha @ ha, ha @ ha @ ha, ha @ ha @ ha @ ha]
-        phi: FloatArray = np.sum([p / math.factorial(i) for i, p in enumerate(powers)], axis=0)
-        series = np.sum([p / math.factorial(i + 1) for i, p in enumerate(powers[:4])], axis=0)
-        gam: FloatArray = h * series @ b
+        phi, gam = _rk4_linear(
+            np.array([[0.0, 1.0], [-k / m, -c / m]]), np.array([0.0, 1.0 / m]), h
+        )
         return phi, gam, np.array([-k / m, -c / m]), 1.0 / m
     if c <= 0.0:
         raise ValueError("a first-order admittance (virtual mass 0) needs damping > 0")
-    # x' = (f - k x) / c: scalar RK4 factor of a linear rate, p = -h k / c.
-    p = -h * k / c
-    g = 1.0 + p / 2.0 + p * p / 6.0 + p**3 / 24.0
-    phi_x = 1.0 + p * g
-    gam_x = h / c * g
-    # v_new = (f - k x_new) / c; a = (v_new - v) / h (the row of v enters through the state).
+    # x' = (f - k x) / c, the same step on one state; then v_new = (f - k x_new) / c, and
+    # a = (v_new - v) / h (the row of v enters through the state: closed_loop_matrix).
+    phi1, gam1 = _rk4_linear(np.array([[-k / c]]), np.array([1.0 / c]), h)
+    phi_x, gam_x = float(phi1[0, 0]), float(gam1[0])
     phi = np.array([[phi_x, 0.0], [-k / c * phi_x, 0.0]])
     gam = np.array([gam_x, (1.0 - k * gam_x) / c])
     return phi, gam, np.array([np.nan, np.nan]), math.nan
+
+
+def _rk4_linear(a: FloatArray, b: FloatArray, h: float) -> tuple[FloatArray, FloatArray]:
+    """One classical RK4 step of ``y' = a y + b f`` at constant ``f``: ``y_new = Phi y + gamma
+    f`` with ``Phi = sum_k (ha)^k / k!`` (k <= 4) and ``gamma = h sum_k (ha)^k / (k+1)! b``
+    (k <= 3), the fourth-order Taylor series the four stages reproduce for a linear system."""
+    ha = h * a
+    powers = [np.eye(a.shape[0])]
+    for _ in range(4):
+        powers.append(powers[-1] @ ha)
+    phi: FloatArray = np.sum([p / math.factorial(i) for i, p in enumerate(powers)], axis=0)
+    series = np.sum([p / math.factorial(i + 1) for i, p in enumerate(powers[:4])], axis=0)
+    gam: FloatArray = h * series @ b
+    return phi, gam
 
 
 def closed_loop_matrix(plant: LinearPlant, gains: LoopGains) -> FloatArray:

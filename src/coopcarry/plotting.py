@@ -343,14 +343,12 @@ def stability_map(
     grows = g > 0
     for i in range(len(ys)):  # the boundary: every cell edge between growth and decay
         for j in range(len(xs)):
+            if grows[i, j]:
+                ax.text(j + 0.5, i + 0.5, "U", ha="center", va="center", fontsize=8)
             if j + 1 < len(xs) and grows[i, j] != grows[i, j + 1]:
                 ax.plot([j + 1, j + 1], [i, i + 1], color="k", lw=2)
             if i + 1 < len(ys) and grows[i, j] != grows[i + 1, j]:
                 ax.plot([j, j + 1], [i + 1, i + 1], color="k", lw=2)
-    for i in range(len(ys)):
-        for j in range(len(xs)):
-            if g[i, j] > 0:
-                ax.text(j + 0.5, i + 0.5, "U", ha="center", va="center", fontsize=8)
     ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs])
     ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys])
     ax.set(xlabel=xk, ylabel=yk, title=title)

@@ -24,7 +24,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -192,10 +192,35 @@ def frozen_impedances(controller: Any) -> list[tuple[str, float, float]]:
     return list(unique.values())
 
 
+#: Extra sensor delays :func:`stability_margins` tries: 0 to this many control periods.
+MARGIN_DELAY_TICKS = 100
+#: Virtual masses :func:`stability_margins` tries, 10 per decade from 0.01 to 10 kg [kg].
+MARGIN_MASSES_KG = tuple(float(f"{10.0 ** (e / 10.0):.3g}") for e in range(-20, 11))
+
+
+@dataclass(frozen=True)
+class Margins:
+    """How far a run is from the stability boundary, one parameter at a time.
+
+    Attributes:
+        max_stable_delay_s: The largest extra sensor delay [s] (whole control periods) up to
+            which every delay keeps every frozen impedance stable, at the run's virtual mass;
+            NaN when the run is not stable without delay; ``inf`` past the delays tried.
+        min_stable_virtual_mass_kg: The smallest virtual mass from which every larger one of
+            :data:`MARGIN_MASSES_KG` is stable, at the run's delay, refined to 1 % between the
+            grid's last stable and first unstable mass [kg]; NaN when none is; the smallest
+            mass tried when every one is.
+    """
+
+    max_stable_delay_s: float
+    min_stable_virtual_mass_kg: float
+
+
 @dataclass(frozen=True)
 class LinearLoop:
     """A run's loop, linearised once: its plant (one per object mass the run carries), its
-    gains at the scenario's values and the frozen impedances of its law (:func:`linear_loop`).
+    gains at the scenario's values (their damping and stiffness are set per frozen impedance)
+    and the frozen impedances of its law (:func:`linear_loop`).
     """
 
     plants: tuple[tuple[float, LinearPlant], ...]
@@ -207,22 +232,65 @@ class LinearLoop:
         """The plant with the object's mass at the run's start."""
         return self.plants[0][1]
 
-    def modes(self, **changes: Any) -> list[FrozenImpedance]:
-        """The dominant mode at each frozen impedance (and object mass), with ``changes`` to the
-        gains (``virtual_mass_kg``, ``delay_ticks``, ...: :class:`LoopGains` fields)."""
+    def _modes(self, changes: dict[str, Any]) -> Iterator[FrozenImpedance]:
         base = dataclasses.replace(self.gains, **changes)
-        out = []
         for mass, plant in self.plants:
             load = f", object {mass:g} kg" if len(self.plants) > 1 else ""
             for label, c, k in self.impedances:
                 gains = dataclasses.replace(base, damping_nspm=c, stiffness_npm=k)
                 mode = stability(closed_loop_matrix(plant, gains), plant.dt_s)
-                out.append(FrozenImpedance(label + load, c, k, mode))
-        return out
+                yield FrozenImpedance(label + load, c, k, mode)
+
+    def modes(self, **changes: Any) -> list[FrozenImpedance]:
+        """The dominant mode at each frozen impedance (and object mass), with ``changes`` to the
+        gains (``virtual_mass_kg``, ``delay_ticks``, ...: :class:`LoopGains` fields)."""
+        return list(self._modes(changes))
 
     def stable(self, **changes: Any) -> bool:
-        """Whether every frozen impedance is stable with ``changes`` to the gains."""
-        return all(f.stability.verdict == "stable" for f in self.modes(**changes))
+        """Whether every frozen impedance is stable with ``changes`` to the gains (stops at the
+        first that is not)."""
+        return all(f.stability.verdict == "stable" for f in self._modes(changes))
+
+    def report(self) -> StabilityReport:
+        """The loop's stability at the scenario's gains (:func:`coupled_stability`)."""
+        g = self.gains
+        return StabilityReport(g.virtual_mass_kg, int(g.delay_ticks), tuple(self.modes()))
+
+    def margins(
+        self,
+        *,
+        max_delay_ticks: int = MARGIN_DELAY_TICKS,
+        masses_kg: Sequence[float] = MARGIN_MASSES_KG,
+    ) -> Margins:
+        """The margins in sensor delay and virtual mass (:func:`stability_margins`).
+
+        Neither the delay nor the virtual mass changes the plant: the delay grows one period
+        at a time and the mass falls down the grid, each until the first unstable point.
+        """
+        dt = self.plant.dt_s
+        delay = math.nan
+        for d in range(int(max_delay_ticks) + 1):
+            if not self.stable(delay_ticks=d):
+                break
+            delay = d * dt
+        else:
+            delay = math.inf
+        mass, unstable = math.nan, math.nan
+        for m in sorted((float(x) for x in masses_kg if x > 0.0), reverse=True):
+            if not self.stable(virtual_mass_kg=m):
+                unstable = m
+                break
+            mass = m
+        if math.isfinite(mass) and math.isfinite(unstable):
+            lo, hi = unstable, mass  # unstable at lo, stable at hi: bisect (geometrically) to 1 %
+            while hi / lo > 1.01:
+                mid = math.sqrt(lo * hi)
+                if self.stable(virtual_mass_kg=mid):
+                    hi = mid
+                else:
+                    lo = mid
+            mass = hi
+        return Margins(delay, mass)
 
 
 def linear_loop(parts: Any) -> LinearLoop:
@@ -290,68 +358,19 @@ def coupled_stability(parts: Any) -> StabilityReport:
     Raises:
         NotCovered: See :func:`linear_loop`.
     """
-    loop = linear_loop(parts)
-    g = loop.gains
-    return StabilityReport(g.virtual_mass_kg, int(g.delay_ticks), tuple(loop.modes()))
+    return linear_loop(parts).report()
 
 
-#: Extra sensor delays :func:`stability_margins` tries: 0 to this many control periods.
-MARGIN_DELAY_TICKS = 100
-#: Virtual masses :func:`stability_margins` tries, 10 per decade from 0.01 to 10 kg [kg].
-MARGIN_MASSES_KG = tuple(float(f"{10.0 ** (e / 10.0):.3g}") for e in range(-20, 11))
-
-
-@dataclass(frozen=True)
-class Margins:
-    """How far a run is from the stability boundary, one parameter at a time.
-
-    Attributes:
-        max_stable_delay_s: The largest extra sensor delay [s] (whole control periods) up to
-            which every delay keeps every frozen impedance stable, at the run's virtual mass;
-            NaN when the run is not stable without delay; ``inf`` past the delays tried.
-        min_stable_virtual_mass_kg: The smallest virtual mass from which every larger one of
-            :data:`MARGIN_MASSES_KG` is stable, at the run's delay, refined to 1 % between the
-            grid's last stable and first unstable mass [kg]; NaN when none is; the smallest
-            mass tried when every one is.
-    """
-
-    max_stable_delay_s: float
-    min_stable_virtual_mass_kg: float
-
-
-def stability_margins(parts: Any, *, max_delay_ticks: int = MARGIN_DELAY_TICKS,
-                      masses_kg: Sequence[float] = MARGIN_MASSES_KG) -> Margins:  # fmt: skip
-    """The margins of assembled parts in sensor delay and virtual mass (:class:`Margins`).
-
-    One linearisation serves both scans (neither the delay nor the virtual mass changes the
-    scene): the delay grows one period at a time and the mass falls down the grid, each until
-    the first unstable point.
+def stability_margins(
+    parts: Any,
+    *,
+    max_delay_ticks: int = MARGIN_DELAY_TICKS,
+    masses_kg: Sequence[float] = MARGIN_MASSES_KG,
+) -> Margins:
+    """The margins of assembled parts in sensor delay and virtual mass (:class:`Margins`), from
+    one linearisation (:meth:`LinearLoop.margins`).
 
     Raises:
         NotCovered: See :func:`linear_loop`.
     """
-    loop = linear_loop(parts)
-    dt = loop.plant.dt_s
-    delay = math.nan
-    for d in range(int(max_delay_ticks) + 1):
-        if not loop.stable(delay_ticks=d):
-            break
-        delay = d * dt
-    else:
-        delay = math.inf
-    mass, unstable = math.nan, math.nan
-    for m in sorted((float(x) for x in masses_kg if x > 0.0), reverse=True):
-        if not loop.stable(virtual_mass_kg=float(m)):
-            unstable = float(m)
-            break
-        mass = float(m)
-    if math.isfinite(mass) and math.isfinite(unstable):
-        lo, hi = unstable, mass  # unstable at lo, stable at hi: bisect (geometrically) to 1 %
-        while hi / lo > 1.01:
-            mid = math.sqrt(lo * hi)
-            if loop.stable(virtual_mass_kg=mid):
-                hi = mid
-            else:
-                lo = mid
-        mass = hi
-    return Margins(delay, mass)
+    return linear_loop(parts).margins(max_delay_ticks=max_delay_ticks, masses_kg=masses_kg)

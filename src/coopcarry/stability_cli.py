@@ -85,7 +85,7 @@ def cmd_stability(args: argparse.Namespace) -> int:
     from .api import resolve_scenario_path
     from .assembly import assemble
     from .scenario import load, parse_override
-    from .stability import NotCovered, coupled_stability, stability_margins
+    from .stability import NotCovered, linear_loop
     from .sweep import expand, parse_grid
 
     path = resolve_scenario_path(args.scenario)
@@ -112,9 +112,9 @@ def cmd_stability(args: argparse.Namespace) -> int:
     for pt in points:
         loaded = load(path, overrides={**overrides, **pt.settings}, seed=pt.seed)
         try:
-            parts = assemble(loaded)
-            rep = coupled_stability(parts)
-            mg = stability_margins(parts) if args.margins else None
+            loop = linear_loop(assemble(loaded))  # one linearisation for both
+            rep = loop.report()
+            mg = loop.margins() if args.margins else None
         except NotCovered as exc:
             where = f"{path} ({_label(pt.values, None)})" if pt.values else str(path)
             raise ScenarioError(where, exc.key, exc.reason) from None
