@@ -6,16 +6,19 @@ that produced them.  ``check`` passes when every gated metric is within
 that moves trajectory error, better or worse, must be looked at and its baseline rewritten
 deliberately (``coopcarry check RUN --write-baseline``), never by the tests.
 
-Tolerances (:data:`GATED`): on one build and CPU a run is bit-identical; across CPUs (with and
-without AVX-512) and MuJoCo patch releases the floating-point paths differ and these integral
-metrics drift by far less than 0.1 % (docs/design.md, section 4).  The tolerances are 10x above
-that drift and below the effect of a real change, measured on ``exp2_constant`` (metrics v2):
-one extra N s/m of constant damping moves ``summary.velocity_error_fitted_mean`` by -6.2 %,
-``velocity_rmse_vs_plan_mps`` by 1.6 %, ``position_rmse_vs_plan_m`` by 2.5 %,
-``load_share_human`` by 4.5 %, ``internal_force_rms_n`` by 7.3 % and the peak human force by
-5.1 %; swapping in the proposed law moves them by 7-34 % (0.3.0, after the leader's activation
-fix).  SPARC hardly moves with damping
-(0.19 %), so it is gated at 0.1 %, where it still catches a change of the movements' shape.
+Tolerances (:data:`GATED`), relative: 1 % for ``velocity_error_fitted_mean``,
+``velocity_rmse_vs_plan_mps``, ``position_rmse_vs_plan_m`` and ``load_share_human``; 2 % for
+``internal_force_rms_n`` and ``peak_human_force_n``; 0.1 % for ``sparc_mean``.  On one build
+and CPU a run is bit-identical; across CPUs (with and without AVX-512) and MuJoCo patch
+releases the floating-point paths differ and these integral metrics drift by far less than
+0.1 % (docs/design.md, section 4).  Measured on ``exp2_constant`` (metrics v2), one extra N s/m
+of constant damping (16 -> 17 N s/m) moves ``velocity_error_fitted_mean`` by -11.2 %,
+``velocity_rmse_vs_plan_mps`` by +3.7 %, ``position_rmse_vs_plan_m`` by +5.2 %,
+``load_share_human`` by +4.3 %, ``internal_force_rms_n`` by +7.7 % and ``peak_human_force_n``
+by +5.4 %: all six fail.  ``sparc_mean`` moves by only 0.05 %, so its 0.1 % tolerance does not
+catch one N s/m.  Running ``exp2_proposed`` with ``robot.impedance.law = "constant"`` moves the
+fitted-shape error by -47.6 %, velocity RMSE by -18.9 %, position RMSE by -17.2 %, load share
+by -26.3 % and SPARC by 0.14 %, and fails.
 """
 
 from __future__ import annotations
@@ -147,7 +150,10 @@ def compare(metrics: dict[str, Any], baseline: dict[str, Any]) -> list[Check]:
             continue
         tol = abs_ + rel * abs(ref)
         delta = got - ref
-        pct = 100.0 * delta / ref if ref else math.inf
+        # Relative to |baseline|: a negative metric (SPARC) that falls shows a negative change.
+        pct = (
+            100.0 * delta / abs(ref) if ref else (math.copysign(math.inf, delta) if delta else 0.0)
+        )
         ok = abs(delta) <= tol
         verdict = "ok" if ok else "MOVED"
         out.append(

@@ -608,6 +608,7 @@ def reproduce(
         logs=True,
         points=exp1_points(design),
         pair_keys=("subject",),
+        subject_key="subject",
     )  # fmt: skip
     res1 = run_sweep("experiment 1", exp1)
     t0 = time.perf_counter()

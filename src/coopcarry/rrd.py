@@ -135,6 +135,16 @@ def _decode(
     return entity, t, vals
 
 
+def check_whole(path: str | Path) -> None:
+    """Check, without reading its rows, that an .rrd opens and has the footer a finished writer
+    leaves (its frame index): a truncated or overwritten file fails, in milliseconds.
+
+    Raises:
+        InputFileError: Missing, unreadable or truncated file.
+    """
+    next(_chunks(Path(path)), None)
+
+
 def read_run(path: str | Path, *, require_footer: bool = True) -> RunLog:
     """Read a coopcarry run log (every signal in memory: see :func:`scan_run` for long logs).
 

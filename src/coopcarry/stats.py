@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import special as _sp  # Student's t without scipy.stats' 1-2 s import
@@ -82,9 +83,9 @@ class Paired:
 
 def paired(
     a_name: str,
-    a: Mapping[object, float],
+    a: Mapping[Any, float],
     b_name: str,
-    b: Mapping[object, float],
+    b: Mapping[Any, float],
     confidence: float = CONFIDENCE,
 ) -> Paired:
     """Compare ``a`` and ``b``, each a mapping block -> value, on the blocks both have."""
@@ -106,7 +107,8 @@ class Ranking:
     Attributes:
         order: Level names, lowest mean first.
         means: Their means, in that order.
-        confidence: Fraction of bootstrap resamples of the blocks with the same order.
+        confidence: Fraction of bootstrap resamples of the blocks with the same order (1 for
+            one level; NaN for fewer than 2 blocks, which no resampling can judge).
         blocks: Number of blocks every level was run on.
     """
 
@@ -117,7 +119,7 @@ class Ranking:
 
 
 def ranking(
-    by_level: Mapping[str, Mapping[object, float]],
+    by_level: Mapping[str, Mapping[Any, float]],
     *,
     seed: int = 0,
     resamples: int = BOOTSTRAP_RESAMPLES,
@@ -144,7 +146,12 @@ def ranking(
     idx = rng.integers(0, len(common), size=(resamples, len(common)))
     boot = table[:, idx].mean(axis=2)  # levels x resamples
     same = np.all(np.diff(boot[order, :], axis=0) > 0.0, axis=0) if len(names) > 1 else None
-    conf = float(np.mean(same)) if same is not None else 1.0
+    if same is None:
+        conf = 1.0  # one level: one order
+    elif len(common) < 2:
+        conf = math.nan  # every resample of one block is that block: no evidence either way
+    else:
+        conf = float(np.mean(same))
     return Ranking(
         tuple(names[i] for i in order), tuple(float(means[i]) for i in order), conf, len(common)
     )

@@ -8,11 +8,13 @@ from the point's grid values and seed, so it is the same in every sweep of the s
 :mod:`coopcarry.stats`.
 
 **Resuming.**  A point whose folder holds a ``metrics.json`` of the point's own resolved scenario
-(hash and seed) is complete: the run writes it last, after its log is closed, so its presence
-means the whole folder is there.  A sweep rerun into the
+(hash and seed) and, when logs are kept, a whole ``run.rrd`` (it opens and has its footer) is
+complete: the run writes ``metrics.json`` last, after its log is closed.  A sweep rerun into the
 same ``DIR`` skips complete points and runs the rest, so a crash or Ctrl-C loses only the runs in
-flight.  A failed point (a grid value that does not validate, or a run that faults) is listed in
-``summary.csv`` with its reason and does not stop the others; the sweep then exits 1.
+flight; ``summary.csv`` then lists every point complete on disk, and ``stats.csv`` exists only
+for a sweep whose every point has a result.  A failed point (a grid value that does not
+validate, or a run that faults) is listed in ``summary.csv`` with its reason and does not stop
+the others; the sweep then exits 1.
 
 **Executors.**  Points are cut into groups (:func:`group_tasks`), and each group runs as many
 of its points as it can in one MuJoCo model (:mod:`coopcarry.batch`): ``batch`` (the default)
@@ -38,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import ScenarioError
+from .errors import InputFileError, ScenarioError
 
 SUMMARY_FILE = "summary.csv"
 STATS_FILE = "stats.csv"
@@ -55,6 +57,9 @@ RANKING_METRIC = "velocity_error_fitted_mean"
 #: default movements' peak speed, far above the sensor-noise floor of a still object.
 STABLE_REST_VELOCITY_MPS = 0.005
 
+#: Most points one sweep may have (a typo in ``--seeds`` must not fill the memory).
+MAX_POINTS = 1_000_000
+
 
 def parse_grid(text: str) -> tuple[str, list[Any]]:
     """``KEY=TOML_ARRAY`` -> ``(dotted key, values)``.
@@ -68,16 +73,26 @@ def parse_grid(text: str) -> tuple[str, list[Any]]:
     key = ".".join(parts)
     if not isinstance(value, list) or not value:
         raise ScenarioError("--grid", key, "value must be a TOML array of at least one value")
-    if len({json.dumps(v, sort_keys=True) for v in value}) != len(value):
-        raise ScenarioError("--grid", key, "values must be distinct")
+    if len({_canonical(v) for v in value}) != len(value):
+        raise ScenarioError("--grid", key, "values must be distinct (1 and 1.0 are one value)")
     if key == "seed":
         raise ScenarioError("--grid", key, "use --seeds N for seeds")
     return key, value
 
 
+def _canonical(value: Any) -> str:
+    """A grid value as text in which equal numbers are equal (``1`` and ``1.0``)."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    return json.dumps(value, sort_keys=True)
+
+
 def _slug(value: Any) -> str:
     text = value if isinstance(value, str) else json.dumps(value, sort_keys=True)
-    return re.sub(r"[^A-Za-z0-9.+-]+", "-", text).strip("-")[:24] or "x"
+    slug = re.sub(r"[^A-Za-z0-9.+-]+", "-", text).rstrip("-")
+    if not re.match(r"-[0-9.]", slug):  # keep a negative number's sign
+        slug = slug.lstrip("-")
+    return slug[:24] or "x"
 
 
 def point_id(values: dict[str, Any], seed: int) -> str:
@@ -330,51 +345,111 @@ def run_inline(groups: Sequence[Sequence[Task]], on_result: OnResult, threads: i
         raise KeyboardInterrupt
 
 
-def run_process(groups: Sequence[Sequence[Task]], jobs: int, on_result: OnResult) -> None:
-    """Run the groups on ``jobs`` local worker processes (spawned: no state shared)."""
+def run_process(
+    groups: Sequence[Sequence[Task]],
+    jobs: int,
+    on_result: OnResult,
+    work: Callable[[list[Task]], list[PointResult]] = run_group,
+) -> None:
+    """Run the groups on ``jobs`` local worker processes (spawned: no state shared).
+
+    A worker process that dies (killed, out of memory, a crash in compiled code) breaks the
+    pool and every group it still held; those groups run again on a new pool.  When a round
+    finishes none of its groups, each remaining group runs alone on a pool of its own, and a
+    group that still breaks it is reported failed, point by point: the others finish.
+
+    Args:
+        work: What a worker runs per group (:func:`run_group`; a test passes one that crashes).
+    """
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
     from ._pool import one_blas_thread_per_worker
 
-    if not groups:
-        return
     ctx = mp.get_context("spawn")
-    with one_blas_thread_per_worker(), ProcessPoolExecutor(max(1, jobs), mp_context=ctx) as ex:
-        futures = [ex.submit(run_group, list(g)) for g in groups]
-        try:
-            for fut in as_completed(futures):
-                results = fut.result()
-                for r in results:
-                    on_result(r)
-                if _interrupted(results):
-                    raise KeyboardInterrupt
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+
+    def one_round(round_groups: list[list[Task]]) -> list[list[Task]]:
+        """Run ``round_groups`` on one pool; the groups a broken pool lost."""
+        broken: list[list[Task]] = []
+        with (
+            one_blas_thread_per_worker(),
+            ProcessPoolExecutor(max(1, min(jobs, len(round_groups))), mp_context=ctx) as ex,
+        ):
+            futures = {ex.submit(work, g): g for g in round_groups}
+            try:
+                for fut in as_completed(futures):
+                    try:
+                        results = fut.result()
+                    except BrokenProcessPool:
+                        broken.append(futures[fut])
+                        continue
+                    for r in results:
+                        on_result(r)
+                    if _interrupted(results):
+                        raise KeyboardInterrupt
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+        return broken
+
+    pending = [list(g) for g in groups]
+    while pending:
+        broken = one_round(pending)
+        if len(broken) < len(pending):
+            pending = broken  # progress: the lost groups again, together
+            continue
+        for g in broken:  # no progress: each alone, to find the group that breaks its pool
+            if one_round([g]):
+                for t in g:
+                    on_result(PointResult(t.point.id, "failed", "a worker process died while "
+                                          "running this point's group"))  # fmt: skip
+        return
 
 
-def run_dask(groups: Sequence[Sequence[Task]], scheduler: str, on_result: OnResult) -> None:
-    """Submit the groups to the Dask scheduler at ``scheduler``; collect them as they finish."""
+def dask_client(scheduler: str | None) -> Any:
+    """A client of the Dask scheduler at ``scheduler``.
+
+    Raises:
+        ScenarioError: No address, the optional extra missing, or no scheduler there.
+    """
+    if not scheduler:
+        raise ScenarioError("--executor", "dask", "needs --scheduler ADDRESS")
     try:
-        from distributed import Client, as_completed
+        from distributed import Client
     except ImportError:
         raise ScenarioError(
             "--executor", "dask", 'needs the optional extra: pip install "coopcarry[distributed]"'
         ) from None
+    try:
+        return Client(scheduler, timeout="30s")
+    except (OSError, ValueError, TypeError, TimeoutError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ScenarioError(
+            "--scheduler", scheduler, f"no Dask scheduler reached: {reason}"
+        ) from None
+
+
+def run_dask(groups: Sequence[Sequence[Task]], client: Any, on_result: OnResult) -> None:
+    """Submit the groups through ``client`` (:func:`dask_client`); collect them as they finish.
+
+    Paths in the tasks are absolute, so the workers find the scenario and the run folders
+    whatever their working folder (on another machine: a shared filesystem at the same path).
+    """
+    from distributed import as_completed
+
     if not groups:
         return
-    with Client(scheduler, timeout="30s") as client:
-        # pure=False: every group runs (a rerun of a sweep must rerun what is missing).
-        futures = client.map(run_group, [list(g) for g in groups], pure=False)
-        try:
-            for fut in as_completed(futures):
-                for r in fut.result():
-                    on_result(r)
-        except BaseException:
-            client.cancel(futures)
-            raise
+    # pure=False: every group runs (a rerun of a sweep must rerun what is missing).
+    futures = client.map(run_group, [list(g) for g in groups], pure=False)
+    try:
+        for fut in as_completed(futures):
+            for r in fut.result():
+                on_result(r)
+    except BaseException:
+        client.cancel(futures)
+        raise
 
 
 def group_tasks(tasks: Sequence[Task], *, batch_size: int, workers: int) -> list[list[Task]]:
@@ -429,6 +504,8 @@ class Sweep:
         logs: Keep each run's ``run.rrd``.
         overrides: ``--set`` values applied to every point (the grid's values win).
         pair_keys: Grid keys that identify a block for paired comparisons (with the seed).
+        subject_key: The grid key naming the subject: a named subject's seeds are one human
+            in the comparisons (:func:`study_statistics`).
         points: The points; by default the Cartesian product of ``axes`` and ``seeds``
             (:func:`expand`). Given explicitly, each point's ``values`` hold every key of
             ``axes``.
@@ -441,6 +518,7 @@ class Sweep:
     logs: bool = True
     overrides: dict[str, Any] = field(default_factory=dict)
     pair_keys: tuple[str, ...] = ("human.subject",)
+    subject_key: str = "human.subject"
     points: list[Point] = field(default_factory=list)
 
     def __post_init__(self) -> None:
@@ -470,21 +548,70 @@ class Sweep:
         scheduler: str | None = None,
         batch_size: int | None = None,
         progress: Callable[[int, int, PointResult], None] | None = None,
+        client: Any = None,
     ) -> list[PointResult]:
         """Run every point not complete yet; write ``summary.csv`` and ``stats.csv``.
+
+        Args:
+            client: For ``executor="dask"``, a connected client (:func:`dask_client`) instead
+                of ``scheduler``; closed at the end.
 
         Returns:
             One result per point, in the sweep's order.
         """
-        self.out.mkdir(parents=True, exist_ok=True)
+        if executor not in ("batch", "process", "dask"):
+            raise ScenarioError("--executor", executor, "must be batch, process or dask")
+        if executor == "dask" and client is None:
+            client = dask_client(scheduler)
+        try:
+            self.check_outputs()
+            self.out.mkdir(parents=True, exist_ok=True)
+            # A stats.csv beside a summary of fewer points would look like the whole study's.
+            (self.out / STATS_FILE).unlink(missing_ok=True)
+            return self._run(executor, jobs, client, batch_size, progress)
+        finally:
+            if client is not None:
+                client.close()
+
+    def check_outputs(self) -> None:
+        """Check that the sweep folder can be written, before any work.
+
+        Raises:
+            ScenarioError: ``--out`` is a file, cannot be created, or holds a file where the
+                sweep writes a folder (or the reverse).
+        """
+        out = self.out
+        if out.exists() and not out.is_dir():
+            raise ScenarioError("--out", str(out), "is a file; the sweep needs a folder")
+        for name, folder in ((RUNS_DIR, True), (SUMMARY_FILE, False), (STATS_FILE, False)):
+            q = out / name
+            if q.exists() and q.is_dir() != folder:
+                what = "a folder" if folder else "a file"
+                raise ScenarioError("--out", str(q), f"must be {what} (remove or rename it)")
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ScenarioError("--out", str(out), f"cannot be created: {exc.strerror}") from None
+        if not os.access(out, os.W_OK):
+            raise ScenarioError("--out", str(out), "is not writable")
+
+    def _run(
+        self,
+        executor: str,
+        jobs: int | None,
+        client: Any,
+        batch_size: int | None,
+        progress: Callable[[int, int, PointResult], None] | None,
+    ) -> list[PointResult]:
         results: dict[str, PointResult] = {}
         tasks = []
+        scenario = str(Path(self.scenario).absolute())
         for p in self.points:
             doc = completed(self.run_dir(p))
             if doc is not None and self._is_this_run(p, doc):
                 results[p.id] = PointResult(p.id, "skipped", degraded(doc), point_summary(doc))
             else:
-                tasks.append(Task(str(self.scenario), self.overrides, p, str(self.run_dir(p)),
+                tasks.append(Task(scenario, self.overrides, p, str(self.run_dir(p).absolute()),
                                   self.logs))  # fmt: skip
         total, done = len(self.points), len(results)
 
@@ -512,14 +639,18 @@ class Sweep:
             elif executor == "process":
                 n = jobs or os.cpu_count() or 1
                 run_process(group_tasks(tasks, batch_size=size, workers=n), n, on_result)
-            elif executor == "dask":
-                if not scheduler:
-                    raise ScenarioError("--executor", "dask", "needs --scheduler ADDRESS")
-                # One group per MAX_BATCH points: the cluster spreads them over its workers.
-                run_dask(group_tasks(tasks, batch_size=size, workers=1), scheduler, on_result)
             else:
-                raise ScenarioError("--executor", executor, "must be batch, process or dask")
+                # One group per MAX_BATCH points: the cluster spreads them over its workers.
+                run_dask(group_tasks(tasks, batch_size=size, workers=1), client, on_result)
         finally:
+            # Points whose results did not come back (an interrupt, a lost worker) may still
+            # have finished: the summary lists what is complete on disk.
+            for p in self.points:
+                if p.id not in results:
+                    doc = completed(self.run_dir(p))
+                    if doc is not None and self._is_this_run(p, doc):
+                        results[p.id] = PointResult(p.id, "complete", degraded(doc),
+                                                    point_summary(doc))  # fmt: skip
             ordered = [results[p.id] for p in self.points if p.id in results]
             self.write_summary(ordered)
         if len(ordered) == total:
@@ -532,8 +663,13 @@ class Sweep:
         reruns its points) and, when logs are kept, its ``run.rrd``."""
         from .scenario import load
 
-        if self.logs and not (self.run_dir(p) / "run.rrd").is_file():
-            return False
+        if self.logs:
+            from .rrd import check_whole
+
+            try:
+                check_whole(self.run_dir(p) / "run.rrd")
+            except InputFileError:  # missing, truncated or unreadable: run it again
+                return False
         try:
             ld = load(self.scenario, overrides={**self.overrides, **p.settings}, seed=p.seed)
         except Exception:  # the point does not validate: let the worker report it
@@ -582,7 +718,9 @@ class Sweep:
 
     def write_stats(self, results: Sequence[PointResult]) -> Path:
         """Write ``stats.csv`` (see :func:`study_statistics`) atomically."""
-        table = study_statistics(self.rows(results), self.keys, pair_keys=self.pair_keys)
+        table = study_statistics(
+            self.rows(results), self.keys, pair_keys=self.pair_keys, subject_key=self.subject_key
+        )
         path = self.out / STATS_FILE
         tmp = path.with_name(path.name + ".tmp")
         cols = ["kind", "factor", "within", "level", "versus", "metric", "n", "mean", "ci_low",
@@ -616,8 +754,29 @@ def _group(
     return out
 
 
+def _per_human(
+    tables: dict[str, dict[tuple[Any, ...], float]],
+    human: Callable[[tuple[Any, ...]], tuple[Any, ...]],
+) -> dict[str, dict[tuple[Any, ...], float]]:
+    """Per level, the mean value of each human over the blocks (trials) that every level has
+    with a finite value: a comparison never averages one level over trials another lacks."""
+    first = next(iter(tables.values()), {})
+    common = [b for b in first if all(b in t and math.isfinite(t[b]) for t in tables.values())]
+    out: dict[str, dict[tuple[Any, ...], float]] = {}
+    for name, t in tables.items():
+        sums: dict[tuple[Any, ...], list[float]] = {}
+        for b in common:
+            sums.setdefault(human(b), []).append(t[b])
+        out[name] = {h: math.fsum(v) / len(v) for h, v in sums.items()}
+    return out
+
+
 def study_statistics(
-    rows: Sequence[dict[str, Any]], keys: Sequence[str], *, pair_keys: Sequence[str] = ()
+    rows: Sequence[dict[str, Any]],
+    keys: Sequence[str],
+    *,
+    pair_keys: Sequence[str] = (),
+    subject_key: str = "human.subject",
 ) -> list[dict[str, Any]]:
     """Condition summaries, paired comparisons and rankings of a sweep's complete rows.
 
@@ -631,19 +790,33 @@ def study_statistics(
       distinct orders, when there is more than one: where the ranking of the laws flips.
     * ``paired`` / ``ranking``: for every factor (a grid key with two or more values that is not
       a pairing key), within each combination of the other non-pairing keys: the paired
-      difference of every two levels over the blocks (pairing-key values and seed) both have,
-      and the levels' ranking by the ranking metric with its bootstrap confidence.
+      difference of every two levels over the blocks both have, and the levels' ranking by the
+      ranking metric with its bootstrap confidence.  A block is one human: the pairing-key
+      values and the seed, except that the seeds of a named subject (``subject_key`` a pairing
+      key, its value not ``"random"``) are repeated trials of one human, averaged into one
+      block over the seeds every compared level has (a random subject is a new human per
+      seed).  So ``n`` counts humans, not trials, and the intervals are not narrowed by
+      repeating one subject.
+
+    Args:
+        rows: The sweep's rows (:meth:`Sweep.rows`).
+        keys: Its grid keys.
+        pair_keys: Grid keys that pair runs besides the seed.
+        subject_key: The grid key naming the subject.
     """
     from .stats import mean_ci, paired, ranking
 
     ok = [r for r in rows if r.get("status") == "complete"]
     fixed = {"id", "seed", "status", "reason", *keys}
-    metrics = [k for k in (ok[0] if ok else {}) if k not in fixed and k != "samples"]
+    metrics = list(dict.fromkeys(k for r in ok for k in r if k not in fixed and k != "samples"))
     out: list[dict[str, Any]] = []
     for combo, members in _group(ok, keys).items():
         label = _label(dict(zip(keys, combo, strict=True)))
         for m in metrics:
-            ci = mean_ci([float(x[m]) for x in members if m in x])
+            values = [float(x[m]) for x in members if m in x]
+            if not values:  # a metric of other conditions only (say, another trial count)
+                continue
+            ci = mean_ci(values)
             out.append(dict(kind="condition", level=label, metric=m, n=ci.n, mean=ci.mean,
                             ci_low=ci.low, ci_high=ci.high))  # fmt: skip
     runs = [r for r in rows if r.get("status") == "complete"
@@ -659,6 +832,12 @@ def study_statistics(
                         mean=sum(stable) / len(members)))  # fmt: skip
     levels = {k: list(dict.fromkeys(r[k] for r in ok)) for k in keys}
     pairing = [k for k in keys if k in pair_keys]
+    named = pairing.index(subject_key) if subject_key in pairing else None
+
+    def human(block: tuple[Any, ...]) -> tuple[Any, ...]:
+        """The human a block ``(*pairing values, seed)`` is: a named subject's seeds are one."""
+        return block[:-1] if named is not None and block[named] != "random" else block
+
     for factor in keys:
         if factor in pairing or len(levels[factor]) < 2:
             continue
@@ -666,20 +845,22 @@ def study_statistics(
         for wkey, members in _group(ok, others).items():
             within = _label(dict(zip(others, wkey, strict=True)))
             for m in metrics:
-                table: dict[str, dict[object, float]] = {}
+                table: dict[str, dict[tuple[Any, ...], float]] = {}
                 for r in members:
-                    block = (*(r[k] for k in pairing), r["seed"])
-                    table.setdefault(str(r[factor]), {})[block] = float(r[m])
+                    if m in r:
+                        block = (*(r[k] for k in pairing), r["seed"])
+                        table.setdefault(str(r[factor]), {})[block] = float(r[m])
                 names = list(table)
                 for i, a in enumerate(names):
                     for b in names[i + 1 :]:
-                        pc = paired(a, table[a], b, table[b])
+                        ha, hb = _per_human({a: table[a], b: table[b]}, human).values()
+                        pc = paired(a, ha, b, hb)
                         out.append(dict(kind="paired", factor=factor, within=within, level=a,
                                         versus=b, metric=m, n=pc.diff.n, mean=pc.diff.mean,
                                         ci_low=pc.diff.low, ci_high=pc.diff.high,
                                         p_value=pc.p_value, a_better=pc.a_better))  # fmt: skip
                 if m.rsplit(".", 1)[-1] in PRINTED_METRICS:  # also trial<k>.<key>
-                    rk = ranking(table)
+                    rk = ranking(_per_human(table, human))
                     out.append(dict(kind="ranking", factor=factor, within=within, metric=m,
                                     n=rk.blocks, order=" < ".join(rk.order),
                                     confidence=rk.confidence))  # fmt: skip
@@ -702,25 +883,32 @@ def report(table: Sequence[dict[str, Any]], results: Sequence[PointResult]) -> s
     if cond:
         lines.append("per condition: mean [95 % CI] (n)")
         for r in cond:
-            lines.append(
-                f"  {r['level']}: {r['metric']} = {r['mean']:.5g} "
-                f"[{r['ci_low']:.5g}, {r['ci_high']:.5g}] ({r['n']})"
-            )
+            ci = f"[{r['ci_low']:.5g}, {r['ci_high']:.5g}]" if r["n"] > 1 else "[no interval]"
+            lines.append(f"  {r['level']}: {r['metric']} = {r['mean']:.5g} {ci} ({r['n']})")
     pairs = [r for r in table if r["kind"] == "paired" and r["metric"] == RANKING_METRIC]
     if pairs:
         lines.append(f"paired differences of {RANKING_METRIC} (a - b; a better = a lower):")
         for r in pairs:
-            lines.append(
-                f"  [{r['within']}] {r['level']} - {r['versus']}: {r['mean']:+.5g} "
-                f"[{r['ci_low']:+.5g}, {r['ci_high']:+.5g}], p = {r['p_value']:.3g}, "
-                f"{r['level']} better in {100 * r['a_better']:.0f} % of {r['n']} pairs"
-            )
+            head = f"  [{r['within']}] {r['level']} - {r['versus']}: "
+            if r["n"] == 0:
+                lines.append(head + "no pair in common")
+            elif r["n"] == 1:
+                lines.append(head + f"{r['mean']:+.5g} (1 pair: no interval, no test)")
+            else:
+                p = "undefined (no spread)" if math.isnan(r["p_value"]) else f"{r['p_value']:.3g}"
+                lines.append(
+                    head + f"{r['mean']:+.5g} [{r['ci_low']:+.5g}, {r['ci_high']:+.5g}], "
+                    f"p = {p}, {r['level']} better in {100 * r['a_better']:.0f} % of "
+                    f"{r['n']} pairs"
+                )
     for r in (r for r in table if r["kind"] == "ranking" and r["metric"] == RANKING_METRIC):
-        lines.append(
-            f"ranking by {RANKING_METRIC} [{r['within']}]: {r['order']} "
-            f"(same order in {100 * r['confidence']:.0f} % of bootstrap resamples, "
-            f"{r['n']} blocks)"
-        )
+        conf = r["confidence"]
+        how = (
+            "no blocks in common" if r["n"] == 0
+            else f"{r['n']} block: no confidence" if math.isnan(conf)
+            else f"same order in {100 * conf:.0f} % of bootstrap resamples, {r['n']} blocks"
+        )  # fmt: skip
+        lines.append(f"ranking by {RANKING_METRIC} [{r['within']}]: {r['order']} ({how})")
     unstable = [r for r in table if r["kind"] == "stability" and r["mean"] < 1.0]
     for r in unstable:
         lines.append(f"UNSTABLE in {100 * (1 - r['mean']):.0f} % of {r['n']} runs: {r['level']}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -58,20 +59,39 @@ def add_parser(sub: Any) -> None:
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run the sweep; exit 0 when every point completed, 1 when one failed or on Ctrl-C."""
     from .api import resolve_scenario_path
-    from .scenario import load, parse_override
-    from .sweep import Sweep, parse_grid, progress_printer, report, study_statistics
+    from .scenario import apply_overrides, load, parse_override, read_toml
+    from .sweep import (
+        MAX_POINTS,
+        Sweep,
+        dask_client,
+        parse_grid,
+        progress_printer,
+        report,
+        study_statistics,
+    )
 
     path = resolve_scenario_path(args.scenario)
     base = load(path, overrides=args.set)  # bad input stops here, with exit code 2
     axes = [parse_grid(g) for g in args.grid]
     if args.seeds is not None and args.seeds < 1:
         raise ScenarioError("--seeds", "seeds", f"must be >= 1, got {args.seeds}")
+    if math.prod(len(v) for _, v in axes) * (args.seeds or 1) > MAX_POINTS:
+        raise ScenarioError("--seeds" if args.seeds else "--grid", "points",
+                            f"at most {MAX_POINTS} points in one sweep")  # fmt: skip
+    grid_keys = [k for k, _ in axes]
+    for key in args.pair or []:
+        if key not in grid_keys:
+            raise ScenarioError("--pair", key, "is not a --grid key of this sweep")
     if args.jobs is not None and args.jobs < 1:
         raise ScenarioError("--jobs", "jobs", f"must be >= 1, got {args.jobs}")
     if args.batch_size is not None and args.batch_size < 1:
         raise ScenarioError("--batch-size", "batch_size", f"must be >= 1, got {args.batch_size}")
     seeds = list(range(1, args.seeds + 1)) if args.seeds else [base.scenario.seed]
     overrides = {".".join(k): v for k, v in (parse_override(t) for t in args.set)}
+    try:  # every grid key names a value of the scenario (the values are checked per point)
+        apply_overrides(read_toml(path), {**overrides, **{k: v[0] for k, v in axes}})
+    except ScenarioError as exc:
+        raise ScenarioError("--grid", exc.key, exc.rule) from None
     sweep = Sweep(
         scenario=path,
         axes=axes,
@@ -81,6 +101,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         overrides=overrides,
         pair_keys=tuple(args.pair) if args.pair else ("human.subject",),
     )
+    client = dask_client(args.scheduler) if args.executor == "dask" else None
+    try:
+        sweep.check_outputs()
+    except BaseException:
+        if client is not None:
+            client.close()
+        raise
     n = len(sweep.points)
     where = {
         "dask": f"Dask scheduler {args.scheduler}",
@@ -95,6 +122,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             batch_size=args.batch_size,
             progress=progress_printer(),
+            client=client,
         )
     except KeyboardInterrupt:
         print(
@@ -103,7 +131,9 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILED
-    table = study_statistics(sweep.rows(results), sweep.keys, pair_keys=sweep.pair_keys)
+    table = study_statistics(
+        sweep.rows(results), sweep.keys, pair_keys=sweep.pair_keys, subject_key=sweep.subject_key
+    )
     text = report(table, results)
     if text:
         print(text)

@@ -260,3 +260,126 @@ def test_threads_get_staggered_groups_that_tile_the_points_in_order():
         assert [t for g in groups for t in g] == tasks
     assert [len(g) for g in staggered_groups(tasks[:3], batch_size=64, threads=2)] == [1, 1, 1]
     assert staggered_groups([], batch_size=64, threads=2) == []
+
+
+@pytest.mark.parametrize(
+    "args, where",
+    [
+        (["--grid", "robot.nosuch.key=[1, 2]"], "--grid: robot.nosuch: unknown key"),
+        (["--grid", "robot.impedance.constant=[{damping_nspm=16.0}, {damping_nspm=30.0}]"],
+         "--grid: robot.impedance.constant: is a table"),
+        (["--grid", "robot.impedance.virtual_mass_kg=[1, 1.0]"],
+         "--grid: robot.impedance.virtual_mass_kg: values must be distinct"),
+        (["--grid", LAWS, "--pair", "nosuch.key"], "--pair: nosuch.key: is not a --grid key"),
+        (["--seeds", "1000000000000000"], "--seeds: points: at most 1000000 points"),
+        (["--executor", "dask"], "--executor: dask: needs --scheduler ADDRESS"),
+        (["--executor", "dask", "--scheduler", "garbage"], "--scheduler: garbage: no Dask"),
+    ],
+)  # fmt: skip
+def test_bad_sweep_input_is_one_line_and_leaves_nothing(tmp_path, args, where):
+    out = tmp_path / "s"
+    res = run_cli("sweep", *args, "--out", str(out), *SHORT)
+    assert res.returncode == 2, res.stderr
+    assert where in res.stderr and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1, res.stderr
+    assert not out.exists()
+
+
+def test_an_output_folder_that_cannot_be_one_is_refused_naming_out(tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    res = run_cli("sweep", "--out", str(afile), *SHORT)
+    assert res.returncode == 2 and f"--out: {afile}: is a file" in res.stderr
+    (tmp_path / "d" / "summary.csv").mkdir(parents=True)
+    res = run_cli("sweep", "--out", str(tmp_path / "d"), *SHORT)
+    assert res.returncode == 2 and "summary.csv: must be a file" in res.stderr
+    assert list((tmp_path / "d").iterdir()) == [tmp_path / "d" / "summary.csv"]
+
+
+def test_a_truncated_log_is_not_a_complete_run(tmp_path):
+    out = tmp_path / "s"
+    args = ("sweep", "--seeds", "2", "--out", str(out), *SHORT)
+    assert run_cli(*args).returncode == 0
+    log = next((out / "runs").glob("seed-1_*/run.rrd"))
+    log.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
+    res = run_cli(*args)
+    assert res.returncode == 0, res.stderr
+    assert "2/2 runs complete (1 from an earlier sweep)" in res.stdout
+    from coopcarry.rrd import read_run
+
+    assert read_run(log).scenario_toml  # run again: whole, readable
+
+
+def _sweep_api(out, seeds):
+    from coopcarry.sweep import Sweep
+
+    return Sweep(
+        scenario=ROOT / "scenarios" / "exp2_proposed.toml",
+        axes=[],
+        seeds=seeds,
+        out=out,
+        logs=False,
+        overrides={"duration_s": 2.5,
+                   "plan.movements": [{"to_m": 0.1, "duration_s": 0.6, "hold_s": 0.6}]},
+    )  # fmt: skip
+
+
+def test_an_unfinished_sweep_leaves_no_statistics_of_an_earlier_one(tmp_path):
+    out = tmp_path / "s"
+    _sweep_api(out, [1, 2]).run(jobs=1)
+    assert (out / "stats.csv").is_file()
+
+    def stop(done, total, r):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        _sweep_api(out, [1, 2, 3, 4]).run(jobs=1, batch_size=1, progress=stop)
+    assert not (out / "stats.csv").exists()  # two old runs, one new: not the study's statistics
+    rows = _rows(out / "summary.csv")
+    assert [r["seed"] for r in rows] == ["1", "2", "3"]
+
+
+def test_runs_that_finished_without_reporting_are_in_the_summary(tmp_path, monkeypatch):
+    import coopcarry.sweep as sw
+
+    def lose_results(groups, on_result, threads=1):  # finished on disk, results lost
+        for g in groups:
+            sw.run_group(g)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sw, "run_inline", lose_results)
+    out = tmp_path / "s"
+    with pytest.raises(KeyboardInterrupt):
+        _sweep_api(out, [1, 2]).run(jobs=1)
+    rows = _rows(out / "summary.csv")
+    assert [(r["seed"], r["status"]) for r in rows] == [("1", "complete"), ("2", "complete")]
+    assert float(rows[0]["velocity_error_fitted_mean"]) > 0.0
+
+
+def _dies_on_seed_2(tasks):
+    from coopcarry.sweep import PointResult
+
+    if any(t.point.seed == 2 for t in tasks):
+        os._exit(3)  # a worker killed, out of memory, or crashed in compiled code
+    return [PointResult(t.point.id, "complete") for t in tasks]
+
+
+def test_a_worker_process_that_dies_fails_its_own_points_only():
+    from coopcarry.sweep import Point, Task, run_process
+
+    tasks = [Task("x.toml", {}, Point(f"p{s}", {}, s), "/nonexistent", False) for s in range(1, 6)]
+    got = {}
+    run_process([[t] for t in tasks], 2, lambda r: got.__setitem__(r.id, r), work=_dies_on_seed_2)
+    assert {k: r.status for k, r in got.items()} == {
+        "p1": "complete", "p2": "failed", "p3": "complete", "p4": "complete", "p5": "complete"
+    }  # fmt: skip
+    assert "worker process died" in got["p2"].reason
+
+
+def test_a_negative_grid_value_keeps_its_sign_in_the_id():
+    from coopcarry.sweep import point_id
+
+    assert point_id({"robot.impedance.virtual_mass_kg": -1.0}, 1).startswith(
+        "virtual_mass_kg--1.0_"
+    )
+    assert point_id({"k": 1.0}, 1) != point_id({"k": -1.0}, 1)

@@ -169,3 +169,32 @@ def test_stability_reads_the_dominant_modes_growth_and_frequency():
     assert st.verdict == "unstable"
     assert Stability(0.99, -10.0, 0.0).verdict == "stable"
     assert Stability(1.0 + MARGINAL_TOLERANCE / 2, 0.0, 0.0).verdict == "marginal"
+
+
+def test_bad_admittances_and_delays_are_refused_with_their_values():
+    with pytest.raises(ValueError, match=r"the virtual mass must be >= 0, got -0.5"):
+        admittance_step(-0.5, 16.0, 0.0, 1e-3)
+    with pytest.raises(ValueError, match=r"^a first-order admittance \(virtual mass 0\) needs"):
+        admittance_step(0.0, -1.0, 0.0, 1e-3)
+    with pytest.raises(ValueError, match=r"delay_ticks must be >= 0, got -1"):
+        closed_loop_matrix(_spring_plant(100.0, 1e-3), _gains(delay_ticks=-1))
+
+
+def test_a_lightly_damped_first_order_admittance_integrates_the_force():
+    # 0.5 N s/m and no stiffness: x' = f / c exactly, whatever the step.
+    phi, gam, _, _ = admittance_step(0.0, 0.5, 0.0, 1e-3)
+    assert gam == pytest.approx([1e-3 / 0.5, 1.0 / 0.5]) and phi[0, 0] == 1.0
+
+
+@pytest.mark.parametrize("delay", [0, 3])
+def test_the_loop_state_is_the_plant_five_controller_states_and_the_delay_line(delay):
+    plant = _spring_plant(100.0, 1e-3)
+    loop = closed_loop_matrix(plant, _gains(delay_ticks=delay))
+    assert loop.shape == (3 + 5 + delay, 3 + 5 + delay)
+
+
+def test_a_loop_that_dies_out_in_finite_time_has_no_growth_rate():
+    st = stability(np.zeros((3, 3)), 1e-3)  # every mode at 0 (a pure delay line)
+    assert st.spectral_radius == 0.0 and st.growth_per_s == -math.inf
+    half = stability(np.diag([0.5, 0.25]), 1e-3)  # a decaying mode inside the unit circle
+    assert half.growth_per_s == pytest.approx(math.log(0.5) / 1e-3)

@@ -205,3 +205,16 @@ def test_junit_attributes_name_the_suite_and_the_cases(tmp_path):
     case = root.find("testcase")
     assert (case.get("classname"), case.get("name")) == ("coopcarry.check", "r")
     assert case.find("error").text == "no baseline"
+
+
+def _message(checks: list[gate.Check]) -> str:
+    return next(c.message for c in checks if c.name == "summary.velocity_error_fitted_mean")
+
+
+def test_the_printed_change_has_the_sign_of_the_change_for_negative_baselines_too():
+    neg = _baseline(-1.40412, 0.001, 0.0)  # SPARC-like: more negative is less smooth
+    assert "-0.05 %" in _message(gate.compare(_metrics(-1.4048), neg))
+    assert "+0.14 %" in _message(gate.compare(_metrics(-1.40412 * (1 - 0.0014)), neg))
+    assert "+10.00 %" in _message(gate.compare(_metrics(0.022), _baseline(0.02)))
+    assert "+inf %" in _message(gate.compare(_metrics(0.001), _baseline(0.0)))
+    assert "+0.00 %" in _message(gate.compare(_metrics(0.0), _baseline(0.0)))

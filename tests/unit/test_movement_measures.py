@@ -238,3 +238,14 @@ def test_sparc_of_tiny_speeds_and_of_two_samples():
     assert -1.01 < two < -1.0
     assert math.isnan(sparc(np.array([1.0]), 200.0))
     assert math.isnan(sparc(np.zeros(50), 200.0))
+
+
+def test_the_load_share_does_not_depend_on_the_force_units():
+    from coopcarry.interaction import load_share
+
+    f1 = np.array([0.3, 0.2, -0.4, 0.1])
+    f2 = np.array([0.1, -0.05, -0.1, 0.2])
+    share = load_share(f1, f2)
+    assert 0.0 < share < 1.0
+    assert load_share(1e-3 * f1, 1e-3 * f2) == pytest.approx(share, rel=1e-12)  # N -> kN
+    assert load_share(1e3 * f1, 1e3 * f2) == pytest.approx(share, rel=1e-12)

@@ -89,7 +89,8 @@ def test_a_pairing_key_pairs_instead_of_grouping():
                              "velocity_error_fitted_mean": base + off})  # fmt: skip
     table = study_statistics(rows, ["law", "human.subject"], pair_keys=["human.subject"])
     pairs = [r for r in table if r["kind"] == "paired"]
-    assert len(pairs) == 1 and pairs[0]["within"] == "all" and pairs[0]["n"] == 6
+    assert len(pairs) == 1 and pairs[0]["within"] == "all"
+    assert pairs[0]["n"] == 3  # three humans: each subject's two seeds are one block
     assert pairs[0]["mean"] == pytest.approx(0.001) and pairs[0]["a_better"] == 0.0
     assert not any(r.get("factor") == "human.subject" for r in table)
 
@@ -133,3 +134,169 @@ def test_stability_fractions_and_ranking_flips():
     flips = [r for r in table if r["kind"] == "ranking_flips" and r["factor"] == "law"]
     assert len(flips) == 1 and "proposed < constant" in flips[0]["order"]
     assert "constant < proposed" in flips[0]["order"]
+
+
+def _all_nan(*xs):
+    return all(isinstance(x, float) and math.isnan(x) for x in xs)
+
+
+def test_an_interval_of_no_value_or_one_value_says_what_it_cannot_know():
+    none = mean_ci([math.nan, math.inf])
+    assert none.n == 0 and _all_nan(none.mean, none.low, none.high, none.sd)
+    one = mean_ci([2.5])
+    assert one.n == 1 and one.mean == 2.5 and _all_nan(one.low, one.high, one.sd)
+    two = mean_ci([1.0, 3.0])  # the smallest sample with a spread: t(0.975, 1) = 12.706
+    assert two.sd == pytest.approx(math.sqrt(2.0)) and two.high - two.mean == pytest.approx(
+        12.7062047 * 1.0, rel=1e-7
+    )
+
+
+def test_the_coverage_asked_for_is_the_coverage_given():
+    x = np.array([0.031, 0.029, 0.035, 0.030, 0.033, 0.028])
+    ci = mean_ci(x, 0.9)
+    want = stats.t.interval(0.9, x.size - 1, loc=x.mean(), scale=stats.sem(x))
+    assert (ci.low, ci.high) == pytest.approx(want, rel=1e-12)
+    y = x + np.array([0.004, -0.001, 0.002, 0.003, 0.0, 0.001])
+    pc = paired("x", dict(enumerate(x)), "y", dict(enumerate(y)), confidence=0.9)
+    lo, hi = stats.ttest_rel(x, y).confidence_interval(0.9)
+    assert (pc.diff.low, pc.diff.high) == pytest.approx((lo, hi), rel=1e-10)
+
+
+def test_paired_at_the_smallest_samples():
+    two = paired("a", {1: 1.0, 2: 2.0}, "b", {1: 1.5, 2: 2.1})  # two pairs: a t-test exists
+    assert two.a == "a" and two.b == "b"
+    assert two.p_value == pytest.approx(stats.ttest_rel([1.0, 2.0], [1.5, 2.1]).pvalue, rel=1e-10)
+    one = paired("a", {1: 1.0}, "b", {1: 2.0})  # one pair: a difference, no test
+    assert one.diff.n == 1 and one.diff.mean == -1.0 and _all_nan(one.p_value)
+    flat = paired("a", {1: 1.0, 2: 2.0}, "b", {1: 1.5, 2: 2.5})  # no spread: no test
+    assert flat.diff.mean == pytest.approx(-0.5) and _all_nan(flat.p_value)
+    empty = paired("a", {1: 1.0}, "b", {2: 1.0})
+    assert empty.diff.n == 0 and _all_nan(empty.p_value, empty.a_better)
+
+
+def test_a_tie_is_not_a_win():
+    pc = paired("a", {1: 1.0, 2: 2.0, 3: 3.0, 4: 4.0}, "b", {1: 1.0, 2: 2.0, 3: 3.5, 4: 3.0})
+    assert pc.a_better == 0.25  # block 3 only; blocks 1 and 2 are ties, block 4 a loss
+
+
+def test_a_ranking_without_blocks_or_levels_is_empty_not_an_error():
+    empty = ranking({})
+    assert empty.order == () and empty.means == () and empty.blocks == 0
+    assert _all_nan(empty.confidence)
+    apart = ranking({"a": {1: 1.0}, "b": {2: 2.0}})  # no block in common
+    assert apart.order == ("a", "b") and apart.blocks == 0
+    assert _all_nan(*apart.means, apart.confidence)
+
+
+def test_one_level_is_ranked_with_certainty():
+    rk = ranking({"only": {1: 0.3, 2: 0.5}})
+    assert rk.order == ("only",) and rk.means == pytest.approx((0.4,)) and rk.confidence == 1.0
+    two = ranking({"a": {1: 0.0, 2: 0.1}, "b": {1: 1.0, 2: 1.1}})  # two blocks: resampled
+    assert two.order == ("a", "b") and two.confidence == 1.0 and two.blocks == 2
+
+
+def test_a_ranking_uses_the_blocks_every_level_has_with_a_finite_value():
+    rk = ranking({"a": {1: 1.0, 2: 1.0, 3: 9.0}, "b": {1: 2.0, 2: math.nan, 3: 2.0, 4: 0.0}})
+    assert rk.blocks == 2 and rk.order == ("b", "a")  # blocks 1 and 3: means 2.0 and 5.0
+    assert rk.means == pytest.approx((2.0, 5.0))
+
+
+def test_tied_levels_keep_their_order_and_have_no_confidence():
+    tie = {"first": {k: float(k) for k in range(5)}, "second": {k: float(k) for k in range(5)}}
+    rk = ranking(tie)
+    assert rk.order == ("first", "second") and rk.confidence == 0.0  # equal in every resample
+
+
+def test_the_bootstrap_draws_every_block():
+    # b beats a on blocks 1 and 2; a loses by far on block 0, which alone makes b < a overall.
+    # The order b < a holds in a resample iff block 0 is drawn at least once: 1 - (2/3)^3.
+    rk = ranking({"a": {0: 100.0, 1: 0.0, 2: 0.0}, "b": {0: 0.0, 1: 1.0, 2: 1.0}}, seed=3)
+    assert rk.order == ("b", "a")
+    p = 1.0 - (2.0 / 3.0) ** 3
+    assert rk.confidence == pytest.approx(p, abs=4.0 * math.sqrt(p * (1 - p) / 2000))
+
+
+def _law_rows(subjects, seeds, value, *, failed=()):
+    rows = []
+    for subj in subjects:
+        for seed in seeds:
+            for law in ("a", "b"):
+                ok = (subj, seed, law) not in failed
+                rows.append({"id": f"{subj}{seed}{law}", "law": law, "human.subject": subj,
+                             "seed": seed, "status": "complete" if ok else "failed",
+                             "velocity_error_fitted_mean": value(subj, seed, law)})  # fmt: skip
+    return rows
+
+
+def _pair(table):
+    (pc,) = [r for r in table if r["kind"] == "paired" and r["metric"] == RANKING]
+    (rk,) = [r for r in table if r["kind"] == "ranking" and r["metric"] == RANKING]
+    return pc, rk
+
+
+RANKING = "velocity_error_fitted_mean"
+
+
+def test_a_named_subjects_seeds_are_one_human_and_a_random_subjects_are_many():
+    # Law a beats b by 0.002 for s1 and s2 and loses by 0.001 for s3, the same in every seed
+    # (plus a little trial noise): three humans, however many seeds.
+    rng = np.random.default_rng(5)
+    effect = {"s1": -0.002, "s2": -0.002, "s3": 0.001}
+    noise = {(s, k, law): 1e-5 * rng.standard_normal() for s in effect for k in range(1, 11)
+             for law in "ab"}  # fmt: skip
+
+    def value(subj, seed, law):
+        return 0.03 + (effect[subj] if law == "a" else 0.0) + noise[(subj, seed, law)]
+
+    rows = _law_rows(effect, range(1, 11), value)
+    pc, rk = _pair(study_statistics(rows, ["law", "human.subject"], pair_keys=["human.subject"]))
+    per_subject = [np.mean([value(s, k, "a") - value(s, k, "b") for k in range(1, 11)])
+                   for s in effect]  # fmt: skip
+    ref = stats.ttest_rel(per_subject, np.zeros(3))
+    assert pc["n"] == 3 and pc["mean"] == pytest.approx(np.mean(per_subject), rel=1e-12)
+    assert pc["p_value"] == pytest.approx(ref.pvalue, rel=1e-9) and pc["p_value"] > 0.05
+    assert pc["a_better"] == pytest.approx(2 / 3)  # two humans of three
+    assert rk["n"] == 3
+    # The same numbers as random subjects: each seed is its own human (30 of them).
+    rnd = [{**r, "human.subject": "random"} for r in _law_rows(effect, range(1, 11), value)]
+    for r in rnd:
+        r["seed"] = 100 * list(effect).index(r["id"][:2]) + r["seed"]  # 30 distinct seeds
+    pc_r, rk_r = _pair(study_statistics(rnd, ["law", "human.subject"],
+                                        pair_keys=["human.subject"]))  # fmt: skip
+    assert pc_r["n"] == 30 and rk_r["n"] == 30
+
+
+def test_a_humans_mean_is_over_the_trials_both_laws_completed():
+    # s1's seed 2 failed under law b: law a's seed 2 must not enter s1's mean either.
+    def value(subj, seed, law):
+        return {1: 0.01, 2: 0.05, 3: 0.02}[seed] + (0.001 if law == "a" else 0.0)
+
+    rows = _law_rows(["s1", "s2"], [1, 2, 3], value, failed={("s1", 2, "b")})
+    pc, _ = _pair(study_statistics(rows, ["law", "human.subject"], pair_keys=["human.subject"]))
+    assert pc["n"] == 2 and pc["mean"] == pytest.approx(0.001, rel=1e-9)
+    assert pc["ci_high"] - pc["ci_low"] == pytest.approx(0.0, abs=1e-12)  # no spread left
+
+
+def test_metrics_some_rows_lack_are_compared_where_they_exist():
+    rows = _law_rows(["s1"], [1, 2, 3], lambda s, k, law: 0.01 * k + (law == "a") * 0.001)
+    for r in rows:
+        if r["seed"] == 3:
+            r["trial1.velocity_error_fitted_mean"] = 0.5 if r["law"] == "a" else 0.4
+    table = study_statistics(rows, ["law", "human.subject"], pair_keys=["human.subject"])
+    trial = [r for r in table if r["metric"] == "trial1.velocity_error_fitted_mean"]
+    paired_trial = [r for r in trial if r["kind"] == "paired"]
+    assert len(paired_trial) == 1 and paired_trial[0]["n"] == 1
+    assert paired_trial[0]["mean"] == pytest.approx(0.1)
+    assert {r["n"] for r in trial if r["kind"] == "condition"} == {1}
+
+
+def test_the_printed_report_says_when_one_pair_or_block_cannot_give_an_interval():
+    from coopcarry.sweep import report
+
+    rows = _law_rows(["s1"], [1], lambda s, k, law: 0.02 if law == "a" else 0.03)
+    text = report(study_statistics(rows, ["law", "human.subject"]), [])
+    assert "a - b: -0.01 (1 pair: no interval, no test)" in text
+    assert "a < b (1 block: no confidence)" in text
+    assert "nan" not in text
+    one = ranking({"a": {1: 0.02}, "b": {1: 0.03}})
+    assert one.order == ("a", "b") and math.isnan(one.confidence) and one.blocks == 1
