@@ -606,6 +606,7 @@ class Sweep:
         results: dict[str, PointResult] = {}
         tasks = []
         scenario = str(Path(self.scenario).absolute())
+        self._adopt_reordered()
         for p in self.points:
             doc = completed(self.run_dir(p))
             if doc is not None and self._is_this_run(p, doc):
@@ -656,6 +657,21 @@ class Sweep:
         if len(ordered) == total:
             self.write_stats(ordered)
         return ordered
+
+    def _adopt_reordered(self) -> None:
+        """Rename the run folders of an earlier sweep of the same grid given in another order.
+
+        A run id is readable values in the order of the ``--grid`` flags, then a hash of the
+        values and the seed, which does not depend on that order: a folder whose hash is a
+        point's, under another name, is that point's run, and takes the point's name."""
+        runs = self.out / RUNS_DIR
+        if not runs.is_dir():
+            return
+        wanted = {p.id.rsplit("_", 1)[-1]: p.id for p in self.points}
+        for d in runs.iterdir():
+            target = wanted.get(d.name.rsplit("_", 1)[-1])
+            if target is not None and d.name != target and not (runs / target).exists():
+                d.rename(runs / target)
 
     def _is_this_run(self, p: Point, doc: dict[str, Any]) -> bool:
         """Whether a complete run folder holds this point's run: the same resolved scenario

@@ -383,3 +383,20 @@ def test_a_negative_grid_value_keeps_its_sign_in_the_id():
         "virtual_mass_kg--1.0_"
     )
     assert point_id({"k": 1.0}, 1) != point_id({"k": -1.0}, 1)
+
+
+def test_the_same_grid_in_another_order_resumes_and_renames(tmp_path):
+    out = tmp_path / "s"
+    mass = "robot.impedance.virtual_mass_kg=[1.0]"
+    first = run_cli("sweep", "--grid", LAWS, "--grid", mass, "--logs", "none", "--out", str(out),
+                    *SHORT)  # fmt: skip
+    assert first.returncode == 0, first.stderr
+    again = run_cli("sweep", "--grid", mass, "--grid", LAWS, "--logs", "none", "--out", str(out),
+                    *SHORT)  # fmt: skip
+    assert again.returncode == 0, again.stderr
+    assert "2/2 runs complete (2 from an earlier sweep)" in again.stdout
+    names = sorted(d.name for d in (out / "runs").iterdir())
+    assert len(names) == 2 and all(n.startswith("virtual_mass_kg-1.0_law-") for n in names)
+    assert [r["id"] for r in _rows(out / "summary.csv")] == [
+        n for n in names if "proposed" in n
+    ] + [n for n in names if "constant" in n]
