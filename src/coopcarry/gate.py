@@ -151,9 +151,10 @@ def compare(metrics: dict[str, Any], baseline: dict[str, Any]) -> list[Check]:
         tol = abs_ + rel * abs(ref)
         delta = got - ref
         # Relative to |baseline|: a negative metric (SPARC) that falls shows a negative change.
-        pct = (
-            100.0 * delta / abs(ref) if ref else (math.copysign(math.inf, delta) if delta else 0.0)
-        )
+        if ref:
+            pct = 100.0 * delta / abs(ref)
+        else:  # from 0: any change is infinitely large (NaN stays NaN)
+            pct = delta if not delta or math.isnan(delta) else math.copysign(math.inf, delta)
         ok = abs(delta) <= tol
         verdict = "ok" if ok else "MOVED"
         out.append(

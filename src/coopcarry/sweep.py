@@ -667,11 +667,15 @@ class Sweep:
         runs = self.out / RUNS_DIR
         if not runs.is_dir():
             return
-        wanted = {p.id.rsplit("_", 1)[-1]: p.id for p in self.points}
+        ids = {p.id for p in self.points}
+        by_hash: dict[str, list[str]] = {}
+        for pid in ids:
+            by_hash.setdefault(pid.rsplit("_", 1)[-1], []).append(pid)
         for d in runs.iterdir():
-            target = wanted.get(d.name.rsplit("_", 1)[-1])
-            if target is not None and d.name != target and not (runs / target).exists():
-                d.rename(runs / target)
+            owners = by_hash.get(d.name.rsplit("_", 1)[-1], [])
+            # Only an unambiguous hash, and never a folder that is itself one of the points'.
+            if len(owners) == 1 and d.name not in ids and not (runs / owners[0]).exists():
+                d.rename(runs / owners[0])
 
     def _is_this_run(self, p: Point, doc: dict[str, Any]) -> bool:
         """Whether a complete run folder holds this point's run: the same resolved scenario

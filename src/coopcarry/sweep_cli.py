@@ -50,8 +50,9 @@ def add_parser(sub: Any) -> None:
                    help="keep each run's run.rrd (all, default) or not (none); metrics.json and "
                    "scenario.toml are always written")  # fmt: skip
     s.add_argument("--pair", action="append", metavar="KEY",
-                   help="grid key that pairs runs in comparisons, besides the seed (default: "
-                   "human.subject)")  # fmt: skip
+                   help="grid key that pairs runs in comparisons, besides the seed; replaces "
+                   "the default human.subject (a named subject's seeds are one human), so give "
+                   "--pair human.subject --pair KEY to keep it")  # fmt: skip
     s.add_argument("--out", required=True, metavar="DIR", help="sweep folder")
     s.set_defaults(func=cmd_sweep)
 

@@ -400,3 +400,21 @@ def test_the_same_grid_in_another_order_resumes_and_renames(tmp_path):
     assert [r["id"] for r in _rows(out / "summary.csv")] == [
         n for n in names if "proposed" in n
     ] + [n for n in names if "constant" in n]
+
+
+def test_a_hash_two_points_share_renames_nothing(tmp_path):
+    from coopcarry.sweep import Point, Sweep, point_id
+
+    # Two values whose 8-hex hashes collide (found by search): neither folder may be moved.
+    key = "robot.impedance.virtual_mass_kg"
+    pts = [Point(point_id({key: v}, 1), {key: v}, 1) for v in (8.1956, 10.2864)]
+    assert pts[0].id.rsplit("_", 1)[-1] == pts[1].id.rsplit("_", 1)[-1]
+    scenario = ROOT / "scenarios" / "exp2_proposed.toml"
+    sweep = Sweep(scenario=scenario, axes=[(key, [8.1956, 10.2864])], seeds=[1], out=tmp_path,
+                  points=pts)  # fmt: skip
+    (tmp_path / "runs" / pts[0].id).mkdir(parents=True)
+    stray = tmp_path / "runs" / f"other_seed-1_{pts[0].id.rsplit('_', 1)[-1]}"
+    stray.mkdir()
+    sweep._adopt_reordered()
+    assert (tmp_path / "runs" / pts[0].id).is_dir() and stray.is_dir()
+    assert not (tmp_path / "runs" / pts[1].id).exists()

@@ -218,3 +218,4 @@ def test_the_printed_change_has_the_sign_of_the_change_for_negative_baselines_to
     assert "+10.00 %" in _message(gate.compare(_metrics(0.022), _baseline(0.02)))
     assert "+inf %" in _message(gate.compare(_metrics(0.001), _baseline(0.0)))
     assert "+0.00 %" in _message(gate.compare(_metrics(0.0), _baseline(0.0)))
+    assert "nan %" in _message(gate.compare(_metrics(float("nan")), _baseline(0.0)))

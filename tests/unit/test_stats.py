@@ -300,3 +300,17 @@ def test_the_printed_report_says_when_one_pair_or_block_cannot_give_an_interval(
     assert "nan" not in text
     one = ranking({"a": {1: 0.02}, "b": {1: 0.03}})
     assert one.order == ("a", "b") and math.isnan(one.confidence) and one.blocks == 1
+
+
+def test_a_ranking_averages_each_human_over_the_trials_every_level_has():
+    # Law c lost s1's seed 2, where law a did very badly: no level's s1 may count seed 2.
+    vals = {("a", "s1", 1): 0.010, ("a", "s1", 2): 0.900, ("a", "s2", 1): 0.010,
+            ("a", "s2", 2): 0.010, ("b", "s1", 1): 0.020, ("b", "s1", 2): 0.020,
+            ("b", "s2", 1): 0.020, ("b", "s2", 2): 0.020, ("c", "s1", 1): 0.030,
+            ("c", "s2", 1): 0.030, ("c", "s2", 2): 0.030}  # fmt: skip
+    rows = [{"id": f"{law}{s}{k}", "law": law, "human.subject": s, "seed": k,
+             "status": "complete", "velocity_error_fitted_mean": v}
+            for (law, s, k), v in vals.items()]  # fmt: skip
+    table = study_statistics(rows, ["law", "human.subject"], pair_keys=["human.subject"])
+    (rk,) = [r for r in table if r["kind"] == "ranking" and r["metric"] == RANKING]
+    assert rk["order"] == "a < b < c" and rk["n"] == 2
