@@ -234,7 +234,14 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
             )
             parts = assemble(loaded)
         except (ScenarioError, SceneError, InputFileError) as exc:
-            results[pid] = PointResult(pid, "failed", str(exc), wall_s=time.perf_counter() - t0)
+            settings = task.point.settings
+            key = getattr(exc, "key", None)
+            reason = (  # the point's own grid value broke the rule: say so, not "--set"
+                f"grid value {key} = {json.dumps(settings[key])}: {exc.rule}"
+                if isinstance(exc, ScenarioError) and key in settings
+                else str(exc)
+            )
+            results[pid] = PointResult(pid, "failed", reason, wall_s=time.perf_counter() - t0)
             continue
         except Exception as exc:  # a bug or a broken plug-in: report it, keep the sweep going
             results[pid] = _failed(pid, exc, t0)

@@ -102,7 +102,7 @@ def test_a_broken_point_fails_alone_and_is_named(tmp_path):
     assert res.returncode == 1
     rows = {r["human.subject"]: r for r in _rows(out / "summary.csv")}
     assert rows["s1"]["status"] == "complete" and rows["nobody"]["status"] == "failed"
-    assert "human.subject" in rows["nobody"]["reason"]
+    assert rows["nobody"]["reason"].startswith('grid value human.subject = "nobody": ')
     assert f"FAILED {rows['nobody']['id']}" in res.stdout
     assert "Traceback" not in res.stderr
     s1 = out / "runs" / rows["s1"]["id"]
