@@ -571,8 +571,7 @@ class Sweep:
         if executor == "dask" and client is None:
             client = dask_client(scheduler)
         try:
-            self.check_outputs()
-            self.out.mkdir(parents=True, exist_ok=True)
+            self.check_outputs()  # creates the folder
             # A stats.csv beside a summary of fewer points would look like the whole study's.
             (self.out / STATS_FILE).unlink(missing_ok=True)
             return self._run(executor, jobs, client, batch_size, progress)
@@ -615,9 +614,9 @@ class Sweep:
         scenario = str(Path(self.scenario).absolute())
         self._adopt_reordered()
         for p in self.points:
-            doc = completed(self.run_dir(p))
-            if doc is not None and self._is_this_run(p, doc):
-                results[p.id] = PointResult(p.id, "skipped", degraded(doc), point_summary(doc))
+            done_before = self._on_disk(p, "skipped")
+            if done_before is not None:
+                results[p.id] = done_before
             else:
                 tasks.append(Task(scenario, self.overrides, p, str(self.run_dir(p).absolute()),
                                   self.logs))  # fmt: skip
@@ -654,11 +653,9 @@ class Sweep:
             # Points whose results did not come back (an interrupt, a lost worker) may still
             # have finished: the summary lists what is complete on disk.
             for p in self.points:
-                if p.id not in results:
-                    doc = completed(self.run_dir(p))
-                    if doc is not None and self._is_this_run(p, doc):
-                        results[p.id] = PointResult(p.id, "complete", degraded(doc),
-                                                    point_summary(doc))  # fmt: skip
+                found = None if p.id in results else self._on_disk(p, "complete")
+                if found is not None:
+                    results[p.id] = found
             ordered = [results[p.id] for p in self.points if p.id in results]
             self.write_summary(ordered)
         if len(ordered) == total:
@@ -683,6 +680,13 @@ class Sweep:
             # Only an unambiguous hash, and never a folder that is itself one of the points'.
             if len(owners) == 1 and d.name not in ids and not (runs / owners[0]).exists():
                 d.rename(runs / owners[0])
+
+    def _on_disk(self, p: Point, status: str) -> PointResult | None:
+        """The point's result with ``status`` when its folder holds its complete run."""
+        doc = completed(self.run_dir(p))
+        if doc is None or not self._is_this_run(p, doc):
+            return None
+        return PointResult(p.id, status, degraded(doc), point_summary(doc))
 
     def _is_this_run(self, p: Point, doc: dict[str, Any]) -> bool:
         """Whether a complete run folder holds this point's run: the same resolved scenario
