@@ -70,13 +70,27 @@ def test_the_printed_wall_time_covers_the_whole_command(tmp_path):
     measured from after them and said 2.5 s of a 3.5 s command (an earlier version: 6.0 s
     against 48.4 s)."""
     import re
+    import subprocess
+    import sys
     import time
 
+    from ..conftest import _src_env
+
+    # Timed outside up to the moment the line arrives (unbuffered), not to the process's exit:
+    # the interpreter's teardown after the print (0.3-0.5 s, more on a loaded machine) is not
+    # the run's, and made this test fail under load with a correct print.
+    env = {**_src_env(), "PYTHONUNBUFFERED": "1"}
+    cmd = [sys.executable, "-m", "coopcarry", "run", "--out", str(tmp_path / "r")]
     t0 = time.perf_counter()
-    res = run_cli("run", "--out", str(tmp_path / "r"))
-    outside = time.perf_counter() - t0
-    assert res.returncode == 0, res.stderr
-    printed = float(re.search(r"in ([0-9.]+) s wall", res.stdout).group(1))
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env) as proc:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if " s wall " in line:
+                outside = time.perf_counter() - t0
+                break
+        proc.communicate(timeout=300)
+    assert proc.returncode == 0
+    printed = float(re.search(r"in ([0-9.]+) s wall", line).group(1))
     assert 0.85 * outside <= printed <= outside
 
 

@@ -202,8 +202,10 @@ def test_play_opens_the_viewer_and_paces_on_the_wall_clock(tmp_path):
                     continue
                 raise
             wall = time.perf_counter() - t0
-            if attempt == 0 and res.returncode != 0 and "GLXBadDrawable" in res.stderr:
-                continue  # the same fault, seen as a crash (SIGSEGV) instead of a hang
+            if attempt == 0 and (res.returncode < 0 or "GLXBadDrawable" in res.stderr):
+                # The same fault seen as a crash: SIGSEGV, once with nothing on stderr after the
+                # run had written its folder (CI, 2026-12-24, a loaded machine).
+                continue
             break
     finally:
         _stop(proc)
