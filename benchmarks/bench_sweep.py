@@ -20,8 +20,11 @@ noisy machine.  Not a test: nothing here asserts.
   second core this machine gives to two ``mj_step`` loops (2.0 on an idle, ideal machine).
 * **per carry-tick**: in this process, the compiled loop of 64 runs in one model against the
   same 64 runs alone (compiled loop, one model each); loop time only.
+* **loop, two batches on two threads**: the compiled loop of two 32-run batches, one after the
+  other and on two threads at once: the speed-up the batch executor's threads get (against
+  "bare, two threads": what the interpreter's lock and the larger models leave of a second core).
 * **process 1 -> 2 workers**: ``--executor process --jobs 1`` and ``--jobs 2`` on the same sweep
-  (``--logs none``); efficiency = T1 / (2 T2).
+  (``--logs none``); efficiency = T1 / (2 T2), and ``--jobs 2``'s ratio to bare.
 
 Usage::
 
@@ -129,6 +132,33 @@ def loops(seeds: int) -> tuple[float, float]:
     return t_batch, t_alone
 
 
+def loops_two_threads(seeds: int) -> tuple[float, float]:
+    """Loop seconds of two batches of ``seeds / 2`` runs, one after the other and on two threads."""
+    import threading
+
+    from coopcarry.api import load_scenario, resolve_scenario_path
+    from coopcarry.assembly import assemble
+    from coopcarry.batch import BatchSimulation, combined_parts
+
+    path = resolve_scenario_path("exp2_proposed")
+    half = seeds // 2
+    sims = []
+    for first in (1, half + 1):
+        loaded = [load_scenario(path, seed=s) for s in range(first, first + half)]
+        sims.append(BatchSimulation(combined_parts(loaded, [assemble(ld) for ld in loaded])))
+    t0 = time.perf_counter()
+    for sim in sims:
+        sim.run([[] for _ in sim.parts])
+    t_seq = time.perf_counter() - t0
+    threads = [threading.Thread(target=sim.run, args=([[] for _ in sim.parts],)) for sim in sims]
+    t0 = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    return t_seq, time.perf_counter() - t0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     ap.add_argument("--seeds", type=int, default=64)
@@ -140,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     sweep(2)  # compile the kernels and warm the caches once, outside the timings
     setpoints = recorded_setpoints()
     bare_in_motion(1, setpoints)  # compile the replay loop
-    names = ("bare", "motion", "two", "none", "none1", "all", "batch", "alone", "jobs1", "jobs2")
+    names = ("bare", "motion", "two", "none", "none1", "all", "batch", "alone", "seq", "par",
+             "jobs1", "jobs2")  # fmt: skip
     res: dict[str, list[float]] = {k: [] for k in names}
     for _ in range(args.repeats):
         res["bare"].append(bare(n))
@@ -152,6 +183,9 @@ def main(argv: list[str] | None = None) -> int:
         tb, ta = loops(n)
         res["batch"].append(tb)
         res["alone"].append(ta)
+        ts, tp = loops_two_threads(n)
+        res["seq"].append(ts)
+        res["par"].append(tp)
         res["jobs1"].append(sweep(n, "--logs", "none", "--executor", "process", "--jobs", "1"))
         res["jobs2"].append(sweep(n, "--logs", "none", "--executor", "process", "--jobs", "2"))
     med = {k: statistics.median(v) for k, v in res.items()}
@@ -180,10 +214,16 @@ def main(argv: list[str] | None = None) -> int:
         f"({1e6 * med['alone'] / ticks:.2f} us per carry-tick); batch/alone "
         f"{med['batch'] / med['alone']:.2f}"
     )
+    par = statistics.median(s / p for s, p in zip(res["seq"], res["par"], strict=True))
+    print(
+        f"  loop, 2 x {n // 2} on two threads      {med['par']:7.2f} s  = a speed-up of {par:.2f} "
+        f"over one after the other ({med['seq']:.2f} s)"
+    )
     eff = med["jobs1"] / (2 * med["jobs2"])
+    r2 = statistics.median(x / b for x, b in zip(res["jobs2"], res["bare"], strict=True))
     print(
         f"  process --jobs 1 / 2           {med['jobs1']:7.2f} s / {med['jobs2']:.2f} s: "
-        f"parallel efficiency {100 * eff:.0f} %"
+        f"parallel efficiency {100 * eff:.0f} %; --jobs 2 = {r2:.2f} x bare"
     )
     return 0
 

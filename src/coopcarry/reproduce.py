@@ -715,7 +715,7 @@ def paired_tables(
     rk = ranking(ranked) if len(ranked) > 1 else None
     line = (
         f"Ranking by the fitted-shape error (lower is closer to minimum jerk): "
-        f"{' < '.join(rk.order)} — the same order in {100 * rk.confidence:.0f} % of bootstrap "
+        f"{rk.text} — the same order in {100 * rk.confidence:.0f} % of bootstrap "
         f"resamples of the {rk.blocks} subjects."
         if rk is not None and rk.blocks
         else "No ranking: too few complete runs."

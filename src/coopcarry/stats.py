@@ -10,7 +10,9 @@ rankings with their confidence (pure numpy/scipy).
   Pairing removes the between-subject spread that an unpaired comparison would leave in.
 * **Ranking** of the levels by mean (lower is better: every ranked metric is an error) and its
   confidence: the fraction of bootstrap resamples of the blocks (with replacement, seeded) that
-  give the same order.
+  give the same order.  Levels with exactly equal means are tied (``a = b``, not ``a < b``): a
+  factor that does not change the metric, say a grid over a parameter the law ignores, gives
+  equal values on every block, and "the same order" then means equal again in the resample.
 """
 
 from __future__ import annotations
@@ -110,12 +112,26 @@ class Ranking:
         confidence: Fraction of bootstrap resamples of the blocks with the same order (1 for
             one level; NaN for fewer than 2 blocks, which no resampling can judge).
         blocks: Number of blocks every level was run on.
+        tied: ``tied[i]``: level ``i + 1`` has exactly the mean of level ``i`` (one entry fewer
+            than ``order``).
     """
 
     order: tuple[str, ...]
     means: tuple[float, ...]
     confidence: float
     blocks: int
+    tied: tuple[bool, ...] = ()
+
+    @property
+    def text(self) -> str:
+        """The order as a line, ``a < b = c`` (``=`` between tied levels)."""
+        if not self.order:
+            return ""
+        ties = self.tied or (False,) * (len(self.order) - 1)
+        out = [self.order[0]]
+        for name, tie in zip(self.order[1:], ties, strict=True):
+            out += ["=" if tie else "<", name]
+        return " ".join(out)
 
 
 def ranking(
@@ -142,10 +158,14 @@ def ranking(
     table = np.array([[by_level[n][k] for k in common] for n in names])  # levels x blocks
     means = table.mean(axis=1)
     order = np.argsort(means, kind="stable")
+    tied = np.diff(means[order]) == 0.0
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(common), size=(resamples, len(common)))
     boot = table[:, idx].mean(axis=2)  # levels x resamples
-    same = np.all(np.diff(boot[order, :], axis=0) > 0.0, axis=0) if len(names) > 1 else None
+    steps = np.diff(boot[order, :], axis=0)  # (levels - 1) x resamples
+    # A resample keeps the order when every strict step stays strict and every tie stays a tie.
+    kept = np.where(tied[:, None], steps == 0.0, steps > 0.0)
+    same = np.all(kept, axis=0) if len(names) > 1 else None
     if same is None:
         conf = 1.0  # one level: one order
     elif len(common) < 2:
@@ -153,5 +173,9 @@ def ranking(
     else:
         conf = float(np.mean(same))
     return Ranking(
-        tuple(names[i] for i in order), tuple(float(means[i]) for i in order), conf, len(common)
+        tuple(names[i] for i in order),
+        tuple(float(means[i]) for i in order),
+        conf,
+        len(common),
+        tuple(bool(t) for t in tied),
     )

@@ -893,7 +893,7 @@ def study_statistics(
                 if m.rsplit(".", 1)[-1] in PRINTED_METRICS:  # also trial<k>.<key>
                     rk = ranking(_per_human(table, human))
                     out.append(dict(kind="ranking", factor=factor, within=within, metric=m,
-                                    n=rk.blocks, order=" < ".join(rk.order),
+                                    n=rk.blocks, order=rk.text,
                                     confidence=rk.confidence))  # fmt: skip
         orders = {
             r["within"]: r["order"]

@@ -201,10 +201,22 @@ def test_a_ranking_uses_the_blocks_every_level_has_with_a_finite_value():
     assert rk.means == pytest.approx((2.0, 5.0))
 
 
-def test_tied_levels_keep_their_order_and_have_no_confidence():
-    tie = {"first": {k: float(k) for k in range(5)}, "second": {k: float(k) for k in range(5)}}
-    rk = ranking(tie)
-    assert rk.order == ("first", "second") and rk.confidence == 0.0  # equal in every resample
+def test_tied_levels_are_ranked_equal_and_stay_equal_in_every_resample():
+    # A factor that does not change the metric: equal values on every block.
+    same = {k: float(k) for k in range(5)}
+    rk = ranking({"first": same, "second": dict(same), "worse": {k: k + 1.0 for k in range(5)}})
+    assert rk.order == ("first", "second", "worse") and rk.tied == (True, False)
+    assert rk.text == "first = second < worse" and rk.confidence == 1.0
+
+
+def test_equal_means_of_different_values_are_a_tie_that_resamples_break():
+    # Means 2.0 and 2.0 from blocks that disagree: the tie holds in a resample iff it draws
+    # blocks 0 and 1 once each (then both means are 2.0 again): probability 1/2.
+    rk = ranking({"a": {0: 1.0, 1: 3.0}, "b": {0: 3.0, 1: 1.0}}, seed=1)
+    assert rk.tied == (True,) and rk.text == "a = b"
+    assert rk.confidence == pytest.approx(0.5, abs=4.0 * math.sqrt(0.25 / 2000))
+    strict = ranking({"a": {0: 1.0, 1: 3.0}, "b": {0: 3.0, 1: 1.5}}, seed=1)  # means 2 < 2.25
+    assert strict.tied == (False,) and strict.text == "a < b"
 
 
 def test_the_bootstrap_draws_every_block():
@@ -314,3 +326,14 @@ def test_a_ranking_averages_each_human_over_the_trials_every_level_has():
     table = study_statistics(rows, ["law", "human.subject"], pair_keys=["human.subject"])
     (rk,) = [r for r in table if r["kind"] == "ranking" and r["metric"] == RANKING]
     assert rk["order"] == "a < b < c" and rk["n"] == 2
+
+
+def test_a_factor_that_does_not_change_the_metric_is_reported_as_a_tie():
+    from coopcarry.sweep import report
+
+    # Laws a and b give the same value for every subject and seed (a parameter the law ignores).
+    rows = _law_rows(["s1", "s2", "s3"], [1, 2], lambda s, k, law: 0.01 * int(s[1]) + 0.001 * k)
+    table = study_statistics(rows, ["law", "human.subject"], pair_keys=["human.subject"])
+    (rk,) = [r for r in table if r["kind"] == "ranking" and r["metric"] == RANKING]
+    assert rk["order"] == "a = b" and rk["confidence"] == 1.0 and rk["n"] == 3
+    assert "a = b (same order in 100 % of bootstrap resamples, 3 blocks)" in report(table, [])
