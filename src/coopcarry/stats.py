@@ -109,29 +109,40 @@ class Ranking:
     Attributes:
         order: Level names, lowest mean first.
         means: Their means, in that order.
-        confidence: Fraction of bootstrap resamples of the blocks with the same order (1 for
-            one level; NaN for fewer than 2 blocks, which no resampling can judge).
+        confidence: Fraction of bootstrap resamples of the blocks with the same order, every
+            ``<`` still strict and every ``=`` still exactly equal (1 for one level; NaN for
+            fewer than 2 blocks, which no resampling can judge).
         blocks: Number of blocks every level was run on.
         tied: ``tied[i]``: level ``i + 1`` has exactly the mean of level ``i`` (one entry fewer
-            than ``order``).
+            than ``order``).  Tied levels are listed by name, so the same tie reads the same
+            whatever order the levels came in.  Only identical values tie reliably: equal means
+            of different values can differ in the last bit with the order of summation.
     """
 
     order: tuple[str, ...]
     means: tuple[float, ...]
     confidence: float
     blocks: int
-    tied: tuple[bool, ...] = ()
+    tied: tuple[bool, ...]
 
     @property
     def text(self) -> str:
         """The order as a line, ``a < b = c`` (``=`` between tied levels)."""
         if not self.order:
             return ""
-        ties = self.tied or (False,) * (len(self.order) - 1)
         out = [self.order[0]]
-        for name, tie in zip(self.order[1:], ties, strict=True):
+        for name, tie in zip(self.order[1:], self.tied, strict=True):
             out += ["=" if tie else "<", name]
         return " ".join(out)
+
+    def strictly_before(self) -> set[tuple[str, str]]:
+        """Pairs ``(a, b)`` with ``a`` ranked strictly before ``b`` (tied pairs are in neither
+        order): two rankings flip where one has ``(a, b)`` and the other ``(b, a)``."""
+        rank, r = {}, 0
+        for i, name in enumerate(self.order):
+            r += 1 if i and not self.tied[i - 1] else 0
+            rank[name] = r
+        return {(a, b) for a in rank for b in rank if rank[a] < rank[b]}
 
 
 def ranking(
@@ -154,10 +165,13 @@ def ranking(
         if all(k in by_level[n] and math.isfinite(by_level[n][k]) for n in names)
     ]
     if not names or not common:
-        return Ranking(tuple(names), tuple(math.nan for _ in names), math.nan, 0)
+        none = (False,) * max(0, len(names) - 1)
+        return Ranking(tuple(names), tuple(math.nan for _ in names), math.nan, 0, none)
     table = np.array([[by_level[n][k] for k in common] for n in names])  # levels x blocks
     means = table.mean(axis=1)
-    order = np.argsort(means, kind="stable")
+    # Lowest mean first; tied levels by name, so the same tie reads the same whatever order the
+    # levels came in.
+    order = np.array(sorted(range(len(names)), key=lambda i: (means[i], names[i])), dtype=int)
     tied = np.diff(means[order]) == 0.0
     rng = np.random.default_rng(seed)
     idx = rng.integers(0, len(common), size=(resamples, len(common)))

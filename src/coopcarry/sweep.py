@@ -817,8 +817,10 @@ def study_statistics(
       (completed, and :data:`STABLE_REST_VELOCITY_MPS` not exceeded; a run that faulted is
       unstable, a point that did not validate is left out): over grids of the robot's virtual
       mass, the human's stiffness and the force filter this is the coupled-stability map.
-    * ``ranking_flips``: for a factor ranked within several combinations of the other keys, the
-      distinct orders, when there is more than one: where the ranking of the laws flips.
+    * ``ranking_flips``: for a factor ranked within several combinations of the other keys,
+      every combination's order, when two levels are strictly ordered one way in one
+      combination and the other way in another: where the ranking of the laws flips (a tie
+      that becomes strict is no flip).
     * ``paired`` / ``ranking``: for every factor (a grid key with two or more values that is not
       a pairing key), within each combination of the other non-pairing keys: the paired
       difference of every two levels over the blocks both have, and the levels' ranking by the
@@ -873,6 +875,7 @@ def study_statistics(
         if factor in pairing or len(levels[factor]) < 2:
             continue
         others = [k for k in keys if k != factor and k not in pairing]
+        ranked: dict[str, Any] = {}  # within -> the ranking by RANKING_METRIC there
         for wkey, members in _group(ok, others).items():
             within = _label(dict(zip(others, wkey, strict=True)))
             for m in metrics:
@@ -895,12 +898,14 @@ def study_statistics(
                     out.append(dict(kind="ranking", factor=factor, within=within, metric=m,
                                     n=rk.blocks, order=rk.text,
                                     confidence=rk.confidence))  # fmt: skip
-        orders = {
-            r["within"]: r["order"]
-            for r in out
-            if r["kind"] == "ranking" and r["factor"] == factor and r["metric"] == RANKING_METRIC
-        }
-        if len(set(orders.values())) > 1:
+                    if m == RANKING_METRIC and rk.blocks:
+                        ranked[within] = rk
+        # A flip: two levels strictly ordered one way in one combination and the other way in
+        # another (a tie that becomes strict is not one).
+        before = {w: rk.strictly_before() for w, rk in ranked.items()}
+        flipped = any((b, a) in before[w2] for w1 in before for w2 in before for a, b in before[w1])
+        if flipped:
+            orders = {w: rk.text for w, rk in ranked.items()}
             out.append(dict(kind="ranking_flips", factor=factor, metric=RANKING_METRIC,
                             n=len(orders), order=" | ".join(f"[{w}] {o}" for w, o in
                                                             orders.items())))  # fmt: skip

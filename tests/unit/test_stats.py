@@ -337,3 +337,54 @@ def test_a_factor_that_does_not_change_the_metric_is_reported_as_a_tie():
     (rk,) = [r for r in table if r["kind"] == "ranking" and r["metric"] == RANKING]
     assert rk["order"] == "a = b" and rk["confidence"] == 1.0 and rk["n"] == 3
     assert "a = b (same order in 100 % of bootstrap resamples, 3 blocks)" in report(table, [])
+
+
+def test_a_strict_step_must_stay_strict_in_a_resample():
+    # b > a on block 1 only: the resample keeps a < b unless it draws block 0 twice (1/4).
+    rk = ranking({"a": {0: 1.0, 1: 2.0}, "b": {0: 1.0, 1: 3.0}}, seed=1)
+    assert rk.text == "a < b" and rk.tied == (False,)
+    assert rk.confidence == pytest.approx(0.75, abs=4.0 * math.sqrt(0.1875 / 2000))
+
+
+@pytest.mark.parametrize(
+    "names", [("a", "b", "c", "d"), ("a", "c", "b", "d"), ("d", "c", "b", "a")]
+)
+def test_ties_are_found_after_sorting_and_listed_by_name(names):
+    hi, lo = {k: k + 1.0 for k in range(4)}, {k: float(k) for k in range(4)}
+    values = {"a": hi, "b": hi, "c": lo, "d": lo}
+    rk = ranking({n: values[n] for n in names})
+    assert rk.text == "c = d < a = b" and rk.tied == (True, False, True)
+    assert rk.means == pytest.approx((1.5, 1.5, 2.5, 2.5)) and rk.confidence == 1.0
+    assert rk.strictly_before() == {("c", "a"), ("c", "b"), ("d", "a"), ("d", "b")}
+
+
+def test_a_mean_one_bit_apart_is_not_a_tie():
+    base = {k: 0.01 * (k + 1) for k in range(4)}
+    rk = ranking({"a": base, "b": {k: math.nextafter(v, 1.0) for k, v in base.items()}})
+    assert rk.text == "a < b" and rk.tied == (False,)
+
+
+def test_a_tie_that_becomes_strict_or_reads_in_another_order_is_no_flip():
+    # Laws a and b tie for every human under ff=x; under ff=y law a lost s1's run, and under
+    # ff=z b is worse: no combination orders them b < a, so nothing flips.
+    rows = []
+    for ff in ("x", "y", "z"):
+        for subj in ("s1", "s2", "s3"):
+            for law in ("b", "a") if ff == "y" else ("a", "b"):
+                ok = not (ff == "y" and subj == "s1" and law == "a")
+                v = 0.01 * int(subj[1]) + (0.005 if ff == "z" and law == "b" else 0.0)
+                rows.append({"id": f"{ff}{subj}{law}", "law": law, "ff": ff, "human.subject": subj,
+                             "seed": 1, "status": "complete" if ok else "failed",
+                             "velocity_error_fitted_mean": v})  # fmt: skip
+    table = study_statistics(rows, ["law", "ff", "human.subject"], pair_keys=["human.subject"])
+    ranks = [r for r in table if r["kind"] == "ranking" and r["metric"] == RANKING]
+    orders = {r["within"]: r["order"] for r in ranks if r["factor"] == "law"}
+    assert orders == {"ff=x": "a = b", "ff=y": "a = b", "ff=z": "a < b"}
+    assert not [r for r in table if r["kind"] == "ranking_flips" and r["factor"] == "law"]
+    # ... while b < a under ff=x against a < b under ff=z is a flip, listed with every order.
+    for r in rows:
+        if r["ff"] == "x" and r["law"] == "a":
+            r["velocity_error_fitted_mean"] += 0.002
+    table = study_statistics(rows, ["law", "ff", "human.subject"], pair_keys=["human.subject"])
+    (flip,) = [r for r in table if r["kind"] == "ranking_flips" and r["factor"] == "law"]
+    assert flip["order"] == "[ff=x] b < a | [ff=y] a = b | [ff=z] a < b" and flip["n"] == 3
