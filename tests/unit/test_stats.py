@@ -183,8 +183,10 @@ def test_a_ranking_without_blocks_or_levels_is_empty_not_an_error():
     empty = ranking({})
     assert empty.order == () and empty.means == () and empty.blocks == 0
     assert _all_nan(empty.confidence)
+    assert empty.tied == () and empty.text == ""
     apart = ranking({"a": {1: 1.0}, "b": {2: 2.0}})  # no block in common
     assert apart.order == ("a", "b") and apart.blocks == 0
+    assert apart.tied == (False,) and apart.text == "a < b"  # names in their order, no tie
     assert _all_nan(*apart.means, apart.confidence)
 
 
