@@ -38,9 +38,12 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from .errors import InputFileError, ScenarioError
+
+if TYPE_CHECKING:  # scipy's import waits until statistics are computed
+    from .stats import Ranking
 
 SUMMARY_FILE = "summary.csv"
 STATS_FILE = "stats.csv"
@@ -875,7 +878,7 @@ def study_statistics(
         if factor in pairing or len(levels[factor]) < 2:
             continue
         others = [k for k in keys if k != factor and k not in pairing]
-        ranked: dict[str, Any] = {}  # within -> the ranking by RANKING_METRIC there
+        ranked: dict[str, Ranking] = {}  # within -> the ranking by RANKING_METRIC there
         for wkey, members in _group(ok, others).items():
             within = _label(dict(zip(others, wkey, strict=True)))
             for m in metrics:
