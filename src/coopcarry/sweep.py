@@ -750,11 +750,15 @@ class Sweep:
         os.replace(tmp, path)
         return path
 
-    def write_stats(self, results: Sequence[PointResult]) -> Path:
-        """Write ``stats.csv`` (see :func:`study_statistics`) atomically."""
-        table = study_statistics(
+    def statistics(self, results: Sequence[PointResult]) -> list[dict[str, Any]]:
+        """The statistics of ``results`` (:func:`study_statistics` with this sweep's keys)."""
+        return study_statistics(
             self.rows(results), self.keys, pair_keys=self.pair_keys, subject_key=self.subject_key
         )
+
+    def write_stats(self, results: Sequence[PointResult]) -> Path:
+        """Write ``stats.csv`` (:meth:`statistics`) atomically."""
+        table = self.statistics(results)
         path = self.out / STATS_FILE
         tmp = path.with_name(path.name + ".tmp")
         cols = ["kind", "factor", "within", "level", "versus", "metric", "n", "mean", "ci_low",
@@ -905,9 +909,8 @@ def study_statistics(
                         ranked[within] = rk
         # A flip: two levels strictly ordered one way in one combination and the other way in
         # another (a tie that becomes strict is not one).
-        before = {w: rk.strictly_before() for w, rk in ranked.items()}
-        flipped = any((b, a) in before[w2] for w1 in before for w2 in before for a, b in before[w1])
-        if flipped:
+        before = set().union(*(rk.strictly_before() for rk in ranked.values()))
+        if any((b, a) in before for a, b in before):
             orders = {w: rk.text for w, rk in ranked.items()}
             out.append(dict(kind="ranking_flips", factor=factor, metric=RANKING_METRIC,
                             n=len(orders), order=" | ".join(f"[{w}] {o}" for w, o in

@@ -68,7 +68,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         parse_grid,
         progress_printer,
         report,
-        study_statistics,
     )
 
     path = resolve_scenario_path(args.scenario)
@@ -132,10 +131,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return EXIT_FAILED
-    table = study_statistics(
-        sweep.rows(results), sweep.keys, pair_keys=sweep.pair_keys, subject_key=sweep.subject_key
-    )
-    text = report(table, results)
+    text = report(sweep.statistics(results), results)
     if text:
         print(text)
     failed = [r for r in results if r.status == "failed"]
