@@ -382,7 +382,8 @@ def test_a_negative_grid_value_keeps_its_sign_in_the_id():
     assert point_id({"robot.impedance.virtual_mass_kg": -1.0}, 1).startswith(
         "virtual_mass_kg--1.0_"
     )
-    assert point_id({"k": 1.0}, 1) != point_id({"k": -1.0}, 1)
+    # The readable part, not the whole id (whose hash differs anyway).
+    assert point_id({"k": 1.0}, 1).rsplit("_", 1)[0] != point_id({"k": -1.0}, 1).rsplit("_", 1)[0]
 
 
 def test_the_same_grid_in_another_order_resumes_and_renames(tmp_path):
@@ -412,9 +413,10 @@ def test_a_hash_two_points_share_renames_nothing(tmp_path):
     scenario = ROOT / "scenarios" / "exp2_proposed.toml"
     sweep = Sweep(scenario=scenario, axes=[(key, [8.1956, 10.2864])], seeds=[1], out=tmp_path,
                   points=pts)  # fmt: skip
-    (tmp_path / "runs" / pts[0].id).mkdir(parents=True)
+    # Only the stray folder: neither point's own folder exists to stop a rename by itself.
     stray = tmp_path / "runs" / f"other_seed-1_{pts[0].id.rsplit('_', 1)[-1]}"
-    stray.mkdir()
+    stray.mkdir(parents=True)
     sweep._adopt_reordered()
-    assert (tmp_path / "runs" / pts[0].id).is_dir() and stray.is_dir()
+    assert stray.is_dir()
+    assert not (tmp_path / "runs" / pts[0].id).exists()
     assert not (tmp_path / "runs" / pts[1].id).exists()

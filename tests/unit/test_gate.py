@@ -217,5 +217,6 @@ def test_the_printed_change_has_the_sign_of_the_change_for_negative_baselines_to
     assert "+0.14 %" in _message(gate.compare(_metrics(-1.40412 * (1 - 0.0014)), neg))
     assert "+10.00 %" in _message(gate.compare(_metrics(0.022), _baseline(0.02)))
     assert "+inf %" in _message(gate.compare(_metrics(0.001), _baseline(0.0)))
+    assert "-inf %" in _message(gate.compare(_metrics(-0.001), _baseline(0.0)))
     assert "+0.00 %" in _message(gate.compare(_metrics(0.0), _baseline(0.0)))
     assert "nan %" in _message(gate.compare(_metrics(float("nan")), _baseline(0.0)))

@@ -246,6 +246,8 @@ def test_the_load_share_does_not_depend_on_the_force_units():
     f1 = np.array([0.3, 0.2, -0.4, 0.1])
     f2 = np.array([0.1, -0.05, -0.1, 0.2])
     share = load_share(f1, f2)
-    assert 0.0 < share < 1.0
+    # By hand: only tick 1 is opposed, |0.2| > |-0.05|, so its internal force is +0.05 and
+    # f1 - f_i = [.3, .15, -.4, .1] against net = [.4, .15, -.5, .3]: 0.3725 / 0.5225.
+    assert share == pytest.approx(0.3725 / 0.5225, rel=1e-12)
     assert load_share(1e-3 * f1, 1e-3 * f2) == pytest.approx(share, rel=1e-12)  # N -> kN
     assert load_share(1e3 * f1, 1e3 * f2) == pytest.approx(share, rel=1e-12)
