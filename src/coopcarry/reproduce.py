@@ -418,14 +418,13 @@ def identify_experiment1(
     for p in chosen:
         by_subject.setdefault(p.values["subject"], []).append(str(sweep.run_dir(p)))
     if jobs > 1 and len(tasks) > 1:
-        import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
 
-        from ._pool import one_blas_thread_per_worker
+        from ._pool import one_blas_thread_per_worker, worker_context
 
         with (
             one_blas_thread_per_worker(),
-            ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool,
+            ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool,
         ):
             pending = {s: pool.submit(_identify_subject, d) for s, d in by_subject.items()}
             scored = list(pool.map(_score_run, *zip(*tasks, strict=True), chunksize=4))

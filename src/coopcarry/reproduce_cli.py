@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -43,6 +44,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
     if args.jobs is not None and args.jobs < 1:
         raise ScenarioError("--jobs", "jobs", f"must be >= 1, got {args.jobs}")
+    if (args.jobs or os.cpu_count() or 1) > 1:
+        from ._pool import start_workers_early
+
+        start_workers_early()  # the workers' fork server loads while the study is planned
     out = Path(args.out)
     check_out(out)
     design = QUICK if args.quick else FULL

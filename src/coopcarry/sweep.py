@@ -355,13 +355,29 @@ def run_inline(groups: Sequence[Sequence[Task]], on_result: OnResult, threads: i
         raise KeyboardInterrupt
 
 
+def _in_environment(
+    env: dict[str, str], work: Callable[[list[Task]], list[PointResult]], group: list[Task]
+) -> list[PointResult]:
+    """Run ``work(group)`` in a worker with the sweeping process's environment ``env``.
+
+    A worker forked from the fork server has the server's environment, which is this
+    process's of the moment the server started: a variable set since (``COOPCARRY_KERNEL``,
+    say) would not reach it.  A spawned worker has it already; this makes both the same."""
+    if os.environ != env:
+        os.environ.clear()
+        os.environ.update(env)
+    return work(group)
+
+
 def run_process(
     groups: Sequence[Sequence[Task]],
     jobs: int,
     on_result: OnResult,
     work: Callable[[list[Task]], list[PointResult]] = run_group,
 ) -> None:
-    """Run the groups on ``jobs`` local worker processes (spawned: no state shared).
+    """Run the groups on ``jobs`` local worker processes (no state shared: forked from a
+    clean fork server that has loaded coopcarry, or spawned; :func:`coopcarry._pool.
+    worker_context`).
 
     A worker process that dies (killed, out of memory, a crash in compiled code) breaks the
     pool and every group it still held; those groups run again on a new pool.  When a round
@@ -371,13 +387,12 @@ def run_process(
     Args:
         work: What a worker runs per group (:func:`run_group`; a test passes one that crashes).
     """
-    import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    from ._pool import one_blas_thread_per_worker
+    from ._pool import one_blas_thread_per_worker, worker_context
 
-    ctx = mp.get_context("spawn")
+    ctx = worker_context()
 
     def one_round(round_groups: list[list[Task]]) -> list[list[Task]]:
         """Run ``round_groups`` on one pool; the groups a broken pool lost."""
@@ -386,7 +401,8 @@ def run_process(
             one_blas_thread_per_worker(),
             ProcessPoolExecutor(max(1, min(jobs, len(round_groups))), mp_context=ctx) as ex,
         ):
-            futures = {ex.submit(work, g): g for g in round_groups}
+            env = dict(os.environ)  # this process's, as a spawned worker would inherit it
+            futures = {ex.submit(_in_environment, env, work, g): g for g in round_groups}
             try:
                 for fut in as_completed(futures):
                     try:

@@ -59,6 +59,10 @@ def add_parser(sub: Any) -> None:
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     """Run the sweep; exit 0 when every point completed, 1 when one failed or on Ctrl-C."""
+    if args.executor == "process":
+        from ._pool import start_workers_early
+
+        start_workers_early()  # the workers' fork server loads while the input is parsed
     from .api import resolve_scenario_path
     from .scenario import apply_overrides, load, parse_override, read_toml
     from .sweep import (
