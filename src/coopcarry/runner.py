@@ -137,6 +137,9 @@ class _ProgressBar:
             bar = self._bar
             t_end = min(float(block[-1, ch.T]) + self._dt, bar.total)  # no float overshoot
             bar.update(t_end - bar.n)
+            if t_end >= bar.total and time.time() - bar.start_t >= bar.delay:
+                # tqdm skips a print within 0.1 s of the previous one: show the end anyway
+                bar.refresh()
 
     def close(self) -> None:
         self._bar.close()
