@@ -168,6 +168,11 @@ class Study:
         raise KeyError(f"no paired row {a} - {b} for {metric}")
 
 
+def _best(order: str) -> str:
+    """The first place of a ranking text (``a = b < c``: `a` = `b`, tied first), as code."""
+    return " = ".join(f"`{name}`" for name in order.split(" < ")[0].split(" = "))
+
+
 def _ci(m: tuple[float, float, float, int], fmt: str, scale: float = 1.0) -> str:
     return f"{m[0] * scale:{fmt}} [{m[1] * scale:{fmt}}, {m[2] * scale:{fmt}}]"
 
@@ -209,8 +214,7 @@ def tables(out: Path, seeds: int) -> tuple[str, list[tuple[str, dict[str, float]
         order, conf = st.ranking(FIT)
         md += ["", f"Ranking: {order} (the same order in {100 * conf:.0f} % of bootstrap "
                f"resamples). {_pairs_text(st, FIT, LAWS)}.", ""]  # fmt: skip
-        first = order.split(" < ")[0]
-        summary_rows.append((name, row, f"`{first}` ({100 * conf:.0f} %)"))
+        summary_rows.append((name, row, f"{_best(order)} ({100 * conf:.0f} %)"))
     for name, title in ADAPT_TABLES:
         st = Study(out / name)
         md += [f"**{title}** ({who})", "",
@@ -229,7 +233,7 @@ def tables(out: Path, seeds: int) -> tuple[str, list[tuple[str, dict[str, float]
             md += [f"Trial {trial}: {order} (the same order in {100 * conf:.0f} % of bootstrap "
                    f"resamples). {_pairs_text(st, f'trial{trial}.{FIT}', LAWS3)}.", ""]  # fmt: skip
         order, conf = st.ranking(f"trial8.{FIT}")
-        summary_rows.append((name, row, f"`{order.split(' < ')[0]}` ({100 * conf:.0f} %)"))
+        summary_rows.append((name, row, f"{_best(order)} ({100 * conf:.0f} %)"))
     md += [f"**human-human reference (`exp2_human_pair`)** ({seeds} random leaders with {seeds} "
            f"random partners, seeds 1-{seeds})", "",
            "| leader | fitted-shape error, mean [95 % CI] | vs plan, mm/s [95 % CI] | "

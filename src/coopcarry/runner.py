@@ -216,7 +216,7 @@ class _Begun:
         info, rec = self.info, self.recorder
         if rec is not None:
             rec.events(result.events)
-        metrics = None
+        metrics, text = None, ""
         if result.fault is None:
             metrics = metrics_document(
                 name=info.name,
@@ -235,7 +235,7 @@ class _Begun:
         self.close()
         if metrics is not None:
             tmp = self.metrics_path.with_suffix(".json.tmp")
-            tmp.write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n")
+            tmp.write_text(text + "\n")
             os.replace(tmp, self.metrics_path)
         live = (rec.live, rec.live_complete) if rec is not None else (False, False)
         return RunOutcome(
