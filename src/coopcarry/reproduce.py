@@ -418,16 +418,23 @@ def identify_experiment1(
     for p in chosen:
         by_subject.setdefault(p.values["subject"], []).append(str(sweep.run_dir(p)))
     if jobs > 1 and len(tasks) > 1:
+        import functools
         from concurrent.futures import ProcessPoolExecutor
 
-        from ._pool import one_blas_thread_per_worker, worker_context
+        from ._pool import in_environment, one_blas_thread_per_worker, worker_context
 
+        ctx = worker_context()
         with (
             one_blas_thread_per_worker(),
-            ProcessPoolExecutor(max_workers=jobs, mp_context=worker_context()) as pool,
+            ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool,
         ):
-            pending = {s: pool.submit(_identify_subject, d) for s, d in by_subject.items()}
-            scored = list(pool.map(_score_run, *zip(*tasks, strict=True), chunksize=4))
+            env = dict(os.environ)
+            pending = {
+                s: pool.submit(in_environment, env, _identify_subject, d)
+                for s, d in by_subject.items()
+            }
+            score = functools.partial(in_environment, env, _score_run)
+            scored = list(pool.map(score, *zip(*tasks, strict=True), chunksize=4))
             ensembles = {s: f.result() for s, f in pending.items()}
     else:
         scored = [_score_run(*t) for t in tasks]

@@ -355,20 +355,6 @@ def run_inline(groups: Sequence[Sequence[Task]], on_result: OnResult, threads: i
         raise KeyboardInterrupt
 
 
-def _in_environment(
-    env: dict[str, str], work: Callable[[list[Task]], list[PointResult]], group: list[Task]
-) -> list[PointResult]:
-    """Run ``work(group)`` in a worker with the sweeping process's environment ``env``.
-
-    A worker forked from the fork server has the server's environment, which is this
-    process's of the moment the server started: a variable set since (``COOPCARRY_KERNEL``,
-    say) would not reach it.  A spawned worker has it already; this makes both the same."""
-    if os.environ != env:
-        os.environ.clear()
-        os.environ.update(env)
-    return work(group)
-
-
 def run_process(
     groups: Sequence[Sequence[Task]],
     jobs: int,
@@ -376,8 +362,8 @@ def run_process(
     work: Callable[[list[Task]], list[PointResult]] = run_group,
 ) -> None:
     """Run the groups on ``jobs`` local worker processes (no state shared: forked from a
-    clean fork server that has loaded coopcarry, or spawned; :func:`coopcarry._pool.
-    worker_context`).
+    fork server that has imported coopcarry, or spawned; :func:`coopcarry._pool.
+    worker_context`), each task in this process's environment.
 
     A worker process that dies (killed, out of memory, a crash in compiled code) breaks the
     pool and every group it still held; those groups run again on a new pool.  When a round
@@ -390,7 +376,7 @@ def run_process(
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    from ._pool import one_blas_thread_per_worker, worker_context
+    from ._pool import in_environment, one_blas_thread_per_worker, worker_context
 
     ctx = worker_context()
 
@@ -402,7 +388,7 @@ def run_process(
             ProcessPoolExecutor(max(1, min(jobs, len(round_groups))), mp_context=ctx) as ex,
         ):
             env = dict(os.environ)  # this process's, as a spawned worker would inherit it
-            futures = {ex.submit(_in_environment, env, work, g): g for g in round_groups}
+            futures = {ex.submit(in_environment, env, work, g): g for g in round_groups}
             try:
                 for fut in as_completed(futures):
                     try:

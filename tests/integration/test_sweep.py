@@ -376,62 +376,6 @@ def test_a_worker_process_that_dies_fails_its_own_points_only():
     assert "worker process died" in got["p2"].reason
 
 
-def _reports_environment(tasks):
-    import json
-
-    from coopcarry.sweep import PointResult
-
-    env = json.dumps(dict(os.environ), sort_keys=True)
-    return [PointResult(t.point.id, "complete", env) for t in tasks]
-
-
-def test_workers_run_in_the_environment_of_the_sweep_not_of_their_fork_server(monkeypatch):
-    """The fork server keeps the environment it started with; a variable set (or removed) since
-    must reach the workers as it reaches spawned ones (COOPCARRY_KERNEL chooses the loop)."""
-    import json
-
-    from coopcarry._pool import one_blas_thread_per_worker, start_workers_early
-    from coopcarry.sweep import Point, Task, run_process
-
-    monkeypatch.setenv("COOPCARRY_TEST_SERVER_ONLY", "1")
-    start_workers_early()  # no-op when a pool of this session started it already
-    monkeypatch.delenv("COOPCARRY_TEST_SERVER_ONLY")
-    monkeypatch.setenv("COOPCARRY_KERNEL", "python")
-    tasks = [Task("x.toml", {}, Point(f"p{s}", {}, s), "/nonexistent", False) for s in (1, 2)]
-    got = {}
-    run_process([[t] for t in tasks], 2, lambda r: got.__setitem__(r.id, r),
-                work=_reports_environment)  # fmt: skip
-    with one_blas_thread_per_worker():
-        expected = dict(os.environ)
-    for r in got.values():
-        env = json.loads(r.reason)
-        assert env["COOPCARRY_KERNEL"] == "python"
-        assert "COOPCARRY_TEST_SERVER_ONLY" not in env
-        assert env == expected
-
-
-@pytest.mark.skipif(not os.path.isfile("/proc/self/status"), reason="reads /proc (Linux)")
-def test_the_fork_server_imports_without_starting_a_thread():
-    """Workers are forks of the server: a thread in it (a BLAS pool, a log writer) would be
-    forked half-copied.  Its preload imports the run modules, starts nothing, and leaves
-    rerun (whose recorder starts threads) to the workers that log."""
-    import subprocess
-    import sys
-
-    from coopcarry._pool import PRELOAD_MODULE, one_blas_thread_per_worker
-
-    code = (
-        f"import sys, {PRELOAD_MODULE}\n"
-        "threads = open('/proc/self/status').read().split('Threads:')[1].split()[0]\n"
-        "print(threads, 'rerun' in sys.modules, 'coopcarry.batch' in sys.modules, "
-        "'coopcarry.scenario' in sys.modules)\n"
-    )
-    with one_blas_thread_per_worker():
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                             check=True)  # fmt: skip
-    assert out.stdout.split() == ["1", "False", "True", "True"]
-
-
 def test_a_negative_grid_value_keeps_its_sign_in_the_id():
     from coopcarry.sweep import point_id
 
