@@ -9,9 +9,9 @@ Imports only: nothing runs here (no MuJoCo model, no compiled code loaded), so t
 stays a plain process with one thread to fork from; each worker loads the compiled loop it
 uses.  The server keeps these modules only when its ``coopcarry`` is the sending process's
 (the package folder in ``COOPCARRY_PRELOAD_PACKAGE``): a server that found another copy on
-its own ``sys.path`` drops every coopcarry module (and raises ImportError, which the server
-passes over), and its workers import coopcarry from the sending process's ``sys.path``, as
-spawned workers do.  Each fork reseeds numpy's global
+its own ``sys.path``, or was started without the variable, drops every coopcarry module (and
+raises ImportError, which the server passes over), and its workers import coopcarry from the
+sending process's ``sys.path``, as spawned workers do.  Each fork reseeds numpy's global
 random state from the operating system, as a spawned worker's import of numpy would (forks
 would otherwise share one sequence; coopcarry draws only from seeded generators, a plug-in
 might not).  An import failing here fails again, with its message, in the worker that needs

@@ -378,11 +378,10 @@ def run_process(
 
     from ._pool import in_environment, one_blas_thread_per_worker, worker_context
 
-    ctx = worker_context()
-
     def one_round(round_groups: list[list[Task]]) -> list[list[Task]]:
         """Run ``round_groups`` on one pool; the groups a broken pool lost."""
         broken: list[list[Task]] = []
+        ctx = worker_context()  # (re)starts the fork server: a crash may have taken it down
         with (
             one_blas_thread_per_worker(),
             ProcessPoolExecutor(max(1, min(jobs, len(round_groups))), mp_context=ctx) as ex,
