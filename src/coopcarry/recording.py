@@ -377,8 +377,18 @@ class Recorder:
         )
 
     def flush(self) -> None:
-        """Write everything logged so far (blocking)."""
-        self.rec.flush(timeout_sec=60.0)
+        """Write everything logged so far (blocking).
+
+        A live viewer that went away (its port still open, or closed mid-stream) makes Rerun's
+        flush raise for the gRPC sink; the file sink has everything all the same, so the run
+        goes on to a whole log, with :attr:`live_complete` False.
+        """
+        try:
+            self.rec.flush(timeout_sec=60.0)
+        except RuntimeError:
+            if not self.live:
+                raise
+            self.live_complete = False
 
     def close(self, *, live_timeout_s: float = 2.0) -> None:
         """Flush and finalise the file (footer included, so ``rerun rrd verify`` accepts it).

@@ -334,6 +334,38 @@ def test_loopback_receiver_gets_every_sample(tmp_path):
     assert theirs.properties["scenario"]["sha256"] == ours.properties["scenario"]["sha256"]
 
 
+def test_a_viewer_that_answers_the_port_but_not_grpc_leaves_a_whole_log(tmp_path):
+    """The port probe finds something listening, then the gRPC stream breaks at once (a
+    viewer that died between the probe and the first flush, or another program on its port):
+    Rerun's flush raises for the live sink, and the run must still end with a whole log, its
+    metrics, and ``stream_complete`` False (it raised RuntimeError out of the run before)."""
+    import threading
+
+    from coopcarry.api import run
+
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+
+    def accept_and_hang_up() -> None:
+        with contextlib.suppress(OSError):
+            while True:
+                conn, _ = srv.accept()
+                conn.close()
+
+    threading.Thread(target=accept_and_hang_up, daemon=True).start()
+    url = f"rerun+http://127.0.0.1:{srv.getsockname()[1]}/proxy"
+    try:
+        res = run(None, out=tmp_path / "r", connect=url)
+    finally:
+        srv.close()
+    assert res.streamed and not res.stream_complete
+    log = read_run(tmp_path / "r" / "run.rrd")  # footer present: the file is whole
+    assert log.signals["signals/object/velocity"][0].size == 14_001
+    assert "scenario" in log.properties  # the first flush's properties reached the file
+    assert json.loads((tmp_path / "r" / "metrics.json").read_text())["summary"]["samples"] == 14_001
+
+
 def test_viewer_going_away_mid_run_leaves_a_whole_log(tmp_path):
     port = _free_port()
     proc = _start_receiver(port, tmp_path / "copy.rrd")
