@@ -380,14 +380,15 @@ class Recorder:
         """Write everything logged so far (blocking).
 
         A live viewer that went away (its port still open, or closed mid-stream) makes Rerun's
-        flush raise for the gRPC sink; the file sink has everything all the same, so the run
-        goes on to a whole log, with :attr:`live_complete` False.
+        flush raise for the gRPC sink (``gRPC ...`` in the message); the file sink has
+        everything all the same, so the run goes on to a whole log, with :attr:`live_complete`
+        False.  Any other failure raises.
         """
         try:
             self.rec.flush(timeout_sec=60.0)
-        except RuntimeError:
-            if not self.live:
-                raise
+        except RuntimeError as exc:
+            if not (self.live and "grpc" in str(exc).lower()):
+                raise  # the file sink's own failure (a full disk) ends the run as a fault
             self.live_complete = False
 
     def close(self, *, live_timeout_s: float = 2.0) -> None:

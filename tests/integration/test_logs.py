@@ -366,6 +366,33 @@ def test_a_viewer_that_answers_the_port_but_not_grpc_leaves_a_whole_log(tmp_path
     assert json.loads((tmp_path / "r" / "metrics.json").read_text())["summary"]["samples"] == 14_001
 
 
+def test_a_failing_file_sink_is_not_taken_for_a_viewer_that_went_away(tmp_path):
+    """Only the live sink's failure is passed over: with a viewer connected, a flush failing
+    for another reason (the disk is full) still raises, and the run ends as a fault."""
+
+    class Failing:
+        def __init__(self, message: str) -> None:
+            self.message = message
+
+        def flush(self, timeout_sec: float) -> None:
+            raise RuntimeError(self.message)
+
+    rec = Recorder(tmp_path / "a.rrd", recording_name="a", recording_id="a", world_every=10)
+    real = rec.rec
+    try:
+        rec.live = rec.live_complete = True
+        rec.rec = Failing("gRPC connection severed: Failed to send messages")
+        rec.flush()  # the viewer went away: the run goes on
+        assert rec.live_complete is False
+        rec.rec = Failing("No space left on device (os error 28)")
+        with pytest.raises(RuntimeError, match="No space"):
+            rec.flush()
+    finally:
+        rec.rec = real
+        rec.live = False
+        rec.close()
+
+
 def test_viewer_going_away_mid_run_leaves_a_whole_log(tmp_path):
     port = _free_port()
     proc = _start_receiver(port, tmp_path / "copy.rrd")
