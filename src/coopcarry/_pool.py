@@ -47,6 +47,11 @@ PACKAGE_VARIABLE = "COOPCARRY_PRELOAD_PACKAGE"
 _OUR_SERVERS: set[int] = set()
 
 
+def package_dir() -> str:
+    """The folder of this ``coopcarry`` package, absolute (what the fork server's must be)."""
+    return os.path.dirname(os.path.abspath(__file__))
+
+
 def _server_pid() -> int | None:
     """The process id of this process's fork server, or ``None`` when none was started."""
     from multiprocessing import forkserver
@@ -80,12 +85,10 @@ def worker_context() -> BaseContext:
         return mp.get_context("spawn")
     from multiprocessing import forkserver
 
-    import coopcarry
-
     ctx = mp.get_context("forkserver")
     ctx.set_forkserver_preload([PRELOAD_MODULE])
     saved = os.environ.get(PACKAGE_VARIABLE)
-    os.environ[PACKAGE_VARIABLE] = os.path.dirname(os.path.abspath(coopcarry.__file__))
+    os.environ[PACKAGE_VARIABLE] = package_dir()
     try:
         with one_blas_thread_per_worker():
             forkserver.ensure_running()  # returns at once when it runs already

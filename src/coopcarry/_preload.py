@@ -24,15 +24,14 @@ import contextlib
 import os
 import sys
 
-from ._pool import PACKAGE_VARIABLE
+from ._pool import PACKAGE_VARIABLE, package_dir
 
 
 def _same_package() -> bool:
     """Whether this process's ``coopcarry`` is the package the sending process runs."""
     want = os.environ.get(PACKAGE_VARIABLE)
-    here = os.path.dirname(os.path.abspath(__file__))
     try:
-        return want is not None and os.path.samefile(here, want)
+        return want is not None and os.path.samefile(package_dir(), want)
     except OSError:
         return False
 

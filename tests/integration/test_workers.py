@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+import coopcarry
 from coopcarry import _pool
 
 LINUX = sys.platform == "linux"
@@ -23,7 +24,6 @@ def _python(code: str, *, env: dict[str, str] | None = None) -> str:
 
 
 def _reports_worker(tasks):
-    import coopcarry
     from coopcarry.sweep import PointResult
 
     seen = {"env": dict(os.environ), "preloaded": "coopcarry._preload" in sys.modules,
@@ -37,7 +37,6 @@ def test_workers_run_in_the_environment_of_the_sweep_not_of_their_fork_server(mo
     workers are forks of coopcarry's server (the preload is there) running this coopcarry."""
     from multiprocessing import forkserver
 
-    import coopcarry
     from coopcarry.sweep import Point, Task, run_process
 
     if _pool._server_pid() is not None:  # a fresh server, whatever ran before in this session
@@ -94,9 +93,6 @@ def test_the_preload_keeps_only_the_senders_coopcarry():
     """The server imports coopcarry from its own sys.path; when that is not the package the
     sweeping process runs, it keeps no coopcarry module (the workers import the sender's),
     and it never imports rerun (whose recorder starts threads)."""
-    import coopcarry
-
-    here = os.path.dirname(os.path.abspath(coopcarry.__file__))
     code = (
         "import sys\n"
         "try:\n"
@@ -106,6 +102,7 @@ def test_the_preload_keeps_only_the_senders_coopcarry():
         "print('coopcarry.batch' in sys.modules, 'coopcarry' in sys.modules, "
         "'rerun' in sys.modules)\n"
     )
+    here = os.path.dirname(os.path.abspath(coopcarry.__file__))  # the package this test runs
     for package, expected in ((here, "True True False"), ("/nonexistent", "False False False")):
         env = {**os.environ, _pool.PACKAGE_VARIABLE: package}
         assert _python(code, env=env) == expected, package
@@ -117,9 +114,6 @@ def test_the_preload_keeps_only_the_senders_coopcarry():
 def test_forks_of_the_server_draw_different_global_random_numbers():
     """Spawned workers seed numpy's global random state each on import; forks of one server
     would share its sequence unless reseeded."""
-    import coopcarry
-
-    here = os.path.dirname(os.path.abspath(coopcarry.__file__))
     code = (
         "import os, coopcarry._preload, numpy as np\n"
         "draws = []\n"
@@ -130,7 +124,7 @@ def test_forks_of_the_server_draw_different_global_random_numbers():
         "    os.close(w); draws.append(os.read(r, 64).decode()); os.wait()\n"
         "print(draws[0] != draws[1])\n"
     )
-    assert _python(code, env={**os.environ, _pool.PACKAGE_VARIABLE: here}) == "True"
+    assert _python(code, env={**os.environ, _pool.PACKAGE_VARIABLE: _pool.package_dir()}) == "True"
 
 
 @pytest.mark.skipif(not LINUX, reason="the fork server is used on Linux only")
