@@ -251,3 +251,53 @@ def test_the_load_share_does_not_depend_on_the_force_units():
     assert share == pytest.approx(0.3725 / 0.5225, rel=1e-12)
     assert load_share(1e-3 * f1, 1e-3 * f2) == pytest.approx(share, rel=1e-12)  # N -> kN
     assert load_share(1e3 * f1, 1e3 * f2) == pytest.approx(share, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [2, 3, 800, 1024, 1025, 2100, 3203, 4096])
+@pytest.mark.parametrize(
+    ("pad", "fs", "cutoff"), [(4, 1000.0, 10.0), (2, 500.0, 20.0), (4, 1024.0, 10.0)]
+)
+def test_the_bins_below_the_cut_off_are_the_padded_fft_s(n, pad, fs, cutoff):
+    """The chirp z transform SPARC uses for a speed gives numpy's whole padded FFT's magnitudes
+    at every bin up to the cut-off (a wrong lag, chirp phase or last bin fails here), and the
+    score equals the one from the whole spectrum."""
+    from coopcarry.smoothness import _last_bin_at_or_below, _low_bins
+
+    rng = np.random.default_rng(n)
+    t = np.arange(n) / fs
+    v = np.abs(np.sin(np.pi * t / max(t[-1], 1e-9)) + 0.2 * rng.standard_normal(n))
+    nfft = 2 ** (math.ceil(math.log2(n)) + pad)
+    full = np.abs(np.fft.rfft(v, nfft))
+    keep = np.arange(full.size) * (fs / nfft) <= cutoff
+    kmax = _last_bin_at_or_below(cutoff, fs / nfft, nfft // 2)
+    assert kmax == np.flatnonzero(keep)[-1]
+    np.testing.assert_allclose(
+        _low_bins(v, nfft, kmax), full[: kmax + 1], rtol=0, atol=1e-13 * full[0]
+    )
+    f, m = np.arange(full.size)[keep] * (fs / nfft), full[keep] / full.max()
+    above = np.flatnonzero(m >= 0.05)
+    f, m = f[above[0] : above[-1] + 1], m[above[0] : above[-1] + 1]
+    whole = -np.sum(np.hypot(np.diff(f) / (f[-1] - f[0]), np.diff(m))) if f.size > 1 else math.nan
+    got = sparc(v, fs, cutoff_hz=cutoff, pad_level=pad)
+    assert got == pytest.approx(whole, rel=1e-12, nan_ok=True)
+
+
+def test_the_last_bin_at_or_below_the_cut_off():
+    """Exactly on a bin it is kept; beyond the Nyquist bin, the last; no bin for a negative or
+    NaN cut-off."""
+    from coopcarry.smoothness import _last_bin_at_or_below
+
+    assert _last_bin_at_or_below(10.0, 1000.0 / 16384, 8192) == 163  # 163.84 bins to 10 Hz
+    assert _last_bin_at_or_below(10.0, 0.625, 100) == 16  # 16 x 0.625 = 10 exactly: kept
+    assert _last_bin_at_or_below(9.999, 0.625, 100) == 15
+    assert _last_bin_at_or_below(1e9, 0.625, 100) == 100
+    assert _last_bin_at_or_below(math.inf, 0.625, 100) == 100
+    assert _last_bin_at_or_below(0.0, 0.625, 100) == 0
+    assert _last_bin_at_or_below(-1.0, 0.625, 100) == -1
+    # where cutoff / df rounds the other way from k * df <= cutoff (found by search)
+    df = 333.3 / 128
+    assert math.floor(4059 * df / df) == 4058 and _last_bin_at_or_below(4059 * df, df, 9999) == 4059
+    df = 1e3 / 3 / 32768
+    below = math.nextafter(18 * df, 0.0)
+    assert math.floor(below / df) == 18 and _last_bin_at_or_below(below, df, 9999) == 17
+    assert _last_bin_at_or_below(math.nan, 0.625, 100) == -1
