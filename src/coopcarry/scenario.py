@@ -570,8 +570,8 @@ class Scenario(_Model):
     seed: int = Field(
         1, ge=0, le=2**63 - 1, description="root of every random source (SeedSequence.spawn)"
     )
-    duration_s: float = _f(14.0, "s", "simulated time, at least to the end of the plan", gt=0.0,
-                           le=600.0)  # fmt: skip
+    duration_s: float = _f(14.0, "s", "simulated time (of each trial), at least to the end of "
+                           "the plan's last hold", gt=0.0, le=600.0)  # fmt: skip
     scene: SceneSpec = _table(SceneSpec)
     plan: PlanSpec = _table(PlanSpec)
     robot: RobotSpec = _table(RobotSpec)
@@ -838,15 +838,15 @@ def _check_trials(src: str, sc: Scenario) -> None:
 
 def _check_cross_fields(src: str, sc: Scenario) -> None:
     plan = sc.plan
-    t = plan.start_s
+    end = plan.start_s
     for mv in plan.movements:
-        t += mv.duration_s + mv.hold_s
-    end = t - plan.movements[-1].hold_s
-    if end > sc.duration_s:
+        end += mv.duration_s + mv.hold_s
+    if end > sc.duration_s:  # the metrics' plan window: a shorter run would cut it short
         raise ScenarioError(
             src,
             "duration_s",
-            f"must cover the plan, which ends at {end:g} s (got {sc.duration_s:g})",
+            f"must cover the plan and its last hold, which end at {end:g} s "
+            f"(got {sc.duration_s:g})",
         )
     pert = plan.perturbation
     if pert.kind != "none":

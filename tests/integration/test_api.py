@@ -135,7 +135,7 @@ def test_out_writes_exactly_the_run_folder(proposed):
 
 
 def test_signals_are_read_lazily_and_equal_read_signals():
-    r = coopcarry.run("exp2_constant", overrides={"duration_s": 10.0})
+    r = coopcarry.run("exp2_constant", overrides={"duration_s": 10.5})
     assert r.ok
     assert r._signals is None  # nothing read yet
     sig = r.signals
@@ -147,11 +147,11 @@ def test_signals_are_read_lazily_and_equal_read_signals():
         assert np.array_equal(sig[entity][0], t), entity
         assert np.array_equal(sig[entity][1], v, equal_nan=True), entity
     t, _ = sig["signals/object/velocity"]
-    assert t.size == 10001 and t[-1] == pytest.approx(10.0)
+    assert t.size == 10501 and t[-1] == pytest.approx(10.5)
 
 
 def test_temporary_run_folder_goes_with_the_result():
-    r = coopcarry.run("exp2_constant", overrides={"duration_s": 10.0})
+    r = coopcarry.run("exp2_constant", overrides={"duration_s": 10.5})
     d = r.out_dir
     assert d.is_dir() and {p.name for p in d.iterdir()} == RUN_FILES
     del r
@@ -362,7 +362,7 @@ def test_reseeding_a_loaded_scenario_keeps_its_folder(tmp_path):
 
     shutil.copy(models_dir() / "carry.xml", tmp_path / "mine.xml")
     (tmp_path / "s.toml").write_text(
-        'name = "mine"\nduration_s = 9.5\n[scene]\nmodel = "mine.xml"\n'
+        'name = "mine"\nduration_s = 10.5\n[scene]\nmodel = "mine.xml"\n'
     )
     ld = coopcarry.load_scenario(tmp_path / "s.toml")
     again = coopcarry.load_scenario(ld, seed=3, overrides={"sensor.force_noise_n": 0.0})

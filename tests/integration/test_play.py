@@ -23,7 +23,7 @@ def session(tmp_path_factory):
         out=out,
         overrides={"robot.impedance.law": "constant", "sensor.force_noise_n": 0.0},
         force=ScriptedForce(_push),
-        duration_s=10.0,
+        duration_s=10.5,
         law_switches=[(3.0, "proposed")],
         keep_record=True,
     )
@@ -35,7 +35,7 @@ def test_a_push_on_the_handle_moves_the_robot_as_the_admittance_says(session):
     first-order admittance's, v = F/c (1 - e^(-c t / m)) (k = 0), to within the servo's
     tracking; at steady speed the sensor reads the push itself (no acceleration)."""
     rec = session.record
-    assert session.fault is None and session.ticks == rec.shape[0] == 10001
+    assert session.fault is None and session.ticks == rec.shape[0] == 10501
     t, v = rec[:, ch.T], rec[:, ch.OBJ_V]
     # The force is applied per 16 ms frame and read a tick late: it starts at the frame on or
     # after 0.5 s.

@@ -187,7 +187,7 @@ def test_logged_set_points_are_what_the_motor_servo_acted_on(pair):
     "overrides",
     [
         {"duration_s": 5.999, "log.chunk_steps": 1000},  # 6000 rows: whole blocks only
-        {"duration_s": 5.0, "log.chunk_steps": 777},  # a partial last block
+        {"duration_s": 5.1, "log.chunk_steps": 777},  # a partial last block
     ],
     ids=["whole-blocks", "partial-block"],
 )
@@ -200,7 +200,7 @@ def test_inspect_recomputes_the_metrics_of_any_block_split(tmp_path, overrides):
 
 def test_a_log_with_rows_missing_from_one_signal_is_rejected(tmp_path):
     """Streaming must not drop the rows that only some entities have."""
-    r = coopcarry.run("exp1_follower", overrides={"duration_s": 5.0}, out=tmp_path / "r")
+    r = coopcarry.run("exp1_follower", overrides={"duration_s": 5.1}, out=tmp_path / "r")
     log = tmp_path / "r" / "run.rrd"
     # Rewrite the log with 499 extra rows on one entity (as a broken writer might leave it).
     import rerun as rr

@@ -69,7 +69,7 @@ def test_the_resolved_toml_round_trips(tmp_path):
 MINIMAL = """
 name = "t"
 seed = 0
-duration_s = 3.0
+duration_s = 3.5
 [plan]
 leader = "human"
 movements = [{ to_m = 0.1, duration_s = 1.0 }]
@@ -215,7 +215,7 @@ def test_missing_required_and_plan_longer_than_run(tmp_path):
     with pytest.raises(ScenarioError, match="name: is required"):
         load(_write(tmp_path, MINIMAL.replace('name = "t"', "")))
     with pytest.raises(ScenarioError, match="duration_s: must cover the plan"):
-        load(_write(tmp_path, MINIMAL.replace("duration_s = 3.0", "duration_s = 1.5")))
+        load(_write(tmp_path, MINIMAL.replace("duration_s = 3.5", "duration_s = 3.4")))
 
 
 def test_table_schedule_rules(tmp_path):

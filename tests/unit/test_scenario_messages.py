@@ -369,8 +369,10 @@ _FAULT = {"kind": "sensor_nan", "start_s": 1.0, "duration_s": 0.1}
 _OFC_MSG = "needs robot.impedance.virtual_mass_kg > 0 (the mass the human expects)"
 _CROSS = [
     # (bundled file, overrides, key, rule)
-    ("exp2_proposed", {"duration_s": 9.4}, "duration_s",
-     "must cover the plan, which ends at 9.5 s (got 9.4)"),
+    ("exp2_proposed", {"duration_s": 10.4}, "duration_s",
+     "must cover the plan and its last hold, which end at 10.5 s (got 10.4)"),
+    ("exp2_proposed", {"duration_s": 9.5}, "duration_s",  # the last movement's end, not its hold
+     "must cover the plan and its last hold, which end at 10.5 s (got 9.5)"),
     ("exp2_proposed", {"plan.perturbation.kind": "multisine"}, "plan.perturbation.kind",
      "needs plan.leader = 'robot'"),
     ("exp1_follower_perturbed", {"plan.perturbation.band_hz": [5.0, 5.0]},
@@ -481,7 +483,7 @@ def test_faults_with_a_magnitude_need_one_and_the_others_refuse_one(kind):
 
 
 @pytest.mark.parametrize(("file", "overrides"), [
-    ("exp2_proposed", {"duration_s": 9.5}),  # the plan ends exactly at the run's end
+    ("exp2_proposed", {"duration_s": 10.5}),  # the last hold ends exactly at the run's end
     ("exp2_proposed", {"safety.soft_limits_m": [0.0, 0.3]}),  # the start on a soft limit
     ("exp2_proposed", {"safety.soft_limits_m": [-0.3, 0.0]}),
     ("exp2_proposed", {"safety.tank.initial_energy_j": 1.0}),  # a full tank
