@@ -180,10 +180,10 @@ def supported(parts: Any) -> bool:
         return False  # injected faults and the fault monitor run in Python
     if type(role) is RobotLeads:
         arm = role.arm
+        if type(arm) is not FollowerArm:  # e.g. the active follower: its own arm, in Python
+            return False
         sched = arm.schedule
-        return (
-            type(arm) is FollowerArm and type(sched) is ScheduleLaw and sched.shape == "exponential"
-        )
+        return type(sched) is ScheduleLaw and sched.shape == "exponential"
     if type(role) is not HumanLeads:
         return False
     ctl = role.controller

@@ -249,7 +249,10 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
         except Exception as exc:  # a bug or a broken plug-in: report it, keep the sweep going
             results[pid] = _failed(pid, exc, t0)
             continue
-        key = batch_key(parts)
+        try:
+            key = batch_key(parts)
+        except Exception:  # the batch cannot say whether it covers these parts: run alone
+            key = None
         groups.setdefault(key if key is not None else ("alone", pid), []).append(
             (task, loaded, parts)
         )
@@ -275,7 +278,7 @@ def run_group(tasks: Sequence[Task]) -> list[PointResult]:
     for members in groups.values():
         if interrupted:
             break
-        if len(members) == 1 or batch_key(members[0][2]) is None:
+        if len(members) == 1:  # alone (its own group) or the only point of its batch key
             for task, loaded, _ in members:
                 alone(task, loaded)
             continue

@@ -188,3 +188,22 @@ def test_a_leader_modelling_another_law_than_the_robots_runs_in_python():
     arm = parts.role.arm
     arm.partner = dataclasses.replace(arm.partner, law=ConstantLaw(16.0, 0.0))
     assert not supported(parts)
+
+
+def test_the_active_follower_runs_in_python_and_sweeps(tmp_path, monkeypatch):
+    """The robot leading an active follower (its own arm class, without the passive follower's
+    schedule) is not covered by the compiled loop: asking raised AttributeError, which broke a
+    sweep of the bundled exp1_active_follower with a traceback and lost its other points, and
+    `coopcarry run` with COOPCARRY_KERNEL=compiled."""
+    from coopcarry.sweep import Sweep
+
+    from ..conftest import SCENARIOS
+
+    active = assemble(coopcarry.load_scenario("exp1_active_follower"))
+    passive = assemble(coopcarry.load_scenario("exp1_follower"))
+    assert supported(passive) and not supported(active)
+    monkeypatch.setenv("COOPCARRY_KERNEL", "compiled")
+    assert kernel_for(active) is None
+    results = Sweep(SCENARIOS / "exp1_active_follower.toml", [], [1, 2], tmp_path / "s",
+                    logs=False).run()  # fmt: skip
+    assert [r.status for r in results] == ["complete", "complete"]
