@@ -757,8 +757,21 @@ class Sweep:
     def statistics(self, results: Sequence[PointResult]) -> list[dict[str, Any]]:
         """The statistics of ``results`` (:func:`study_statistics` with this sweep's keys)."""
         return study_statistics(
-            self.rows(results), self.keys, pair_keys=self.pair_keys, subject_key=self.subject_key
-        )
+            self.rows(results), self.keys, pair_keys=self.pair_keys, subject_key=self.subject_key,
+            subject=self.fixed_subject(),
+        )  # fmt: skip
+
+    def fixed_subject(self) -> str | None:
+        """The ``human.subject`` every point has when it is not a grid key (the scenario's, or
+        its ``--set`` value), else ``None``."""
+        if self.subject_key != "human.subject" or self.subject_key in self.keys:
+            return None
+        from .scenario import load
+
+        try:
+            return str(load(self.scenario, overrides=self.overrides).scenario.human.subject)
+        except Exception:  # a scenario that does not load has no complete run to compare
+            return None
 
     def write_stats(self, results: Sequence[PointResult]) -> Path:
         """Write ``stats.csv`` (:meth:`statistics`) atomically."""
@@ -819,6 +832,7 @@ def study_statistics(
     *,
     pair_keys: Sequence[str] = (),
     subject_key: str = "human.subject",
+    subject: str | None = None,
 ) -> list[dict[str, Any]]:
     """Condition summaries, paired comparisons and rankings of a sweep's complete rows.
 
@@ -840,13 +854,16 @@ def study_statistics(
       key, its value not ``"random"``) are repeated trials of one human, averaged into one
       block over the seeds every compared level has (a random subject is a new human per
       seed).  So ``n`` counts humans, not trials, and the intervals are not narrowed by
-      repeating one subject.
+      repeating one subject.  The same holds for a named ``subject`` that every run shares
+      (``subject_key`` not a grid key): all its runs are one human, so a comparison has n = 1.
 
     Args:
         rows: The sweep's rows (:meth:`Sweep.rows`).
         keys: Its grid keys.
         pair_keys: Grid keys that pair runs besides the seed.
         subject_key: The grid key naming the subject.
+        subject: The subject of every run when ``subject_key`` is not a grid key (``None``:
+            unknown, each seed a human).
     """
     from .stats import mean_ci, paired, ranking
 
@@ -877,10 +894,13 @@ def study_statistics(
     levels = {k: list(dict.fromkeys(r[k] for r in ok)) for k in keys}
     pairing = [k for k in keys if k in pair_keys]
     named = pairing.index(subject_key) if subject_key in pairing else None
+    one_human = subject_key not in keys and subject not in (None, "random")
 
     def human(block: tuple[Any, ...]) -> tuple[Any, ...]:
         """The human a block ``(*pairing values, seed)`` is: a named subject's seeds are one."""
-        return block[:-1] if named is not None and block[named] != "random" else block
+        if one_human or (named is not None and block[named] != "random"):
+            return block[:-1]
+        return block
 
     for factor in keys:
         if factor in pairing or len(levels[factor]) < 2:

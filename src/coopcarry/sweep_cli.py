@@ -138,6 +138,13 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     text = report(sweep.statistics(results), results)
     if text:
         print(text)
+    subject = sweep.fixed_subject()
+    if subject not in (None, "random") and len(sweep.seeds) > 1:
+        print(
+            f"note: every run is subject {subject!r} (human.subject is not a grid key), so its "
+            f"{len(sweep.seeds)} seeds are trials of one human and a comparison has n = 1; "
+            "for a population, --set human.subject=random or --grid human.subject=[...]"
+        )
     failed = [r for r in results if r.status == "failed"]
     skipped = sum(r.status == "skipped" for r in results)
     print(

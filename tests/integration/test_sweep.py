@@ -13,7 +13,7 @@ import pytest
 
 import coopcarry
 
-from ..conftest import ROOT, run_cli
+from ..conftest import ROOT, SCENARIOS, run_cli
 
 # One short movement: a run takes a fraction of a second.
 SHORT = [
@@ -420,3 +420,16 @@ def test_a_hash_two_points_share_renames_nothing(tmp_path):
     assert stray.is_dir()
     assert not (tmp_path / "runs" / pts[0].id).exists()
     assert not (tmp_path / "runs" / pts[1].id).exists()
+
+
+def test_the_subject_a_sweep_shares_comes_from_the_scenario_and_its_settings(tmp_path):
+    """Sweep.fixed_subject: the scenario's subject, a --set one, none when it is a grid key."""
+    from coopcarry.sweep import Sweep
+
+    path = SCENARIOS / "exp2_proposed.toml"
+    law = [("robot.impedance.law", ["proposed", "constant"])]
+    assert Sweep(path, law, [1], tmp_path / "a").fixed_subject() == "s2"
+    assert Sweep(path, law, [1], tmp_path / "b",
+                 overrides={"human.subject": "random"}).fixed_subject() == "random"  # fmt: skip
+    assert Sweep(path, [*law, ("human.subject", ["s1", "s3"])], [1],
+                 tmp_path / "c").fixed_subject() is None  # fmt: skip

@@ -95,6 +95,24 @@ def test_a_pairing_key_pairs_instead_of_grouping():
     assert not any(r.get("factor") == "human.subject" for r in table)
 
 
+def test_the_seeds_of_one_named_subject_every_run_shares_are_one_human():
+    """human.subject not a grid key: a named subject (from the scenario or --set) makes every
+    seed a trial of one human (n = 1: no interval, no test; counting seeds as humans gave a
+    reviewer p = 7.7e-9 for five seeds of subject s2); a random subject is a human per seed."""
+    rows = [{"id": f"{law}{seed}", "law": law, "seed": seed, "status": "complete",
+             "velocity_error_fitted_mean": 0.02 + 0.001 * (law == "a") + 1e-4 * seed}
+            for law in ("a", "b") for seed in (1, 2, 3, 4, 5)]  # fmt: skip
+    paired = {s: [r for r in study_statistics(rows, ["law"], pair_keys=["human.subject"],
+                                              subject=s) if r["kind"] == "paired"]
+              for s in ("s2", "random", None)}  # fmt: skip
+    assert paired["s2"][0]["n"] == 1 and paired["s2"][0]["mean"] == pytest.approx(0.001)
+    assert paired["random"][0]["n"] == 5 and paired[None][0]["n"] == 5
+    ranking = next(
+        r for r in study_statistics(rows, ["law"], subject="s2") if r["kind"] == "ranking"
+    )
+    assert ranking["n"] == 1
+
+
 def test_stability_fractions_and_ranking_flips():
     rows = []
     for mass in (0.1, 1.0):
