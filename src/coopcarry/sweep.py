@@ -84,10 +84,24 @@ def parse_grid(text: str) -> tuple[str, list[Any]]:
 
 
 def _canonical(value: Any) -> str:
-    """A grid value as text in which equal numbers are equal (``1`` and ``1.0``)."""
-    if isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    return json.dumps(value, sort_keys=True)
+    """A grid value as text in which equal numbers are equal (``1`` and ``1.0``, also inside
+    arrays and tables: ``[0, 1]`` and ``[0.0, 1.0]``)."""
+
+    def floats(v: Any) -> Any:
+        if isinstance(v, int) and not isinstance(v, bool):
+            return float(v)
+        if isinstance(v, list):
+            return [floats(x) for x in v]
+        if isinstance(v, dict):
+            return {k: floats(x) for k, x in v.items()}
+        return v
+
+    return json.dumps(floats(value), sort_keys=True)
+
+
+#: Longest readable part of a run folder's name [characters]: with the seed and the digest the
+#: name stays well under the 255 bytes a file name may have.
+MAX_READABLE_ID = 160
 
 
 def _slug(value: Any) -> str:
@@ -103,6 +117,7 @@ def point_id(values: dict[str, Any], seed: int) -> str:
     canonical = json.dumps({"values": values, "seed": seed}, sort_keys=True)
     digest = hashlib.sha256(canonical.encode()).hexdigest()[:8]
     readable = "_".join(f"{k.rsplit('.', 1)[-1]}-{_slug(v)}" for k, v in values.items())
+    readable = readable[:MAX_READABLE_ID].rstrip("_-")  # the digest keeps cut ids distinct
     return f"{readable + '_' if readable else ''}seed-{seed}_{digest}"
 
 
@@ -809,6 +824,14 @@ def _group(
     return out
 
 
+def _rest_measured(row: dict[str, Any]) -> bool:
+    """Whether a complete run measured its rest velocity (not without holds: NaN)."""
+    try:
+        return math.isfinite(float(row["rest_velocity_rms_max_mps"]))
+    except (KeyError, TypeError, ValueError):
+        return False
+
+
 def _per_human(
     tables: dict[str, dict[tuple[Any, ...], float]],
     human: Callable[[tuple[Any, ...]], tuple[Any, ...]],
@@ -840,7 +863,8 @@ def study_statistics(
       and n over its seeds.
     * ``stability``: per combination of grid values, the fraction of its runs that are stable
       (completed, and :data:`STABLE_REST_VELOCITY_MPS` not exceeded; a run that faulted is
-      unstable, a point that did not validate is left out): over grids of the robot's virtual
+      unstable; a point that did not validate, and a run without a hold to measure its rest
+      in, are left out): over grids of the robot's virtual
       mass, the human's stiffness and the force filter this is the coupled-stability map.
     * ``ranking_flips``: for a factor ranked within several combinations of the other keys,
       every combination's order, when two levels are strictly ordered one way in one
@@ -883,14 +907,17 @@ def study_statistics(
     runs = [r for r in rows if r.get("status") == "complete"
             or str(r.get("reason", "")).startswith("run failed:")]  # fmt: skip
     for combo, members in _group(runs, keys).items():
+        judged = [r for r in members if r.get("status") != "complete" or _rest_measured(r)]
+        if not judged:  # no hold to be at rest in: stability not measured
+            continue
         stable = [
             r.get("status") == "complete"
-            and float(r.get("rest_velocity_rms_max_mps", math.inf)) <= STABLE_REST_VELOCITY_MPS
-            for r in members
+            and float(r["rest_velocity_rms_max_mps"]) <= STABLE_REST_VELOCITY_MPS
+            for r in judged
         ]
         label = _label(dict(zip(keys, combo, strict=True)))
-        out.append(dict(kind="stability", level=label, metric="stable", n=len(members),
-                        mean=sum(stable) / len(members)))  # fmt: skip
+        out.append(dict(kind="stability", level=label, metric="stable", n=len(judged),
+                        mean=sum(stable) / len(judged)))  # fmt: skip
     levels = {k: list(dict.fromkeys(r[k] for r in ok)) for k in keys}
     pairing = [k for k in keys if k in pair_keys]
     named = pairing.index(subject_key) if subject_key in pairing else None

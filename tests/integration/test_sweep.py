@@ -433,3 +433,19 @@ def test_the_subject_a_sweep_shares_comes_from_the_scenario_and_its_settings(tmp
                  overrides={"human.subject": "random"}).fixed_subject() == "random"  # fmt: skip
     assert Sweep(path, [*law, ("human.subject", ["s1", "s3"])], [1],
                  tmp_path / "c").fixed_subject() is None  # fmt: skip
+
+
+def test_nested_equal_grid_values_are_one_value_and_long_ids_are_cut():
+    """[0, 1] and [0.0, 1.0] are one grid value (as 1 and 1.0 are); a point of many long grid
+    values gets a folder name a file system takes, still distinct by its digest."""
+    from coopcarry.errors import ScenarioError
+    from coopcarry.sweep import MAX_READABLE_ID, parse_grid, point_id
+
+    with pytest.raises(ScenarioError, match="values must be distinct"):
+        parse_grid("scene.object_added_mass_by_trial_kg=[[0, 1], [0.0, 1.0]]")
+    assert parse_grid("k=[[0, 1], [0.0, 1.5]]")[1] == [[0, 1], [0.0, 1.5]]
+    values = {f"robot.impedance.proposed.key_{i}": 0.0912345678901234 for i in range(10)}
+    a, b = point_id(values, 1), point_id({**values, "robot.impedance.proposed.key_9": 0.5}, 1)
+    assert len(a) < 200 and len(a.rsplit("_seed-", 1)[0]) <= MAX_READABLE_ID and a != b
+    short = {"robot.impedance.law": "proposed"}
+    assert point_id(short, 3) == f"law-proposed_seed-3_{point_id(short, 3)[-8:]}"

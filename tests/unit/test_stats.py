@@ -144,8 +144,15 @@ def test_stability_fractions_and_ranking_flips():
             "reason": "human.subject: not a subject",
         }
     )  # did not validate: left out
+    for seed, rest in ((5, math.nan), (6, math.nan)):  # no hold: rest not measured, left out
+        rows.append({"id": f"h{seed}", "mass": 1.0, "law": "constant", "seed": seed,
+                     "status": "complete", "reason": "", "velocity_error_fitted_mean": 0.02,
+                     "rest_velocity_rms_max_mps": rest})  # fmt: skip
+    rows.append({"id": "h7", "mass": 2.0, "law": "constant", "seed": 1, "status": "complete",
+                 "velocity_error_fitted_mean": 0.02})  # fmt: skip
     table = study_statistics(rows, ["mass", "law"])
     stab = {r["level"]: (r["mean"], r["n"]) for r in table if r["kind"] == "stability"}
+    assert "mass=2.0, law=constant" not in stab  # nothing measured: no verdict
     assert stab["mass=0.1, law=proposed"] == (0.0, 2)  # residual motion above 5 mm/s
     assert stab["mass=1.0, law=constant"] == (1.0, 2)
     assert stab["mass=1.0, law=proposed"] == (2 / 3, 3)  # one fault among three runs
