@@ -172,6 +172,16 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ScenarioError(src, "--fit-proposed", "needs --method ensemble")
     if not args.horizon_s > 0.0:
         raise ScenarioError("--horizon-s", "horizon", f"must be > 0, got {args.horizon_s}")
+    from pathlib import Path
+
+    inputs = {Path(p).resolve() for p in args.inputs}
+    outputs = [("--out", args.out)] + ([("--fit-proposed", args.fit_proposed)]
+                                       if args.fit_proposed else [])  # fmt: skip
+    for flag, path in outputs:
+        if Path(path).resolve() in inputs:
+            raise ScenarioError(flag, str(path), "is one of the inputs: it would be overwritten")
+    if args.fit_proposed and Path(args.fit_proposed).resolve() == Path(args.out).resolve():
+        raise ScenarioError("--fit-proposed", str(args.fit_proposed), "is the --out file")
 
 
 def _print_errors(label: str, err: TruthError) -> None:
@@ -222,9 +232,12 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             )
             print(model_lines(est, periods[0], grip_given=args.rigid_grip,
                               skew_given=args.skew_s is not None))  # fmt: skip
-            _write_ensemble(args, records, est, write_csv)
-            if args.fit_proposed:
-                _write_proposed(args, est)
+            columns = _report_ensemble(args, records, est)
+            # Written once the proposed model is fitted and checked: a refused fit writes nothing.
+            proposed = _fit_proposed(args, est) if args.fit_proposed else None
+            write_csv(args.out, columns)
+            if proposed is not None:
+                _write_text(proposed, args.fit_proposed)
         else:
             _run_samples(args, records, identify_samples, write_csv)
     except IdentificationError as exc:
@@ -376,7 +389,9 @@ def implausible_warnings(t_s: Any, negative: Any) -> list[str]:
     return out
 
 
-def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-untyped-def]
+def _report_ensemble(args, records, est):  # type: ignore[no-untyped-def]
+    """Print the ensemble's summary (and its errors against a ground truth the inputs carry);
+    the columns of its output CSV."""
     import numpy as np
 
     from .identification.scoring import profile_errors, truth_profile
@@ -386,21 +401,18 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
     se = ens.std_error
     values = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
     negative = implausible_rows(values, se)
-    write_csv(
-        args.out,
-        [
-            ("time_since_onset_s", ens.time_since_onset_s),
-            ("mass_kg", ens.mass_kg),
-            ("damping_nspm", ens.damping_nspm),
-            ("stiffness_npm", ens.stiffness_npm),
-            ("mass_std_kg", se[:, 0]),
-            ("damping_std_nspm", se[:, 1]),
-            ("stiffness_std_npm", se[:, 2]),
-            ("condition_number", ens.condition_number),
-            ("n_rows", ens.n_rows),
-            ("implausible", negative.any(axis=1).astype(np.int64)),
-        ],
-    )
+    columns = [
+        ("time_since_onset_s", ens.time_since_onset_s),
+        ("mass_kg", ens.mass_kg),
+        ("damping_nspm", ens.damping_nspm),
+        ("stiffness_npm", ens.stiffness_npm),
+        ("mass_std_kg", se[:, 0]),
+        ("damping_std_nspm", se[:, 1]),
+        ("stiffness_std_npm", se[:, 2]),
+        ("condition_number", ens.condition_number),
+        ("n_rows", ens.n_rows),
+        ("implausible", negative.any(axis=1).astype(np.int64)),
+    ]
     n_in = len(records)
     print(
         f"ensemble of {est.onsets_s.size} movements from {n_in} input(s); onsets [s]: "
@@ -421,10 +433,10 @@ def _write_ensemble(args, records, est, write_csv) -> None:  # type: ignore[no-u
             starts = [mv.start for mv in segment_movements(t, rec.trial.position_m)]
         with_truth.append((t, rec.truth, starts))
     truth = truth_profile(with_truth, g)
-    if truth is None:
-        return
-    est_arr = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
-    _print_errors("ensemble", profile_errors(g, est_arr, truth))
+    if truth is not None:
+        est_arr = np.column_stack([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm])
+        _print_errors("ensemble", profile_errors(g, est_arr, truth))
+    return columns
 
 
 def proposed_fit_problems(fit: Any) -> list[str]:
@@ -450,10 +462,9 @@ def proposed_fit_problems(fit: Any) -> list[str]:
     return out
 
 
-def _write_proposed(args: argparse.Namespace, est: Any) -> None:
-    """Fit the proposed model to the ensemble's trials; print it and write the TOML table."""
-    from pathlib import Path
-
+def _fit_proposed(args: argparse.Namespace, est: Any) -> str:
+    """Fit the proposed model to the ensemble's trials; print it; its TOML table (raises
+    ScenarioError, before anything is written, when the fit is refused)."""
     import tomli_w
 
     from .identification.parametric import PARAMETER_NAMES
@@ -490,8 +501,14 @@ def _write_proposed(args: argparse.Namespace, est: Any) -> None:
         "robot.impedance.virtual_mass_kg).\n"
         '# Paste into an Experiment 2 scenario (and set robot.impedance.law = "proposed").\n'
     )
-    text = header + tomli_w.dumps({"robot": {"impedance": {"proposed": table}}})
-    out = Path(args.fit_proposed)
+    return header + tomli_w.dumps({"robot": {"impedance": {"proposed": table}}})
+
+
+def _write_text(text: str, path: str) -> None:
+    """Write ``text`` to ``path`` whole or not at all (through a temporary file)."""
+    from pathlib import Path
+
+    out = Path(path)
     tmp = out.with_name(out.name + ".tmp")
     tmp.write_text(text)
     tmp.replace(out)

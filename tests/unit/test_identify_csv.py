@@ -259,6 +259,30 @@ def test_text_cell_and_bad_options_exit_2(tmp_path):
         assert "Traceback" not in res.stderr and not (tmp_path / "o.csv").exists()
 
 
+def test_an_output_that_is_an_input_and_a_file_not_in_utf8_exit_2(tmp_path):
+    """--out (or --fit-proposed) naming an input would overwrite the lab's raw data: refused,
+    the input untouched.  A Windows export with a cp1252 "µ" in its header is one line naming
+    the file and the line, not a UnicodeDecodeError traceback; a UTF-8 BOM still reads."""
+    t, x, f = _good()
+    src = _write(tmp_path / "a.csv", t, x, f)
+    before = src.read_bytes()
+    for flag in ("--out", "--fit-proposed"):
+        extra = [flag, str(src)] if flag == "--out" else ["--out", "o.csv", flag, str(src)]
+        res = run_cli("identify", str(src), *extra)
+        assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert f"{flag}: {src}: is one of the inputs" in res.stderr
+    assert src.read_bytes() == before
+    lines = before.decode().splitlines()
+    latin = tmp_path / "latin.csv"
+    latin.write_bytes("\n".join(["# force in N, position in µm/1000", *lines]).encode("cp1252"))
+    res = run_cli("identify", str(latin), "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert f"{latin}: line 1: is not UTF-8 text (byte 0xb5)" in res.stderr
+    bom = tmp_path / "bom.csv"
+    bom.write_bytes(b"\xef\xbb\xbf" + before)
+    assert np.array_equal(read_csv(bom).trial.force_n, read_csv(src).trial.force_n)
+
+
 def test_bad_input_is_rejected_before_scipy_is_imported(tmp_path):
     """A missing file, a text cell and a bad option exit 2 without importing scipy (its signal
     and optimize packages cost 2-3 s to import): the identification modules import scipy where
@@ -413,15 +437,16 @@ def test_a_sign_flipped_force_is_flagged_and_its_proposed_table_refused(tmp_path
     args = ["identify", *flipped, *fixed, "--out", str(out)]
     res = run_cli(*args, "--fit-proposed", str(table))
     assert res.returncode == 2 and not table.exists()
+    assert not out.exists()  # exit 2 writes nothing: not the estimate without its table either
     assert "not written" in res.stderr and "--force" in res.stderr
     for p in ("m", "c", "k"):
         assert f"warning: {p} < 0 beyond 2 standard errors" in res.stderr
     assert "estimate after onset (95 % intervals)" in res.stdout and "+0.10 s: m = -" in res.stdout
+    res = run_cli(*args, "--fit-proposed", str(table), "--force")
+    assert res.returncode == 0 and table.exists() and "written because of --force" in res.stderr
     got = _read(out)
     late = (got["time_since_onset_s"] > 0.05) & (got["time_since_onset_s"] < 0.4)
     assert np.all(got["implausible"][late] == 1)
-    res = run_cli(*args, "--fit-proposed", str(table), "--force")
-    assert res.returncode == 0 and table.exists() and "written because of --force" in res.stderr
     res = run_cli("identify", *flipped, *fixed, "--force-sign", "-1",
                   "--out", str(tmp_path / "pos.csv"))  # fmt: skip
     assert res.returncode == 0 and "warning" not in res.stderr

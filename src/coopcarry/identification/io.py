@@ -149,8 +149,18 @@ def parse_columns(text: str) -> dict[str, str]:
 def _rows(path: str | Path) -> tuple[list[list[str]], list[int], str]:
     """The CSV's rows without ``#`` comment and blank lines (UTF-8 with or without a BOM, any
     line ending, delimiter sniffed among comma, semicolon and tab) and their line numbers."""
-    with open(path, newline="", encoding="utf-8-sig") as fh:
-        text = fh.read()
+    with open(path, "rb") as fb:
+        data = fb.read()
+    if data.startswith(b"\xef\xbb\xbf"):  # a UTF-8 byte order mark
+        data = data[3:]
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise ScenarioError(
+            str(path), f"line {line}",
+            f"is not UTF-8 text (byte 0x{data[exc.start]:02x}): save the file as UTF-8",
+        ) from None  # fmt: skip
     lines = [(n + 1, ln) for n, ln in enumerate(text.splitlines())]
     kept = [(n, ln) for n, ln in lines if ln.strip() and not ln.lstrip().startswith("#")]
     if not kept:
@@ -346,7 +356,9 @@ def write_csv(path: str | Path, columns: Sequence[tuple[str, NDArray[np.generic]
     names = [c[0] for c in columns]
     arrays = [np.asarray(c[1]) for c in columns]
     n = arrays[0].shape[0]
-    with open(path, "w", newline="", encoding="utf-8") as fh:
+    out = Path(path)
+    tmp = out.with_name(out.name + ".tmp")  # whole or not at all: then renamed
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(names)
         cols = [
@@ -357,3 +369,4 @@ def write_csv(path: str | Path, columns: Sequence[tuple[str, NDArray[np.generic]
         ]
         for i in range(n):
             w.writerow([c[i] for c in cols])
+    tmp.replace(out)
