@@ -23,6 +23,12 @@ so that ``f_1 - f_i`` and ``f_2 + f_i`` both act along the net force ``f_1 + f_2
 share of partner 1 over a window is the least-squares ``alpha`` of ``f_1 - f_i = alpha (f_1 +
 f_2)``: 1 when partner 1 supplies all of the object's inertial force (the paper's requirement
 that the robot must not lead), 0 when the other partner does.  Neither needs the object's mass.
+
+The decomposition is per instant: while the net force and the internal force have the same
+sign, the two partners do not oppose each other and nothing counts as internal.  So a constant
+internal force held through a movement (the paper's model with ``alpha = 1`` and ``f_i``
+constant) lowers the load share below 1, to 0.5 once ``|f_i|`` exceeds the peak inertial force,
+instead of showing as internal force alone.
 """
 
 from __future__ import annotations

@@ -249,7 +249,9 @@ class MetricsAccumulator:
         peak = float(np.max(sign * v))
         entry["velocity_error_vs_plan"] = rms(v - a["vr"][i0:i1]) / abs(mv.peak_velocity_mps)
         entry["peak_speed_mps"] = peak
-        n_rest = max(1, round(REST_AVERAGE_S / dt))
+        # the final rest position: the mean over the hold's last REST_AVERAGE_S (all of a
+        # shorter hold; the last sample without one), never over the movement itself
+        n_rest = max(1, round(min(REST_AVERAGE_S, mv.hold_s) / dt))
         final = float(np.mean(x[-n_rest:]))
         entry["overshoot_m"] = max(0.0, float(np.max(sign * (x - final))))
         entry["sparc"] = sparc(np.abs(v), 1.0 / dt)

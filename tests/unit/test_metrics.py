@@ -431,6 +431,19 @@ def test_overshoot_is_measured_from_the_rest_position_averaged_over_the_last_0_2
     assert got["overshoot_m"] == pytest.approx(0.005, rel=1e-3)
 
 
+@pytest.mark.parametrize("hold", [0.0, 0.05, 0.1, 0.3])
+def test_perfect_tracking_has_no_overshoot_whatever_the_hold(hold):
+    """The final rest position is averaged over the hold only (all of a hold shorter than
+    0.2 s, the last sample without one): over the last 0.2 s of a shorter window it took the
+    end of the movement and gave a perfect track 2.35 mm of overshoot at hold 0."""
+    plan = MovementPlan.from_segments(start_s=1.0, start_m=0.0, targets_m=[0.15, 0.0],
+                                      durations_s=[1.0, 1.0], holds_s=[hold, hold])  # fmt: skip
+    t = np.arange(0, 4.0, DT)
+    x, v, _ = plan.evaluate(t)
+    for mv in _metrics(x, v, plan, t)["movements"]:
+        assert mv["overshoot_m"] == pytest.approx(0.0, abs=1e-9)
+
+
 def test_a_movement_of_no_amplitude_gets_only_its_plan():
     plan = MovementPlan.from_segments(
         start_s=1.0, start_m=0.0, targets_m=[0.1, 0.1], durations_s=[1.0, 1.0], holds_s=[1.0, 1.0]

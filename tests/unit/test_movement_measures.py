@@ -301,3 +301,19 @@ def test_the_last_bin_at_or_below_the_cut_off():
     below = math.nextafter(18 * df, 0.0)
     assert math.floor(below / df) == 18 and _last_bin_at_or_below(below, df, 9999) == 17
     assert _last_bin_at_or_below(math.nan, 0.625, 100) == -1
+
+
+def test_a_steady_squeeze_under_the_paper_s_model_shows_as_load_share():
+    """The documented limit of the per-instant decomposition: f_h = m a + f_i, f_r = -f_i (the
+    paper's eqs. 4-5, alpha = 1) with a constant f_i gives load share 1 without a squeeze, about
+    0.72 with 2 N on a 5 kg, 0.15 m / 1 s minimum-jerk movement, 0.5 above the peak m a."""
+    from coopcarry.interaction import load_share
+    from coopcarry.trajectory import minimum_jerk
+
+    t = np.arange(0.0, 1.0, 0.001)
+    _, _, a = minimum_jerk(t, start_m=0.0, end_m=0.15, duration_s=1.0, t0_s=0.0)
+    inertial = 5.0 * a
+    share = {fi: load_share(inertial + fi, -fi + 0 * a) for fi in (0.0, 2.0, 10.0)}
+    assert share[0.0] == pytest.approx(1.0, abs=1e-12)
+    assert share[2.0] == pytest.approx(0.72, abs=0.01)
+    assert np.abs(inertial).max() < 10.0 and share[10.0] == pytest.approx(0.5, abs=1e-12)
