@@ -592,6 +592,7 @@ class Sweep:
             raise ScenarioError("--executor", executor, "must be batch, process or dask")
         if executor == "dask" and client is None:
             client = dask_client(scheduler)
+        self.check_settings()
         try:
             self.check_outputs()  # creates the folder
             # A stats.csv beside a summary of fewer points would look like the whole study's.
@@ -600,6 +601,23 @@ class Sweep:
         finally:
             if client is not None:
                 client.close()
+
+    def check_settings(self) -> None:
+        """Raise :class:`~coopcarry.errors.ScenarioError` before anything is written unless
+        the sweep has a point, its scenario loads with ``overrides``, and every grid key of
+        points that set scenario keys names a value of the scenario (each point's values are
+        still checked when it runs: a bad one is a failed point)."""
+        from .scenario import apply_overrides, load, read_toml
+
+        if not self.points:
+            raise ScenarioError("<python>", "seeds", "a sweep needs at least one point (seed)")
+        load(self.scenario, overrides=self.overrides)
+        gridded = [p for p in self.points if p.overrides is None][:1]
+        for p in gridded:  # as the command checks its --grid keys
+            try:
+                apply_overrides(read_toml(self.scenario), {**self.overrides, **p.settings})
+            except ScenarioError as exc:
+                raise ScenarioError("<python>", f"axes: {exc.key}", exc.rule) from None
 
     def check_outputs(self) -> None:
         """Check that the sweep folder can be written, before any work.

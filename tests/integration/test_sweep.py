@@ -449,3 +449,23 @@ def test_nested_equal_grid_values_are_one_value_and_long_ids_are_cut():
     assert len(a) < 200 and len(a.rsplit("_seed-", 1)[0]) <= MAX_READABLE_ID and a != b
     short = {"robot.impedance.law": "proposed"}
     assert point_id(short, 3) == f"law-proposed_seed-3_{point_id(short, 3)[-8:]}"
+
+
+def test_the_python_sweep_refuses_bad_settings_before_writing(tmp_path):
+    """As the command does: an unknown grid key, an unknown override and a sweep of no point
+    raise ScenarioError and leave no folder (they ran every point to a failure and wrote a
+    summary and statistics of nothing)."""
+    from coopcarry.errors import ScenarioError
+    from coopcarry.sweep import Sweep
+
+    path = SCENARIOS / "exp2_proposed.toml"
+    cases = [
+        (dict(axes=[("robot.nope", [1, 2])], seeds=[1]), "axes: robot.nope"),
+        (dict(axes=[], seeds=[1], overrides={"robot.nope": 1}), "robot.nope"),
+        (dict(axes=[], seeds=[]), "at least one point"),
+    ]
+    for i, (kw, words) in enumerate(cases):
+        out = tmp_path / f"s{i}"
+        with pytest.raises(ScenarioError, match=words):
+            Sweep(path, out=out, logs=False, **kw).run()
+        assert not out.exists()
