@@ -791,20 +791,29 @@ class Sweep:
         """The statistics of ``results`` (:func:`study_statistics` with this sweep's keys)."""
         return study_statistics(
             self.rows(results), self.keys, pair_keys=self.pair_keys, subject_key=self.subject_key,
-            subject=self.fixed_subject(),
+            subject=self.fixed_subject(), perturbation=self._fixed("plan.perturbation.kind"),
         )  # fmt: skip
 
     def fixed_subject(self) -> str | None:
         """The ``human.subject`` every point has when it is not a grid key (the scenario's, or
         its ``--set`` value), else ``None``."""
-        if self.subject_key != "human.subject" or self.subject_key in self.keys:
+        if self.subject_key != "human.subject":
+            return None
+        return self._fixed("human.subject")
+
+    def _fixed(self, key: str) -> str | None:
+        """The scenario's value of ``key`` (with the overrides) when it is not a grid key."""
+        if key in self.keys:
             return None
         from .scenario import load
 
         try:
-            return str(load(self.scenario, overrides=self.overrides).scenario.human.subject)
+            node: Any = load(self.scenario, overrides=self.overrides).scenario
+            for part in key.split("."):
+                node = getattr(node, part)
         except Exception:  # a scenario that does not load has no complete run to compare
             return None
+        return str(node)
 
     def write_stats(self, results: Sequence[PointResult]) -> Path:
         """Write ``stats.csv`` (:meth:`statistics`) atomically."""
@@ -874,6 +883,7 @@ def study_statistics(
     pair_keys: Sequence[str] = (),
     subject_key: str = "human.subject",
     subject: str | None = None,
+    perturbation: str | None = None,
 ) -> list[dict[str, Any]]:
     """Condition summaries, paired comparisons and rankings of a sweep's complete rows.
 
@@ -881,9 +891,10 @@ def study_statistics(
       and n over its seeds.
     * ``stability``: per combination of grid values, the fraction of its runs that are stable
       (completed, and :data:`STABLE_REST_VELOCITY_MPS` not exceeded; a run that faulted is
-      unstable; a point that did not validate, and a run without a hold to measure its rest
-      in, are left out): over grids of the robot's virtual
-      mass, the human's stiffness and the force filter this is the coupled-stability map.
+      unstable; a point that did not validate, a run without a hold to measure its rest in,
+      and a perturbed run (moved in its holds by design) are left out): over grids of the
+      robot's virtual mass, the human's stiffness and the force filter this is the
+      coupled-stability map.
     * ``ranking_flips``: for a factor ranked within several combinations of the other keys,
       every combination's order, when two levels are strictly ordered one way in one
       combination and the other way in another: where the ranking of the laws flips (a tie
@@ -906,6 +917,9 @@ def study_statistics(
         subject_key: The grid key naming the subject.
         subject: The subject of every run when ``subject_key`` is not a grid key (``None``:
             unknown, each seed a human).
+        perturbation: ``plan.perturbation.kind`` of every run when it is not a grid key: a
+            perturbed run moves the object in its holds by design, so its rest velocity does
+            not judge stability (left out, as a run without a hold).
     """
     from .stats import mean_ci, paired, ranking
 
@@ -925,7 +939,9 @@ def study_statistics(
     runs = [r for r in rows if r.get("status") == "complete"
             or str(r.get("reason", "")).startswith("run failed:")]  # fmt: skip
     for combo, members in _group(runs, keys).items():
-        judged = [r for r in members if r.get("status") != "complete" or _rest_measured(r)]
+        judged = [r for r in members if r.get("status") != "complete"
+                  or (_rest_measured(r) and r.get("plan.perturbation.kind", perturbation)
+                      in (None, "none"))]  # fmt: skip
         if not judged:  # no hold to be at rest in: stability not measured
             continue
         stable = [

@@ -139,7 +139,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if text:
         print(text)
     subject = sweep.fixed_subject()
-    if subject not in (None, "random") and len(sweep.seeds) > 1:
+    compared = any(len(values) > 1 for _, values in sweep.axes)
+    if subject not in (None, "random") and len(sweep.seeds) > 1 and compared:
         print(
             f"note: every run is subject {subject!r} (human.subject is not a grid key), so its "
             f"{len(sweep.seeds)} seeds are trials of one human and a comparison has n = 1; "

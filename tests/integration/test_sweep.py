@@ -433,6 +433,10 @@ def test_the_subject_a_sweep_shares_comes_from_the_scenario_and_its_settings(tmp
                  overrides={"human.subject": "random"}).fixed_subject() == "random"  # fmt: skip
     assert Sweep(path, [*law, ("human.subject", ["s1", "s3"])], [1],
                  tmp_path / "c").fixed_subject() is None  # fmt: skip
+    perturbed = Sweep(SCENARIOS / "exp1_active_follower.toml", [], [1, 2], tmp_path / "d")
+    assert perturbed._fixed("plan.perturbation.kind") == "multisine"
+    rows = perturbed.statistics(perturbed.run())  # moved in its holds: no stability verdict
+    assert not [r for r in rows if r["kind"] == "stability"]
 
 
 def test_nested_equal_grid_values_are_one_value_and_long_ids_are_cut():
