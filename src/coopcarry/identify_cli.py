@@ -174,7 +174,12 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ScenarioError("--horizon-s", "horizon", f"must be > 0, got {args.horizon_s}")
     from pathlib import Path
 
-    inputs = {Path(p).resolve() for p in args.inputs}
+    seen: dict[Path, str] = {}
+    for p in args.inputs:
+        if Path(p).resolve() in seen:
+            raise ScenarioError(p, "INPUT", f"is given twice (also as {seen[Path(p).resolve()]})")
+        seen[Path(p).resolve()] = p
+    inputs = set(seen)
     outputs = [("--out", args.out)] + ([("--fit-proposed", args.fit_proposed)]
                                        if args.fit_proposed else [])  # fmt: skip
     for flag, path in outputs:
@@ -199,6 +204,8 @@ def _print_errors(label: str, err: TruthError) -> None:
 
 
 def _cmd_identify(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from .identification.errors import IdentificationError
     from .identification.io import CsvLayout, parse_columns, read_input, write_csv
     from .identification.pipeline import identify_ensemble, identify_samples
@@ -215,8 +222,13 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         for note in r.notes:
             print(note)
     periods = [r.trial.sample_time_s for r in records]
-    if max(periods) - min(periods) > 1e-6 * min(periods):
-        raise ScenarioError(records[0].source, "time_s", "all inputs must share one sample time")
+    for r, period in zip(records, periods, strict=True):
+        if abs(period - periods[0]) > 1e-6 * periods[0]:
+            raise ScenarioError(
+                r.source, "time_s",
+                f"sample time {period * 1e3:.6g} ms differs from {records[0].source}'s "
+                f"{periods[0] * 1e3:.6g} ms: all inputs must share one sample time",
+            )  # fmt: skip
     try:
         if args.method == "ensemble":
             from .identification.grip import RIGID
@@ -232,6 +244,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
             )
             print(model_lines(est, periods[0], grip_given=args.rigid_grip,
                               skew_given=args.skew_s is not None))  # fmt: skip
+            ens = est.fit.ensemble
+            if not np.isfinite([ens.mass_kg, ens.damping_nspm, ens.stiffness_npm]).any():
+                raise IdentificationError("no finite estimate at any time after onset")
             columns = _report_ensemble(args, records, est)
             # Written once the proposed model is fitted and checked: a refused fit writes nothing.
             proposed = _fit_proposed(args, est) if args.fit_proposed else None
@@ -241,7 +256,9 @@ def _cmd_identify(args: argparse.Namespace) -> int:
         else:
             _run_samples(args, records, identify_samples, write_csv)
     except IdentificationError as exc:
-        raise ScenarioError(", ".join(args.inputs), "INPUT", str(exc)) from None
+        which = exc.record if exc.record is not None and exc.record < len(records) else None
+        source = records[which].source if which is not None else ", ".join(args.inputs)
+        raise ScenarioError(source, "INPUT", str(exc)) from None
     print(f"wrote {args.out}")
     return EXIT_OK
 
@@ -252,16 +269,22 @@ def _run_samples(args, records, identify_samples, write_csv) -> None:  # type: i
     from .identification.scoring import NAMES, sample_errors
 
     cols: dict[str, list[NDArray[np.generic]]] = {}
+    from .identification.errors import IdentificationError
+
     for i, rec in enumerate(records):
-        res = identify_samples(
-            rec.trial,
-            method=args.method,
-            regressor=args.regressor,
-            tuning=_tuning(args),
-            p0=args.p0,
-            cutoff_hz=args.cutoff_hz,
-            onset_s=args.onset_s,
-        )
+        try:
+            res = identify_samples(
+                rec.trial,
+                method=args.method,
+                regressor=args.regressor,
+                tuning=_tuning(args),
+                p0=args.p0,
+                cutoff_hz=args.cutoff_hz,
+                onset_s=args.onset_s,
+            )
+        except IdentificationError as exc:
+            exc.record = i
+            raise
         coef_names = (
             ("a1_npm", "a2_npm", "a3_npm")
             if args.regressor == "paper"

@@ -283,6 +283,44 @@ def test_an_output_that_is_an_input_and_a_file_not_in_utf8_exit_2(tmp_path):
     assert np.array_equal(read_csv(bom).trial.force_n, read_csv(src).trial.force_n)
 
 
+def test_an_error_about_one_of_several_inputs_names_that_file(tmp_path):
+    """With many lab files the one at fault is named (was: every input, comma-joined), and a
+    sample time that differs says which file and both times."""
+    t, x, f = _good()
+    moving = _write(tmp_path / "moving.csv", t, x, f)
+    still = _write(tmp_path / "still.csv", t, 0 * x, 0 * f)
+    for method in ("ensemble", "batch"):
+        res = run_cli("identify", str(moving), str(still), "--method", method,
+                      "--out", str(tmp_path / "o.csv"))  # fmt: skip
+        assert res.returncode == 2 and "Traceback" not in res.stderr
+        line = res.stderr.strip().splitlines()[-1]
+        assert f"{still}: INPUT: no movement" in line and str(moving) not in line, line
+    fast = _write(tmp_path / "fast.csv", t / 2, x, f)
+    res = run_cli("identify", str(moving), str(fast), "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 2
+    assert (f"{fast}: time_s: sample time 0.5 ms differs from {moving}'s 1 ms: all inputs "
+            "must share one sample time") in res.stderr  # fmt: skip
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_the_same_file_twice_and_copies_with_no_estimate_exit_2(tmp_path):
+    """A duplicated glob gives one file twice: refused, naming it. Four copies of one file under
+    other names are one trial four times: no time after onset has an estimate, which is exit 2
+    with no output and no numpy warnings (was all-NaN columns, RuntimeWarnings and exit 0)."""
+    one = Path(_ensemble_files(tmp_path, pre_excite=True, seed=3)[7])
+    res = run_cli("identify", str(one), str(one), "--out", str(tmp_path / "o.csv"))
+    assert res.returncode == 2 and f"{one}: INPUT: is given twice" in res.stderr
+    copies = []
+    for i in range(4):
+        copies.append(tmp_path / f"copy{i}.csv")
+        copies[-1].write_bytes(one.read_bytes())
+    res = run_cli("identify", *map(str, copies), "--rigid-grip", "--skew-s", "0",
+                  "--out", str(tmp_path / "o.csv"))  # fmt: skip
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "no finite estimate" in res.stderr and "Warning" not in res.stderr
+    assert not (tmp_path / "o.csv").exists()
+
+
 def test_bad_input_is_rejected_before_scipy_is_imported(tmp_path):
     """A missing file, a text cell and a bad option exit 2 without importing scipy (its signal
     and optimize packages cost 2-3 s to import): the identification modules import scipy where

@@ -153,18 +153,19 @@ def _stacked_least_squares(
     # numpy.linalg.lstsq's default cut-off (rcond=None): eps * max(M, N) * largest value.
     tol = np.finfo(float).eps * max(R, n) * sv[:, :1]
     full = (sv > tol).all(axis=1)
-    coef = np.einsum("jri,jr->ji", u, bj) / sv
-    sol = np.einsum("jik,ji->jk", vt, coef)
-    theta = sol / sc
-    r = bj - np.einsum("jri,ji->jr", Aj, theta)
-    nr = n_rows[solvable]
-    sigma2 = np.einsum("jr,jr->j", r, r) / (nr - n)
-    inv_s = np.einsum("jki,jk,jkl->jil", vt, 1.0 / sv**2, vt)
-    var = sigma2[:, None] * np.einsum("jii->ji", inv_s) / sc**2
+    with np.errstate(divide="ignore", invalid="ignore"):  # rank-deficient times: dropped below
+        coef = np.einsum("jri,jr->ji", u, bj) / sv
+        sol = np.einsum("jik,ji->jk", vt, coef)
+        theta = sol / sc
+        r = bj - np.einsum("jri,ji->jr", Aj, theta)
+        nr = n_rows[solvable]
+        sigma2 = np.einsum("jr,jr->j", r, r) / (nr - n)
+        inv_s = np.einsum("jki,jk,jkl->jil", vt, 1.0 / sv**2, vt)
+        var = sigma2[:, None] * np.einsum("jii->ji", inv_s) / sc**2
     where = np.flatnonzero(solvable)[full]
     est[where] = theta[full]
     se[where] = np.sqrt(var[full])
-    cond[where] = (sv[:, 0] / sv[:, -1])[full]
+    cond[where] = sv[full, 0] / sv[full, -1]
     return est, se, cond, n_rows
 
 

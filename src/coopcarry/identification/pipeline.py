@@ -294,7 +294,11 @@ def identify_ensemble(
     owner: list[int] = []
     moves_all: list[Movement] = []
     for r, rec in enumerate(records):
-        moves, ons = _segments(rec, onset_s)
+        try:
+            moves, ons = _segments(rec, onset_s)
+        except IdentificationError as exc:
+            exc.record = r  # which input: the caller names its file
+            raise
         for mv, on in zip(moves, ons, strict=True):
             sl = slice(mv.start, mv.stop)
             trials.append(Trial(rec.time_s[sl], rec.position_m[sl], rec.force_n[sl]))
