@@ -321,6 +321,24 @@ def test_the_same_file_twice_and_copies_with_no_estimate_exit_2(tmp_path):
     assert not (tmp_path / "o.csv").exists()
 
 
+def test_timestamps_even_by_the_median_step_but_not_by_the_mean_are_resampled(tmp_path):
+    """Steps of 1 ms with 0.99 ns of lopsided jitter (5 % early, 35 % late): every step is
+    within 1e-6 of the median period, so the reader kept the times as they were, and the trial
+    (which checks the steps against the mean period, 0.3 ns late) raised IdentificationError:
+    a traceback, exit 1. Both checks now agree: the record is put on a uniform grid and read."""
+    rng = np.random.default_rng(0)
+    n = 4000
+    jitter = rng.choice([-0.99e-9, 0.0, 0.99e-9], size=n - 1, p=[0.05, 0.6, 0.35])
+    t = np.concatenate([[0.0], np.cumsum(1e-3 + jitter)])
+    x = 0.1 * np.sin(2 * np.pi * t)
+    src = tmp_path / "ns.csv"
+    src.write_text("time_s,position_m,force_n\n" + "".join(
+        f"{a:.15f},{b:.9f},{c:.6f}\n" for a, b, c in zip(t, x, 10 * x, strict=True)))  # fmt: skip
+    rec = read_csv(src)
+    dt = np.diff(rec.trial.time_s)
+    assert np.max(np.abs(dt - dt.mean())) <= 1e-6 * dt.mean()
+
+
 def test_bad_input_is_rejected_before_scipy_is_imported(tmp_path):
     """A missing file, a text cell and a bad option exit 2 without importing scipy (its signal
     and optimize packages cost 2-3 s to import): the identification modules import scipy where

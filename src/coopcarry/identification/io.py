@@ -220,7 +220,9 @@ def _uniform(
         )  # fmt: skip
     filled = int(np.sum(whole - 1.0))
     max_jitter = float(np.max(np.abs(dt - whole * period)) / period)
-    if filled == 0 and max_jitter <= UNIFORM_SAMPLING_RTOL:
+    mean = float((t[-1] - t[0]) / (t.size - 1))  # the period a Trial checks the steps against
+    even = float(np.max(np.abs(dt - mean))) <= UNIFORM_SAMPLING_RTOL * mean
+    if filled == 0 and max_jitter <= UNIFORM_SAMPLING_RTOL and even:
         return t, cols, []
     n = round((t[-1] - t[0]) / period) + 1
     grid = t[0] + period * np.arange(n)
