@@ -339,6 +339,18 @@ def test_timestamps_even_by_the_median_step_but_not_by_the_mean_are_resampled(tm
     assert np.max(np.abs(dt - dt.mean())) <= 1e-6 * dt.mean()
 
 
+def test_absolute_clock_times_keep_their_milliseconds_in_the_output(tmp_path):
+    """ROS-style times (1.7e9 s): written with 10 significant digits, 4000 samples at 1 kHz kept
+    5 distinct times; time_s is now written to the last digit (the other columns as before)."""
+    from coopcarry.identification.io import write_csv
+
+    t = 1.7e9 + np.arange(4000) * 1e-3
+    write_csv(tmp_path / "o.csv", [("time_s", t), ("mass_kg", np.full(t.size, 1.23456789012))])
+    got = _read(tmp_path / "o.csv")
+    assert np.array_equal(got["time_s"], t)
+    assert (tmp_path / "o.csv").read_text().splitlines()[1].endswith(",1.23456789")
+
+
 def test_bad_input_is_rejected_before_scipy_is_imported(tmp_path):
     """A missing file, a text cell and a bad option exit 2 without importing scipy (its signal
     and optimize packages cost 2-3 s to import): the identification modules import scipy where

@@ -354,7 +354,9 @@ def read_input(path: str | Path, layout: CsvLayout | None = None) -> Record:
 
 
 def write_csv(path: str | Path, columns: Sequence[tuple[str, NDArray[np.generic]]]) -> None:
-    """Write named columns of equal length (NaN written as ``nan``, 10 significant digits)."""
+    """Write named columns of equal length (NaN written as ``nan``, 10 significant digits; a
+    ``time_s`` column to the last digit, so that absolute clock times such as 1.7e9 s keep their
+    milliseconds)."""
     names = [c[0] for c in columns]
     arrays = [np.asarray(c[1]) for c in columns]
     n = arrays[0].shape[0]
@@ -366,8 +368,10 @@ def write_csv(path: str | Path, columns: Sequence[tuple[str, NDArray[np.generic]
         cols = [
             a.astype(str).tolist()
             if a.dtype.kind in "iub"
+            else [repr(v) for v in a.astype(float).tolist()]
+            if name == "time_s"
             else [f"{v:.10g}" for v in a.astype(float).tolist()]
-            for a in arrays
+            for name, a in zip(names, arrays, strict=True)
         ]
         for i in range(n):
             w.writerow([c[i] for c in cols])
