@@ -374,11 +374,20 @@ def model_lines(
         grip += (f" (RMS residual {ge.residual_rms_n:.3g} N, rigid {ge.rigid_residual_rms_n:.3g} "
                  "N)")  # fmt: skip
     out.append(f"grip between handle and arm: {grip}, {how}")
+    from .identification.pipeline import MAX_SKEW_SAMPLES
+
+    estimated = not (skew_given or ge is None)
     out.append(
         f"force channel skew: {est.skew_samples:+d} samples "
         f"({1e3 * est.skew_samples * sample_time_s:+.3g} ms; positive: force late), "
-        + ("given" if skew_given or ge is None else "estimated within ±3 samples")
+        + (f"estimated within ±{MAX_SKEW_SAMPLES} samples" if estimated else "given")
     )
+    if estimated and abs(est.skew_samples) == MAX_SKEW_SAMPLES:
+        out.append(
+            f"warning: the skew is at the edge of its search (±{MAX_SKEW_SAMPLES} samples): "
+            "it may trade off against the grip's time constant rather than be a real delay; "
+            "if you know the channels are synchronous, pass --skew-s 0"
+        )
     ons = np.asarray(est.onsets_s)
     iv = est.onset_interval_s
     if iv is None:

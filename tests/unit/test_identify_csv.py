@@ -559,3 +559,23 @@ def test_a_file_whose_delimiter_cannot_be_sniffed_is_read_comma_separated(tmp_pa
     p.write_text("time_s position_m force_n\n0 0 0\n")
     with pytest.raises(ScenarioError, match=r"time_s: missing column \(the header has time_s "):
         read_csv(p)
+
+
+def test_a_skew_at_the_edge_of_its_search_is_warned_about():
+    """An estimated skew of ±3 samples (the search's limit) may be a false one traded against
+    the grip's time constant (a 5 kN/m grip: +3 samples, k 36 % off; --skew-s 0: 7.7 %)."""
+    from types import SimpleNamespace
+
+    from coopcarry.identify_cli import model_lines
+
+    def lines(skew, **kw):
+        est = SimpleNamespace(
+            cutoff_choice=None, cutoff_hz=30.0, skew_samples=skew, onsets_s=[0.5],
+            onset_interval_s=None, grip=SimpleNamespace(describe=lambda: "5 kN/m"),
+            grip_estimate=SimpleNamespace(residual_rms_n=0.1, rigid_residual_rms_n=0.2),
+        )  # fmt: skip
+        return model_lines(est, 1e-3, **kw)
+
+    assert "warning: the skew is at the edge of its search (±3 samples)" in lines(3)
+    assert "edge of its search" in lines(-3)
+    assert "warning" not in lines(2) and "warning" not in lines(3, skew_given=True)
