@@ -12,14 +12,20 @@ movement's normalised speed spectrum:
 
 with the cut-off ``omega_c`` adapted to the data: the highest frequency up to ``fc = 10 Hz``
 where ``\\hat V`` is still above ``amp_th = 0.05``.  The spectrum is the FFT of the speed,
-zero-padded to ``2**(ceil(log2 N) + 4)`` points.  These are the published defaults.  Only the
-bins up to the cut-off are used (a few hundred of tens of thousands), so for a speed (no
-negative sample, whose spectrum peaks at 0 Hz) only those are computed, by Bluestein's chirp z
-transform: the same DFT values to rounding (about 1e-16 of the peak), and several times faster
-than the whole padded FFT for a movement window of 1-4 s at 1 kHz.  A smooth
+zero-padded to ``2**(ceil(log2 N) + 4)`` points.  These are the published defaults.  A smooth
 bell-shaped profile scores about -1.4 to -1.6.  Every extra sub-movement, oscillation or
 tremor lengthens the spectrum's arc, so the score goes down.  It does not depend on the
 movement's amplitude or duration.
+
+Only the bins up to the cut-off are used (a few hundred of tens of thousands), so for a speed
+(no negative sample: its spectrum peaks at 0 Hz) only those are computed, by Bluestein's chirp
+z transform: the same DFT values to rounding (about 1e-16 of the peak), and several times
+faster than the whole padded FFT for a movement window of 1-4 s at 1 kHz.
+
+The spectrum ends at the Nyquist frequency: sampled below ``2 fc`` (20 Hz), the cut-off is in
+effect Nyquist.  The published code's full FFT goes on into the mirrored bins there: at 12 Hz a
+profile of two sub-movements scores -1.546 here and -1.917 there; from 30 Hz up the two agree
+to 2e-15.
 """
 
 from __future__ import annotations
