@@ -328,6 +328,7 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
                     state = 1.0
                     onset = t
                     quiet = 0.0
+                    s[17] = 0.0  # the velocity-switched law's latch
                     nev = rebase(adm, EVENTS[c], nev, t, 0.0)
             else:
                 q = abs(adm[1]) < ctl[5] and abs(f_h) < ctl[6]
@@ -348,6 +349,11 @@ def human_leads_batch(  # type: ignore[no-untyped-def]
                 cc, kk = law_at(lk, lp, tt, tcv, tkv, tl, av_, f_)
                 c1, k1 = law_at(lk, lp, tt, tcv, tkv, tl + 0.5 * h, av_, f_)
                 c2, k2 = law_at(lk, lp, tt, tcv, tkv, tl + h, av_, f_)
+                # a law that switches once per movement holds its high damping to the next
+                # onset (FollowerController.step, latched_damping_nspm)
+                if lk == 3 and state == 1.0 and (s[17] != 0.0 or cc == lp[1]):
+                    s[17] = 1.0
+                    cc, c1, c2 = lp[1], lp[1], lp[1]
             # the envelope's impedance bounds (coopcarry.controller.FollowerController.step)
             cl, chh, kl, kh_ = saf[7], saf[8], saf[9], saf[10]
             cc, c1, c2 = min(max(cc, cl), chh), min(max(c1, cl), chh), min(max(c2, cl), chh)

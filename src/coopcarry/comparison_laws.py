@@ -74,7 +74,12 @@ class VelocitySwitchedLaw(_FloatFastPath):
 
     ``c = high_damping_nspm`` when the movement decelerates (``e v < 0`` with
     ``e = f - low_damping_nspm v``) and ``|v| < switch_speed_mps``; ``c = low_damping_nspm``
-    otherwise; ``k = 0``.
+    otherwise; ``k = 0``.  The switch is once per movement: the robot's controller holds the
+    high damping from the first tick the law gives it to the next detected onset
+    (:attr:`latched_damping_nspm`).  Without the latch the rule chatters: under the high
+    damping the leader's force exceeds ``low_damping_nspm v``, the rule reads that as
+    accelerating and drops back to low, about 20 times per movement.  (A leader's model of
+    this law, :mod:`coopcarry.human`, uses the rule without the latch.)
 
     Attributes:
         low_damping_nspm: Damping while moving [N s/m].
@@ -127,6 +132,11 @@ class VelocitySwitchedLaw(_FloatFastPath):
     def damping_floor_nspm(self) -> float:
         """Lowest damping the law ever gives [N s/m]."""
         return self.low_damping_nspm
+
+    @property
+    def latched_damping_nspm(self) -> float:
+        """The damping the controller holds, once given, until the next onset [N s/m]."""
+        return self.high_damping_nspm
 
 
 @dataclass(frozen=True)

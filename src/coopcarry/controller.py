@@ -152,6 +152,10 @@ class FollowerController:
         self._move_const = (
             (law.damping_nspm, law.stiffness_npm) if type(law) is ConstantLaw else None
         )
+        # A law that switches once per movement (latched_damping_nspm, e.g. the
+        # velocity-switched law): once it gives that damping, it holds until the next onset.
+        self._latch: float | None = getattr(law, "latched_damping_nspm", None)
+        self._latched = False
 
     def _onset(self, force_n: float) -> bool:
         r = self.rule
@@ -187,6 +191,7 @@ class FollowerController:
                 self.state = _MOVE
                 self.onset_time_s = t_s
                 self._quiet_ticks = 0
+                self._latched = False
                 adm.rebase(adm.position_m)  # x measured from where this movement starts
                 self.events.append((t_s, "onset", adm.position_m))
         else:
@@ -211,6 +216,10 @@ class FollowerController:
             c0, k0 = law(tl, x, v, force_n)
             c1, k1 = law(tl + 0.5 * h, x, v, force_n)
             c2, k2 = law(tl + h, x, v, force_n)
+            latch = self._latch
+            if latch is not None and self.state == _MOVE and (self._latched or c0 == latch):
+                self._latched = True
+                c0 = c1 = c2 = latch
         # The envelope's impedance bounds, on every law (bundled laws stay inside the defaults).
         lo, hi, klo, khi = self._c_lo, self._c_hi, self._k_lo, self._k_hi
         if not (lo <= c0 <= hi and lo <= c1 <= hi and lo <= c2 <= hi):

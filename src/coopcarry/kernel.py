@@ -299,7 +299,7 @@ class BatchKernel:
         n = len(parts)
         self.dly = np.array([x.delay_ticks for x in sens], dtype=np.int64)
         self.ring = np.zeros((n, max(1, int(self.dly.max()))))
-        self.state = np.zeros((n, 17))
+        self.state = np.zeros((n, 18))  # 17: the velocity-switched latch
         self.saf = np.array([_safety_row(p) for p in parts])
         self.active = np.ones(n, dtype=np.bool_)
         self.done = np.zeros(n, dtype=np.int64)

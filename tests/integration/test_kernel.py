@@ -24,6 +24,7 @@ CASES = {
     "exp2_constant": {},
     "exp1_follower": {},
     "exp1_follower_perturbed": {},
+    "velocity-switched law, latched": {"robot.impedance.law": "velocity_switched"},
     "table schedule": {
         "robot.impedance.proposed.shape": "table",
         "robot.impedance.proposed.time_s": [0.0, 0.05, 0.3],

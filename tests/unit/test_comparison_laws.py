@@ -151,14 +151,27 @@ def _run(law: str, **overrides):
     return rec[1:][move], v_start[move]
 
 
-def test_in_a_run_velocity_switched_damping_is_high_exactly_when_decelerating_slowly():
-    rows, v = _run("velocity_switched")
-    f = rows[:, ch.F_HUMAN]
-    expected = np.where(((f - 16.0 * v) * v < 0.0) & (np.abs(v) < 0.05), 100.0, 16.0)
-    assert np.array_equal(rows[:, ch.IMP_C], expected)
-    share_high = np.mean(expected == 100.0)
-    assert 0.05 < share_high < 0.95  # both values occur: the switch is exercised
-    assert np.all(rows[:, ch.IMP_K] == 0.0)
+def test_in_a_run_velocity_switched_damping_goes_high_once_when_first_decelerating_slowly():
+    """In each movement the damping is low up to the first tick decelerating below the
+    switching speed, then high to the movement's end: one switch per movement, as published
+    ("in a moment"), where the tick-by-tick rule chattered about 20 times a movement."""
+    sc = coopcarry.load_scenario(
+        "exp2_proposed", overrides={"robot.impedance.law": "velocity_switched"}, seed=4
+    )
+    rec = simulate(sc).record
+    move = rec[1:, ch.CTRL_STATE] == ControllerState.MOVE
+    starts = np.flatnonzero(np.diff(np.concatenate([[0], move.astype(int)])) == 1)
+    ends = np.flatnonzero(np.diff(np.concatenate([move.astype(int), [0]])) == -1) + 1
+    assert len(starts) == 4
+    for a, b in zip(starts, ends, strict=True):
+        rows, v = rec[1:][a:b], rec[:-1, ch.CMD_V][a:b]  # v at the start of each period
+        f = rows[:, ch.F_HUMAN]
+        rule = ((f - 16.0 * v) * v < 0.0) & (np.abs(v) < 0.05)
+        first = int(np.argmax(rule))
+        assert rule.any() and 0 < first < b - a - 10  # the switch is exercised mid-movement
+        expected = np.where(np.arange(b - a) >= first, 100.0, 16.0)
+        assert np.array_equal(rows[:, ch.IMP_C], expected)
+        assert np.all(rows[:, ch.IMP_K] == 0.0)
 
 
 def test_in_a_run_intention_damping_is_lower_while_accelerating():

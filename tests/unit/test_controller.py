@@ -324,3 +324,40 @@ def test_the_quiet_count_starts_at_the_onset():
     for i in range(300):
         ctl.step(i * DT, 3.0 if i == 0 else 0.0)
     assert [(round(e[0] / DT), e[1]) for e in ctl.events] == [(0, "onset"), (100, "rest")]
+
+
+def test_the_velocity_switched_law_switches_once_per_movement():
+    """Ikeura & Inooka's switch to high damping is one event of a movement: once the law gives
+    it (decelerating below the switching speed) the controller holds it, even when the rule
+    alone reads the next state as accelerating (the force back above c_low v: it chattered
+    16/100 about 20 times a movement), and the next onset starts low again."""
+    from coopcarry.comparison_laws import VelocitySwitchedLaw
+
+    law = VelocitySwitchedLaw(low_damping_nspm=16.0, high_damping_nspm=100.0,
+                              switch_speed_mps=0.05)  # fmt: skip
+    ctl = _controller(law=law)
+
+    def force(t):  # push, brake, a light push the rule alone reads as accelerating, let go
+        return 3.0 if t < 0.3 else (-2.0 if t < 0.45 else (0.3 if t < 0.6 else 0.0))
+
+    damping, speed = [], []
+    for i in range(1500):
+        t = i * DT
+        ctl.step(t, force(t) if t < 1.0 else (3.0 if t < 1.2 else 0.0))
+        damping.append(ctl.damping_nspm)
+        speed.append(ctl.adm.v_mps)
+    c, v = np.array(damping), np.array(speed)
+    onsets = [e[0] for e in ctl.events if e[1] == "onset"]
+    assert len(onsets) == 2 and onsets[0] == 0.0 and 1.0 <= onsets[1] < 1.01
+    first = c[: round(onsets[1] / DT)]
+    up = int(np.flatnonzero(first == 100.0)[0])
+    assert np.all(first[1:up] == 16.0) and abs(v[up - 1]) < 0.05  # the switch, decelerating
+    light = round(0.5 / DT)  # f = 0.3 N > 16 v here: the rule alone gives 16
+    assert (
+        0.3 - 16.0 * v[light - 1] > 0.0
+        and law.damping_stiffness(0.5, 0.0, v[light - 1], 0.3)[0] == 16.0
+    )
+    rest = next(e[0] for e in ctl.events if e[1] == "rest")
+    assert 0.5 < rest < onsets[1]
+    assert np.all(first[up : round(rest / DT)] == 100.0)  # held to the end of the movement
+    assert c[round(onsets[1] / DT) + 1] == 16.0  # the next movement starts low
