@@ -59,8 +59,9 @@
          Its muscles are modelled in Python and act through the motor actuator "muscle". -->
     <body name="hand" pos="0 0 0.57" childclass="coopcarry">
       <joint name="arm" type="slide" axis="1 0 0" range="-0.6 0.6"/>
-      <!-- Effective hand mass, overwritten from the subject (human.subject): 1.5 kg here,
-           [L 0.5-1.0] for the forearm turning about the elbow (docs/humans.md). -->
+      <!-- Effective hand mass, always overwritten from the subject (human.subject): 1.5 kg
+           here is a placeholder [I]; [L 0.5-1.0] for the forearm turning about the elbow
+           (docs/humans.md). -->
       <geom name="hand_geom" type="sphere" size="0.035" mass="1.5" rgba="0.9 0.7 0.6 1"/>
       <!-- Palm/skin compliance between the arm and the handle, in physical units (N/m, N s/m),
            overwritten from the scenario (scene.grip_*). -->

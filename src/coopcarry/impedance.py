@@ -177,7 +177,9 @@ class ScheduleLaw(_FloatFastPath):
     """
 
     shape: Annotated[Shape, Field(description="schedule form")] = "exponential"
-    c0_nspm: Annotated[float, Field(ge=0.0, description="damping at onset [P: 100]")] = 100.0
+    c0_nspm: Annotated[
+        float, Field(ge=0.0, description="damping at onset [I: the rest damping, 100]")
+    ] = 100.0
     c_inf_nspm: Annotated[float, Field(ge=0.0, description="final damping [P: 16]")] = 16.0
     k0_npm: Annotated[float, Field(ge=0.0, description="stiffness at onset [I]")] = 50.0
     k_inf_npm: Annotated[float, Field(ge=0.0, description="final stiffness [P: ~0]")] = 0.0
