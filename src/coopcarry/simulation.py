@@ -217,7 +217,10 @@ class Simulation:
             )
             g0 = initial_torque_reading(p)
             self._packet = (g0, 0)  # counter 0: the first tick's packet is new
-            self._packet_line = [(g0, 0)] * sensor.delay_ticks
+            # The packets queued at the start are distinct (counters -d..-1, then the live 1,
+            # 2, ...): one counter for all of them read as a stalled sensor (a dropout fault).
+            d = sensor.delay_ticks
+            self._packet_line = [(g0, i - d) for i in range(d)]
         self._fault: RunFault | None = None
         self._kept: list[np.ndarray] = []
         self._keep = keep_record

@@ -268,3 +268,17 @@ def test_a_sweep_says_which_runs_were_degraded(tmp_path):
         ("complete", ""),
         ("complete", "degraded: 1 fault detected"),
     ]
+
+
+@pytest.mark.parametrize("delay_s", [0.001, 0.004])
+def test_the_monitor_with_a_sensor_delay_sees_no_fault_where_there_is_none(delay_s):
+    """The packets queued in the sensor's delay line at the start had one counter, which the
+    monitor read as a stalled sensor: a false dropout at 1 ms and a 0.1 s hold in every run
+    with a delay and the monitor on. A dropout injected later is still detected."""
+    clean = _run(**{"safety.fault_monitor": True, "sensor.delay_s": delay_s})
+    assert clean.fault is None and _detections(clean) == []
+    assert not (clean.record[:, ch.CTRL_STATE] == HOLD).any()
+    lost = _run({"kind": "sensor_dropout", "start_s": T0, "duration_s": 0.2},
+                **{"safety.fault_monitor": True, "sensor.delay_s": delay_s})  # fmt: skip
+    found = _detections(lost)
+    assert len(found) == 1 and T0 < found[0]["time_s"] < T0 + delay_s + 0.01
