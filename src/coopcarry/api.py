@@ -42,9 +42,11 @@ def resolve_scenario_path(name_or_path: str | Path | None) -> Path:
         return bundled_scenarios()[DEFAULT_SCENARIO]
     p = Path(name_or_path)
     text = str(name_or_path)
+    bundled = bundled_scenarios()
+    if p.is_dir() and text in bundled:  # a run folder named after its scenario: the scenario
+        return bundled[text]
     if p.exists() or p.suffix == ".toml" or "/" in text or "\\" in text:
         return p
-    bundled = bundled_scenarios()
     if text in bundled:
         return bundled[text]
     raise ScenarioError(

@@ -393,3 +393,15 @@ def test_scenarios_laws_and_results_pickle():
             return c + 100.0, k
 
     assert Raised().damping_stiffness(10.0, 0.0, 0.0, 0.0)[0] == 116.0  # 16 + 100
+
+
+def test_a_folder_named_like_a_bundled_scenario_does_not_hide_it(tmp_path, monkeypatch):
+    """`coopcarry run exp2_constant --out exp2_constant` then `run exp2_constant` again: the
+    name is the bundled scenario, not the run folder it left in the working directory."""
+    from coopcarry.api import bundled_scenarios, resolve_scenario_path
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "exp2_constant").mkdir()
+    assert resolve_scenario_path("exp2_constant") == bundled_scenarios()["exp2_constant"]
+    (tmp_path / "mine").mkdir()
+    assert str(resolve_scenario_path("mine")) == "mine"  # not bundled: a path, refused later
