@@ -149,6 +149,14 @@ def _cmd_inspect(args: argparse.Namespace) -> int:
 
     target = log_path(args.rrd)  # a run folder (its run.rrd), as check and identify take it
     paths = {k: Path(v) for k in ("csv", "parquet", "mat") if (v := getattr(args, k))}
+    outputs = [*paths.values(), *([events_path(paths["csv"])] if "csv" in paths else [])]
+    for path in outputs:  # before the log is read: nothing is written for a bad output
+        if Path(target).exists() and path.resolve() == Path(target).resolve():
+            raise InputFileError(str(path), "is the log being read: it would be overwritten")
+        if path.is_dir():
+            raise InputFileError(str(path), "is a folder; an export is a file")
+        if not path.parent.resolve().is_dir():
+            raise InputFileError(str(path), f"cannot be written: no folder {path.parent}")
     log, metrics = inspect_log(
         target, csv_path=paths.get("csv"), parquet=paths.get("parquet"), mat=paths.get("mat")
     )

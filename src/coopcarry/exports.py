@@ -92,8 +92,8 @@ class CsvExport:
             w = csv.writer(fh)
             w.writerow(["time_s", "level", "text"])
             w.writerows(events)
+        os.replace(_tmp(self.path), self.path)  # the main file first: no events file alone
         os.replace(_tmp(ev), ev)
-        os.replace(_tmp(self.path), self.path)
 
     def abort(self) -> None:
         self._fh.close()

@@ -106,6 +106,25 @@ def test_csv_export_holds_every_signal_with_units_and_the_events(run_dir, tmp_pa
     assert quiet.returncode == 0 and quiet.stdout == "" and "velocity_error" not in quiet.stderr
 
 
+def test_an_export_onto_the_log_a_folder_or_nowhere_is_refused_before_writing(run_dir, tmp_path):
+    """--csv naming the log itself replaced run.rrd with CSV (exit 0); a folder left a lone
+    events file behind; each is now one line, exit 2, the log intact and nothing written."""
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(run_dir, copy)
+    before = (copy / "run.rrd").read_bytes()
+    (tmp_path / "ex").mkdir()
+    for out, words in ((copy / "run.rrd", "is the log being read"),
+                       (tmp_path / "ex", "is a folder"),
+                       (tmp_path / "no" / "x.csv", "no folder")):  # fmt: skip
+        res = run_cli("inspect", str(copy), "--csv", str(out), "--quiet")
+        assert res.returncode == 2 and words in res.stderr, res.stderr
+        assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert (copy / "run.rrd").read_bytes() == before
+    assert not list(tmp_path.glob("ex.*")) and not (tmp_path / "no").exists()
+
+
 def test_parquet_and_mat_exports_round_trip_every_signal(run_dir, tmp_path):
     import pyarrow.parquet as pq
     from scipy.io import loadmat
