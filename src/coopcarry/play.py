@@ -113,8 +113,12 @@ class PlaySession:
 
     def __init__(self, loaded: Any, out_dir: Path, *, connect_url: str | None = None) -> None:
         from .assembly import assemble, follower_laws
+        from .recording import check_viewer_url
         from .runner import _Begun
         from .simulation import Simulation
+
+        if connect_url is not None:
+            check_viewer_url(connect_url)
 
         self.parts = parts = assemble(loaded, person_leads=True)
         scene = parts.scene

@@ -201,6 +201,23 @@ def default_blueprint(
     )
 
 
+def check_viewer_url(url: str) -> None:
+    """Raise :class:`~coopcarry.errors.ScenarioError` (``--connect``) unless ``url`` is a Rerun
+    gRPC URL with a valid port (before anything of a run is written)."""
+    from .errors import ScenarioError
+
+    parts = urlsplit(url)
+    try:
+        port = parts.port
+    except ValueError:
+        port = -1
+    if not parts.scheme.startswith("rerun") or port == -1 or port == 0:
+        raise ScenarioError(
+            "--connect", url, "must be a Rerun viewer URL, rerun+http://HOST:PORT/proxy, with "
+            "a port of 1-65535",
+        )  # fmt: skip
+
+
 def viewer_listening(url: str, *, timeout_s: float = 0.05) -> bool:
     """Whether something accepts TCP connections at the host and port of a Rerun gRPC URL."""
     parts = urlsplit(url)

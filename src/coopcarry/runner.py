@@ -96,6 +96,10 @@ def execute(
     from .simulation import Simulation
 
     t0 = time.perf_counter()
+    if connect_url is not None:
+        from .recording import check_viewer_url
+
+        check_viewer_url(connect_url)  # before anything is written
     parts = assemble(loaded)  # may raise before anything is written
     run = _Begun(out_dir, parts, connect_url=connect_url, log=log)
     bar = progress_bar(parts, progress)

@@ -319,6 +319,20 @@ def _stop(proc: subprocess.Popen, sig: int = signal.SIGTERM) -> None:
     proc.wait(timeout=30)
 
 
+@pytest.mark.parametrize(
+    "url",
+    ["rerun+http://127.0.0.1:99999/proxy", "rerun+http://127.0.0.1:abc/proxy", "127.0.0.1:9876"],
+)
+def test_a_bad_viewer_url_is_one_line_before_anything_is_written(tmp_path, url):
+    """A port out of range or not a number raised ValueError out of the run (a traceback, a
+    scenario.toml already written); a URL that is not Rerun's is refused the same way."""
+    res = run_cli("run", "--out", str(tmp_path / "r"), "--connect", url)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    rule = "must be a Rerun viewer URL, rerun+http://HOST:PORT/proxy, with a port of 1-65535"
+    assert res.stderr.strip() == f"coopcarry: --connect: {url}: {rule}"
+    assert not (tmp_path / "r").exists()
+
+
 def test_connect_without_a_viewer_adds_no_live_sink(tmp_path):
     url = f"rerun+http://127.0.0.1:{_free_port()}/proxy"
     assert not viewer_listening(url)
