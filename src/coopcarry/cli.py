@@ -129,10 +129,13 @@ def _load_metrics(target: Path) -> dict[str, Any]:
     if target.is_dir():
         mfile = target / "metrics.json"
         if mfile.is_file():
+            from .gate import check_metrics_document
+
             try:
-                return dict(json.loads(mfile.read_text()))
+                doc = json.loads(mfile.read_text())
             except json.JSONDecodeError as exc:
                 raise InputFileError(str(mfile), f"not valid JSON: {exc}") from None
+            return check_metrics_document(doc, str(mfile))
         if not (target / "run.rrd").is_file():
             raise InputFileError(str(target), "not a run folder (no metrics.json or run.rrd)")
         target = target / "run.rrd"

@@ -114,7 +114,35 @@ def read_baseline(path: Path) -> dict[str, Any]:
     for key, spec in doc["metrics"].items():
         if not isinstance(spec, dict) or not {"value", "rel_tol", "abs_tol"} <= set(spec):
             raise InputFileError(str(path), f"metrics.{key}: needs value, rel_tol and abs_tol")
+        if spec["value"] is not None and not _number(spec["value"]):
+            raise InputFileError(str(path), f"metrics.{key}.value: must be a number or null")
+        for tol in ("rel_tol", "abs_tol"):
+            if not (_number(spec[tol]) and 0.0 <= spec[tol] < math.inf):
+                raise InputFileError(str(path), f"metrics.{key}.{tol}: must be a number >= 0")
+    missing = [k for k in GATED if k not in doc["metrics"]]
+    if missing:  # a baseline that gates nothing would pass anything
+        raise InputFileError(
+            str(path), f"metrics: misses {', '.join(missing)} (every gated metric has a line; "
+            "a wide tolerance lets one move)",
+        )  # fmt: skip
     return doc
+
+
+def _number(value: Any) -> bool:
+    """A JSON number (not a boolean)."""
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def check_metrics_document(metrics: Any, source: str) -> dict[str, Any]:
+    """``metrics`` if it is a run's metrics document (a table with the scenario's name and
+    hash and a summary), else :class:`~coopcarry.errors.InputFileError` naming ``source``."""
+    scenario = metrics.get("scenario") if isinstance(metrics, dict) else None
+    if not (isinstance(scenario, dict) and isinstance(scenario.get("name"), str)
+            and isinstance(scenario.get("sha256"), str)
+            and isinstance(metrics.get("summary"), dict)):  # fmt: skip
+        raise InputFileError(source, "not a coopcarry metrics document (scenario name and "
+                             "sha256, summary)")  # fmt: skip
+    return metrics
 
 
 @dataclass(frozen=True)
@@ -144,6 +172,9 @@ def compare(metrics: dict[str, Any], baseline: dict[str, Any]) -> list[Check]:
     for key, spec in baseline["metrics"].items():
         ref, rel, abs_ = spec["value"], float(spec["rel_tol"]), float(spec["abs_tol"])
         got = _get(metrics, key)
+        if got is not None and not _number(got):
+            out.append(Check(key, False, f"{key}: {got!r} is not a number (baseline {ref})"))
+            continue
         if ref is None or got is None:
             ok = ref is None and got is None
             out.append(Check(key, ok, f"{key}: {got} (baseline {ref})"))

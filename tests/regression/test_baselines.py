@@ -81,6 +81,12 @@ def test_check_bad_input_exits_2(tmp_path):
     run_cli("run", "exp2_constant", "--out", str(tmp_path / "r"))
     res = run_cli("check", str(tmp_path / "r"), "--baseline", str(bad))
     assert res.returncode == 2 and "not a coopcarry baseline" in res.stderr
+    for text in ("{}", "[1]", "null", '{"scenario": {}}'):  # a broken metrics.json
+        (tmp_path / "r" / "metrics.json").write_text(text)
+        res = run_cli("check", str(tmp_path / "r"), "--junit", str(tmp_path / "j.xml"))
+        assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+        assert "not a coopcarry metrics document" in res.stderr
+        assert ET.parse(tmp_path / "j.xml").getroot().get("errors") == "1"
 
 
 def test_check_writes_junit_when_it_cannot_compare(tmp_path):

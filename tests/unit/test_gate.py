@@ -110,6 +110,55 @@ def test_a_bad_baseline_file_names_the_file_and_the_rule(tmp_path, text, rule):
     assert msg == f"{path}: {rule}" or (rule.endswith(": ") and msg.startswith(f"{path}: {rule}"))
 
 
+def _edited(**spec):
+    """The bundled default's baseline with its first metric's entry edited."""
+    doc = json.loads((gate.default_baseline("exp2_proposed")).read_text())
+    first = next(iter(doc["metrics"]))
+    doc["metrics"][first].update(spec)
+    return doc, first
+
+
+@pytest.mark.parametrize(
+    ("edit", "rule"),
+    [
+        ({"rel_tol": "x"}, "rel_tol: must be a number >= 0"),
+        ({"rel_tol": None}, "rel_tol: must be a number >= 0"),
+        ({"abs_tol": -0.1}, "abs_tol: must be a number >= 0"),
+        ({"abs_tol": True}, "abs_tol: must be a number >= 0"),
+        ({"value": "abc"}, "value: must be a number or null"),
+        ({"value": [1]}, "value: must be a number or null"),
+    ],
+)
+def test_a_hand_edited_baseline_with_a_bad_entry_is_named(tmp_path, edit, rule):
+    """The README invites editing tolerances: a wrong one was a ValueError or TypeError
+    traceback (exit 1, no JUnit), a negative one was taken."""
+    doc, first = _edited(**edit)
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(InputFileError, match=f"^{path}: metrics.{first}.{rule}$"):
+        gate.read_baseline(path)
+
+
+def test_a_baseline_must_gate_every_gated_metric(tmp_path):
+    """`"metrics": {}` passed anything ("within tolerance: 1/1", the scenario line alone)."""
+    path = tmp_path / "b.json"
+    path.write_text(json.dumps({"schema": gate.BASELINE_SCHEMA, "metrics": {}}))
+    with pytest.raises(InputFileError, match=r"metrics: misses summary\."):
+        gate.read_baseline(path)
+
+
+def test_a_metric_that_is_not_a_number_fails_its_check():
+    doc, first = _edited()
+    metrics = {"scenario": {"sha256": doc.get("scenario_sha256")}}
+    node = metrics
+    *parents, leaf = first.split(".")
+    for part in parents:
+        node = node.setdefault(part, {})
+    node[leaf] = "fast"
+    bad = next(c for c in gate.compare(metrics, doc) if c.name == first)
+    assert not bad.ok and "'fast' is not a number" in bad.message
+
+
 def test_junit_reports_count_failures_and_errors(tmp_path):
     checks = [gate.Check("a", True, "fine"), gate.Check("b", False, "b: MOVED")]
     gate.junit_xml(checks, suite="coopcarry.check.s", path=tmp_path / "j.xml")
