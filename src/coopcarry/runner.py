@@ -93,28 +93,38 @@ def execute(
     Raises:
         ScenarioError, SceneError: The scenario cannot be built (nothing is written then).
     """
-    from .simulation import Simulation
+    from .simulation import Simulation, catching_stop_signals, redeliver_stop
 
     t0 = time.perf_counter()
     if connect_url is not None:
         from .recording import check_viewer_url
 
         check_viewer_url(connect_url)  # before anything is written
-    parts = assemble(loaded)  # may raise before anything is written
-    run = _Begun(out_dir, parts, connect_url=connect_url, log=log)
-    bar = progress_bar(parts, progress)
-    t_sim = time.perf_counter()
+    # From here on SIGINT and SIGTERM only set a flag (as in the loop): one that comes while the
+    # run is set up (assembly, loading the compiled loop, opening the log) ends the run on its
+    # first tick, with a whole log, instead of leaving a run folder half-written.
+    with catching_stop_signals() as stop:
+        parts = assemble(loaded)  # may raise before anything is written
+        sim = Simulation(parts)  # loads the compiled loop (seconds on a cold cache)
+        run = _Begun(out_dir, parts, connect_url=connect_url, log=log)
+        bar = progress_bar(parts, progress)
+        t_sim = time.perf_counter()
+        try:
+            result = sim.run([*run.sinks, *([bar.sink] if bar else [])], stop=stop)
+        except BaseException:
+            # A bug outside the loop's ticks: still leave a whole, verifiable log of what was
+            # sent, and no metrics.json.
+            run.close()
+            raise
+        finally:
+            if bar is not None:
+                bar.close()
+    sim_wall = time.perf_counter() - t_sim
     try:
-        result = Simulation(parts).run([*run.sinks, *([bar.sink] if bar else [])])
+        redeliver_stop(stop, [result.fault])  # a signal after the loop's last check
     except BaseException:
-        # Interrupted outside the loop's ticks (or a bug): still leave a whole, verifiable log of
-        # what was sent, and no metrics.json.
         run.close()
         raise
-    finally:
-        if bar is not None:
-            bar.close()
-    sim_wall = time.perf_counter() - t_sim
     return run.finish(result, wall_time_s=time.perf_counter() - t0, sim_wall_time_s=sim_wall)
 
 

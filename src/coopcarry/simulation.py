@@ -153,7 +153,13 @@ class Simulation:
         }
         return rows, cols, fault
 
-    def run(self, sinks: Sequence[BlockSink] = (), *, keep_record: bool = False) -> RunResult:
+    def run(
+        self,
+        sinks: Sequence[BlockSink] = (),
+        *,
+        keep_record: bool = False,
+        stop: list[str] | None = None,
+    ) -> RunResult:
         """Run to the end or to a fault, handing every block of the record to ``sinks``.
 
         Python's cyclic garbage collector is paused while the loop runs: the loop makes no
@@ -163,19 +169,24 @@ class Simulation:
         **Interruption.**  In the main thread, SIGINT (Ctrl-C) and SIGTERM (what CI systems and
         schedulers send) only set a flag while the loop runs; the loop stops on the next tick,
         hands the ticks before it to the sinks and ends with a fault ``interrupted (SIG...)``:
-        nothing simulated is lost, wherever the signal lands.
+        nothing simulated is lost, wherever the signal lands.  ``stop``: a list the caller's
+        own handlers (:func:`catching_stop_signals`, installed before the run was set up) append
+        to; then this run installs none.
         """
         was_enabled = gc.isenabled()
         gc.disable()
-        stop: list[str] = []
-        previous = _catch_stop_signals(stop)
+        own = stop is None
+        stop = [] if stop is None else stop
+        previous = _catch_stop_signals(stop) if own else {}
         try:
             result = self._run(sinks, keep_record=keep_record, stop=stop)
         finally:
-            _release_stop_signals(stop, previous)
+            if own:
+                _release_stop_signals(stop, previous)
             if was_enabled:
                 gc.enable()
-        redeliver_stop(stop, [result.fault])
+        if own:
+            redeliver_stop(stop, [result.fault])
         return result
 
     def _run(self, sinks: Sequence[BlockSink], *, keep_record: bool, stop: list[str]) -> RunResult:
@@ -637,6 +648,20 @@ def stop_signals_for_threads() -> Iterator[list[str]]:
         with _THREAD_LOCK:
             _THREAD_STOPS = None
             _THREAD_SIGNALS.clear()
+
+
+@contextlib.contextmanager
+def catching_stop_signals() -> Iterator[list[str]]:
+    """SIGINT and SIGTERM as entries of the list this yields, from the start of a run's set-up
+    (assembly, loading the compiled loop, opening the log) to its end; afterwards the previous
+    handlers are back and a signal the run did not end on is delivered again
+    (:func:`redeliver_stop`; the caller passes the run's fault to :func:`redeliver_stop`)."""
+    stop: list[str] = []
+    previous = _catch_stop_signals(stop)
+    try:
+        yield stop
+    finally:
+        _release_stop_signals(stop, previous)
 
 
 def _catch_stop_signals(stop: list[str]) -> dict[int, Any]:

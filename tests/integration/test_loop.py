@@ -267,3 +267,33 @@ def test_a_run_keeps_no_block_once_its_sinks_have_it():
         tracemalloc.stop()
     assert result.fault is None and len(held) == 7  # 6 blocks of 5000 ticks and the last tick
     assert max(held) - held[0] < 2e6, [h / 1e6 for h in held]
+
+
+def test_a_stop_signal_while_the_run_is_set_up_ends_it_on_its_first_tick(tmp_path, monkeypatch):
+    """Ctrl-C while the run is assembled (or the compiled loop loads, or the log opens) raised
+    out of the set-up and left a run folder with scenario.toml and no whole log: the handlers
+    now cover the set-up, and the run ends on its first tick with a whole, empty log."""
+    import signal
+
+    import coopcarry
+    from coopcarry import runner
+    from coopcarry.rrd import check_whole
+
+    real = runner.assemble
+
+    def assemble_then_interrupt(loaded):
+        parts = real(loaded)
+        signal.raise_signal(signal.SIGINT)  # as if Ctrl-C came now
+        return parts
+
+    monkeypatch.setattr(runner, "assemble", assemble_then_interrupt)
+    before = signal.getsignal(signal.SIGINT)
+    try:
+        out = runner.execute(coopcarry.load_scenario("exp2_proposed"), tmp_path / "r")
+    except KeyboardInterrupt:
+        pytest.fail("the signal raised out of the run's set-up")
+    assert out.fault is not None and str(out.fault).startswith("run fault at sim_time 0")
+    assert "interrupted (SIGINT)" in str(out.fault)
+    check_whole(tmp_path / "r" / "run.rrd")  # the footer is there: the file is whole
+    assert not (tmp_path / "r" / "metrics.json").exists()  # as any interrupted run
+    assert signal.getsignal(signal.SIGINT) is before  # the handlers are given back
