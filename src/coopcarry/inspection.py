@@ -63,6 +63,7 @@ def _document(log: RunLog | ScannedRun, run: Any, body: dict[str, Any]) -> dict[
     )
     fault = fault_message(log)
     if fault is not None:  # a faulted run has no metrics.json: say so in the document
+        doc["status"] = "faulted"
         doc["fault"] = fault
     return doc
 

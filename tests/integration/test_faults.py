@@ -225,6 +225,11 @@ def test_a_stopped_run_exits_1_with_a_verifiable_log_and_no_metrics(tmp_path):
     assert t[0] == 0.0 and math.isclose(t[-1], 1.4 + 0.03, abs_tol=0.03)
     assert np.all(np.diff(t) > 0) and t.size == round(t[-1] / DT) + 1  # every tick to the stop
     assert any(level == "ERROR" and "protective stop" in text for _, level, text in log.events)
+    shown = run_cli("inspect", str(out), "--json")  # its document says it faulted, not complete
+    doc = json.loads(shown.stdout)
+    assert (
+        shown.returncode == 1 and doc["status"] == "faulted" and "protective stop" in doc["fault"]
+    )
 
 
 @pytest.mark.parametrize(
