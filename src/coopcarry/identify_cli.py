@@ -174,11 +174,15 @@ def _check_options(args: argparse.Namespace) -> None:
         raise ScenarioError("--horizon-s", "horizon", f"must be > 0, got {args.horizon_s}")
     from pathlib import Path
 
+    def data_file(p: str) -> Path:  # what is read: a run folder's log
+        q = Path(p)
+        return (q / "run.rrd" if q.is_dir() else q).resolve()
+
     seen: dict[Path, str] = {}
     for p in args.inputs:
-        if Path(p).resolve() in seen:
-            raise ScenarioError(p, "INPUT", f"is given twice (also as {seen[Path(p).resolve()]})")
-        seen[Path(p).resolve()] = p
+        if data_file(p) in seen:
+            raise ScenarioError(p, "INPUT", f"is given twice (also as {seen[data_file(p)]})")
+        seen[data_file(p)] = p
     inputs = set(seen)
     outputs = [("--out", args.out)] + ([("--fit-proposed", args.fit_proposed)]
                                        if args.fit_proposed else [])  # fmt: skip

@@ -20,7 +20,8 @@ errors named ``..._vs_plan``.
 * ``velocity_error_vs_plan``: RMS of (object velocity - planned velocity) over the movement's
   window, divided by the planned peak speed.
 * ``peak_speed_mps`` (largest speed in the planned direction), ``overshoot_m`` (largest
-  excursion past the final rest position, the mean over the window's last 0.2 s),
+  excursion past the final rest position, the mean over the window's last 0.2 s: over the
+  whole hold when it is shorter, the last sample without one),
   ``sparc`` (spectral arc length of the speed over the window, :mod:`coopcarry.smoothness`),
   ``human_work_j`` (integral of human force times object velocity), ``peak_human_force_n``,
   and the paper's load sharing (its eqs. 2-5, :mod:`coopcarry.interaction`):
@@ -53,7 +54,8 @@ SPEED_FRACTION = 0.05
 #: root of 16 tau^2 (1 - tau)^2 = SPEED_FRACTION on (0, 0.5).
 TAU_AT_FRACTION = 0.5 - math.sqrt(0.25 - math.sqrt(SPEED_FRACTION) / 4.0)
 
-#: Length of the end of a movement's window over which its final rest position is averaged [s].
+#: Length of the end of a movement's window over which its final rest position is averaged [s]
+#: (the whole hold when it is shorter).
 REST_AVERAGE_S = 0.2
 
 #: Longest look before the first movement's planned start [s].

@@ -802,7 +802,9 @@ class Sweep:
         return self._fixed("human.subject")
 
     def _fixed(self, key: str) -> str | None:
-        """The scenario's value of ``key`` (with the overrides) when it is not a grid key."""
+        """The value of ``key`` that every point runs with (the scenario's with the overrides,
+        unless a point's own settings set it), when it is one value and not a grid key; else
+        ``None``."""
         if key in self.keys:
             return None
         from .scenario import load
@@ -813,7 +815,8 @@ class Sweep:
                 node = getattr(node, part)
         except Exception:  # a scenario that does not load has no complete run to compare
             return None
-        return str(node)
+        values = {str(p.settings.get(key, node)) for p in self.points}
+        return values.pop() if len(values) == 1 else None
 
     def write_stats(self, results: Sequence[PointResult]) -> Path:
         """Write ``stats.csv`` (:meth:`statistics`) atomically."""
@@ -939,11 +942,14 @@ def study_statistics(
     runs = [r for r in rows if r.get("status") == "complete"
             or str(r.get("reason", "")).startswith("run failed:")]  # fmt: skip
     for combo, members in _group(runs, keys).items():
-        judged = [r for r in members if r.get("status") != "complete"
-                  or (_rest_measured(r) and r.get("plan.perturbation.kind", perturbation)
-                      in (None, "none"))]  # fmt: skip
-        if not judged:  # no hold to be at rest in: stability not measured
+        done = [r for r in members if r.get("status") == "complete"]
+        measured = [
+            r for r in done
+            if _rest_measured(r) and r.get("plan.perturbation.kind", perturbation) in (None, "none")
+        ]  # fmt: skip
+        if done and not measured:  # no hold to be at rest in, or moved in it: no verdict
             continue
+        judged = [r for r in members if r.get("status") != "complete" or r in measured]
         stable = [
             r.get("status") == "complete"
             and float(r["rest_velocity_rms_max_mps"]) <= STABLE_REST_VELOCITY_MPS

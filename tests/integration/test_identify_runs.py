@@ -236,3 +236,15 @@ def test_cli_fit_proposed_writes_a_schedule_an_experiment_2_scenario_runs(run_fo
         str(sched),
     )
     assert res.returncode == 2 and "--fit-proposed: needs --method ensemble" in res.stderr
+
+
+def test_a_run_folder_input_and_its_log_are_one_input_and_not_an_output(run_folders):
+    """A run folder is read from its run.rrd: `--out FOLDER/run.rrd` overwrote the log with
+    the estimate CSV, and FOLDER with FOLDER/run.rrd read one run twice. Both are refused."""
+    folder = run_folders[0]
+    before = (folder / "run.rrd").read_bytes()
+    res = run_cli("identify", str(folder), "--method", "batch", "--out", str(folder / "run.rrd"))
+    assert res.returncode == 2 and "is one of the inputs" in res.stderr, res.stderr
+    assert (folder / "run.rrd").read_bytes() == before
+    res = run_cli("identify", str(folder), str(folder / "run.rrd"), "--out", "x.csv")
+    assert res.returncode == 2 and "is given twice" in res.stderr, res.stderr

@@ -24,7 +24,10 @@ CASES = {
     "exp2_constant": {},
     "exp1_follower": {},
     "exp1_follower_perturbed": {},
-    "velocity-switched law, latched": {"robot.impedance.law": "velocity_switched"},
+    "velocity-switched law, latched high clipped by the damping range": {
+        "robot.impedance.law": "velocity_switched",
+        "safety.damping_range_nspm": [20.0, 60.0],
+    },
     "table schedule": {
         "robot.impedance.proposed.shape": "table",
         "robot.impedance.proposed.time_s": [0.0, 0.05, 0.3],

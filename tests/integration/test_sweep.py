@@ -473,3 +473,36 @@ def test_the_python_sweep_refuses_bad_settings_before_writing(tmp_path):
         with pytest.raises(ScenarioError, match=words):
             Sweep(path, out=out, logs=False, **kw).run()
         assert not out.exists()
+
+
+def test_the_shared_subject_reads_each_points_own_settings(tmp_path):
+    """A study whose points set their own scenario keys (coopcarry reproduce: label grid keys,
+    each point human.subject = "random") shares no named subject: reading only the scenario
+    (its s2) made every paired comparison of reproduce's exp2/stats.csv n = 1."""
+    from coopcarry.sweep import Point, PointResult, Sweep, point_id
+
+    path = SCENARIOS / "exp2_proposed.toml"
+
+    def points(subjects):
+        out = []
+        for law in ("proposed", "constant"):
+            for seed, subject in enumerate(subjects, start=1):
+                values = {"model": law}
+                over = {"robot.impedance.law": law, "human.subject": subject}
+                out.append(Point(point_id(values, seed), values, seed, over))
+        return out
+
+    study = Sweep(path, [("model", ["proposed", "constant"])], [1, 2, 3], tmp_path / "a",
+                  points=points(["random"] * 3), pair_keys=())  # fmt: skip
+    assert study.fixed_subject() == "random"
+    results = [PointResult(p.id, "complete", "", {"velocity_error_fitted_mean": 0.01 * p.seed
+                           + 0.001 * (p.values["model"] == "constant")}, 1.0)
+               for p in study.points]  # fmt: skip
+    paired = [r for r in study.statistics(results) if r["kind"] == "paired"]
+    assert paired and all(r["n"] == 3 for r in paired)
+    mixed = Sweep(path, [("model", ["proposed", "constant"])], [1, 2, 3], tmp_path / "b",
+                  points=points(["s1", "s2", "s3"]), pair_keys=())  # fmt: skip
+    assert mixed.fixed_subject() is None
+    named = Sweep(path, [("model", ["proposed", "constant"])], [1, 2, 3], tmp_path / "c",
+                  points=points(["s1"] * 3), pair_keys=())  # fmt: skip
+    assert named.fixed_subject() == "s1"

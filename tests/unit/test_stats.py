@@ -153,9 +153,13 @@ def test_stability_fractions_and_ranking_flips():
     table = study_statistics(rows, ["mass", "law"])
     stab = {r["level"]: (r["mean"], r["n"]) for r in table if r["kind"] == "stability"}
     assert "mass=2.0, law=constant" not in stab  # nothing measured: no verdict
-    perturbed = study_statistics(rows, ["mass", "law"], perturbation="multisine")
+    # Perturbed: the completed runs moved in their holds, so no condition with one gets a
+    # verdict (not "UNSTABLE in 100 % of 1 run" from its one fault); one that only faulted does.
+    faulted = {"id": "z", "mass": 3.0, "law": "constant", "seed": 1, "status": "failed",
+               "reason": "run failed: FloatingPointError: diverged"}  # fmt: skip
+    perturbed = study_statistics([*rows, faulted], ["mass", "law"], perturbation="multisine")
     stab_p = {r["level"]: (r["mean"], r["n"]) for r in perturbed if r["kind"] == "stability"}
-    assert stab_p == {"mass=1.0, law=proposed": (0.0, 1)}  # moved in its holds: only the fault
+    assert stab_p == {"mass=3.0, law=constant": (0.0, 1)}
     assert stab["mass=0.1, law=proposed"] == (0.0, 2)  # residual motion above 5 mm/s
     assert stab["mass=1.0, law=constant"] == (1.0, 2)
     assert stab["mass=1.0, law=proposed"] == (2 / 3, 3)  # one fault among three runs
