@@ -27,6 +27,7 @@ bit-identical to the run alone, so every executor gives the same ``summary.csv``
 from __future__ import annotations
 
 import csv
+import functools
 import hashlib
 import itertools
 import json
@@ -602,22 +603,30 @@ class Sweep:
             if client is not None:
                 client.close()
 
-    def check_settings(self) -> None:
+    @functools.cached_property
+    def _base(self) -> Any:
+        """The scenario with ``overrides``, loaded once (raises ScenarioError)."""
+        from .scenario import load
+
+        return load(self.scenario, overrides=self.overrides)
+
+    def check_settings(self, source: str = "<python>: axes") -> None:
         """Raise :class:`~coopcarry.errors.ScenarioError` before anything is written unless
         the sweep has a point, its scenario loads with ``overrides``, and every grid key of
         points that set scenario keys names a value of the scenario (each point's values are
-        still checked when it runs: a bad one is a failed point)."""
-        from .scenario import apply_overrides, load, read_toml
+        still checked when it runs: a bad one is a failed point).  ``source`` names the grid
+        keys in the message (the command: ``--grid``)."""
+        from .scenario import apply_overrides, read_toml
 
         if not self.points:
             raise ScenarioError("<python>", "seeds", "a sweep needs at least one point (seed)")
-        load(self.scenario, overrides=self.overrides)
+        self._base  # noqa: B018  (loads, or raises)
         gridded = [p for p in self.points if p.overrides is None][:1]
-        for p in gridded:  # as the command checks its --grid keys
+        for p in gridded:
             try:
                 apply_overrides(read_toml(self.scenario), {**self.overrides, **p.settings})
             except ScenarioError as exc:
-                raise ScenarioError("<python>", f"axes: {exc.key}", exc.rule) from None
+                raise ScenarioError(source, exc.key, exc.rule) from None
 
     def check_outputs(self) -> None:
         """Check that the sweep folder can be written, before any work.
@@ -807,10 +816,8 @@ class Sweep:
         ``None``."""
         if key in self.keys:
             return None
-        from .scenario import load
-
         try:
-            node: Any = load(self.scenario, overrides=self.overrides).scenario
+            node: Any = self._base.scenario
             for part in key.split("."):
                 node = getattr(node, part)
         except Exception:  # a scenario that does not load has no complete run to compare

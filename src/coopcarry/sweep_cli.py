@@ -64,7 +64,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
         start_workers_early()  # the workers' fork server loads while the input is parsed
     from .api import resolve_scenario_path
-    from .scenario import apply_overrides, load, parse_override, read_toml
+    from .scenario import load, parse_override
     from .sweep import (
         MAX_POINTS,
         Sweep,
@@ -92,10 +92,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ScenarioError("--batch-size", "batch_size", f"must be >= 1, got {args.batch_size}")
     seeds = list(range(1, args.seeds + 1)) if args.seeds else [base.scenario.seed]
     overrides = {".".join(k): v for k, v in (parse_override(t) for t in args.set)}
-    try:  # every grid key names a value of the scenario (the values are checked per point)
-        apply_overrides(read_toml(path), {**overrides, **{k: v[0] for k, v in axes}})
-    except ScenarioError as exc:
-        raise ScenarioError("--grid", exc.key, exc.rule) from None
     sweep = Sweep(
         scenario=path,
         axes=axes,
@@ -105,6 +101,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         overrides=overrides,
         pair_keys=tuple(args.pair) if args.pair else ("human.subject",),
     )
+    sweep.check_settings(source="--grid")  # every grid key names a value of the scenario
     client = dask_client(args.scheduler) if args.executor == "dask" else None
     try:
         sweep.check_outputs()
