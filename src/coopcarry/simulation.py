@@ -654,8 +654,8 @@ def stop_signals_for_threads() -> Iterator[list[str]]:
 def catching_stop_signals() -> Iterator[list[str]]:
     """SIGINT and SIGTERM as entries of the list this yields, from the start of a run's set-up
     (assembly, loading the compiled loop, opening the log) to its end; afterwards the previous
-    handlers are back and a signal the run did not end on is delivered again
-    (:func:`redeliver_stop`; the caller passes the run's fault to :func:`redeliver_stop`)."""
+    handlers are back.  The caller then passes the list and the run's fault to
+    :func:`redeliver_stop`, which delivers again a signal the run did not end on."""
     stop: list[str] = []
     previous = _catch_stop_signals(stop)
     try:
